@@ -1,0 +1,69 @@
+"""The ``jaxmon`` command line.
+
+Each subcommand lives in its own module, which defines ``register(parser)`` (add the
+subcommand's arguments to an ``argparse`` parser) and ``run(args) -> int`` (the exit code).
+Bad input exits with code 2 and ONE line on stderr (``UsageError`` or argparse's own errors),
+never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+#: subcommand -> (module, one-line help). Modules are imported lazily (fast --help).
+COMMANDS: dict[str, tuple[str, str]] = {
+    "demo": ("jaxmon.demo", "print the Panda's M(q) and an impact-map result"),
+}
+
+
+class UsageError(Exception):
+    """Bad user input: printed as one line on stderr, exit code 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line, exit 2 (argparse prints usage too)
+        print(f"{self.prog}: error: {message}", file=sys.stderr)
+        raise SystemExit(2)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="jaxmon", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="store_true", help="print the version and exit")
+    sub = parser.add_subparsers(dest="command", parser_class=_Parser, metavar="COMMAND")
+    for name, (module, help_) in COMMANDS.items():
+        p = sub.add_parser(name, help=help_, description=help_)
+        importlib.import_module(module).register(p)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv and argv[0] not in COMMANDS and not argv[0].startswith("-"):
+        print(
+            f"jaxmon: error: unknown command {argv[0]!r}; allowed: {', '.join(COMMANDS)}",
+            file=sys.stderr,
+        )
+        return 2
+    args = build_parser().parse_args(argv)
+    if args.version:
+        from jaxmon import __version__
+
+        print(__version__)
+        return 0
+    if args.command is None:
+        build_parser().print_help()
+        return 0
+    try:
+        return int(importlib.import_module(COMMANDS[args.command][0]).run(args) or 0)
+    except UsageError as exc:
+        print(f"jaxmon {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("jaxmon: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
