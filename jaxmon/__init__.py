@@ -18,3 +18,10 @@ from jaxmon.robot import (
 )
 
 __version__ = "0.1.0"
+from jaxmon.impact_map import (
+    contact_normal_jacobian,
+    corner_gaps,
+    impact_map,
+    kinetic_energy,
+    surface_normal,
+)
