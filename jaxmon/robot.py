@@ -191,6 +191,7 @@ class Robot:
     K: jax.Array = None
     D: jax.Array = None
     gravity_vec: jax.Array = None
+    pp: Any = None  # jaxmon.planar.PlanarParams for planar robots (closed-form fast path)
 
     @property
     def locked_dict(self) -> dict[str, float]:
@@ -309,6 +310,16 @@ def _load_robot_cached(name: str, end_effector: str | None) -> Robot:
     planar = bool(all(abs(abs(world_axes[0] @ a) - 1.0) < 1e-12 for a in world_axes))
 
     f64 = lambda x: jnp.asarray(np.asarray(x, float), jnp.float64)  # noqa: E731
+    pp = None
+    if planar:
+        from jaxmon import planar as _planar
+
+        pp_np = _planar.from_robot_arrays(
+            np.stack(T_fixed), np.stack(axes), [b.mass for b in bodies],
+            np.stack([b.com for b in bodies]), np.stack([b.inertia for b in bodies]),
+            T_ee, corners, GRAVITY,
+        )
+        pp = _planar.PlanarParams(*(f64(x) for x in pp_np))
     return Robot(
         name=name,
         joint_names=tuple(active),
@@ -327,6 +338,7 @@ def _load_robot_cached(name: str, end_effector: str | None) -> Robot:
         K=f64(K),
         D=f64(D),
         gravity_vec=f64(GRAVITY),
+        pp=pp,
     )
 
 
@@ -383,8 +395,8 @@ def _point_jacobian(p_joint: jax.Array, z: jax.Array, point: jax.Array, upto: in
     return jnp.where(mask, cols, 0.0).T
 
 
-def mass_matrix(robot: Robot, q: jax.Array) -> jax.Array:
-    """Joint-space inertia matrix M(q) [n, n] of the rigid links (eq. 1; no motor inertia)."""
+def mass_matrix_3d(robot: Robot, q: jax.Array) -> jax.Array:
+    """M(q) [n, n] by the general 3-D Jacobian sum (any chain)."""
     R, p, z = body_frames(robot, q)
     n = robot.n
     M = jnp.zeros((n, n), dtype=R.dtype)
@@ -397,8 +409,8 @@ def mass_matrix(robot: Robot, q: jax.Array) -> jax.Array:
     return M
 
 
-def gravity(robot: Robot, q: jax.Array) -> jax.Array:
-    """Gravity torques g(q) [n] (eq. 1: M qdd + C qd + g = tau)."""
+def gravity_3d(robot: Robot, q: jax.Array) -> jax.Array:
+    """g(q) [n] by the general 3-D path."""
     R, p, z = body_frames(robot, q)
     g = jnp.zeros(robot.n, dtype=R.dtype)
     for i in range(robot.n):
@@ -430,8 +442,8 @@ def coriolis_transpose_qd(robot: Robot, q: jax.Array, qd: jax.Array) -> jax.Arra
     return jax.grad(lambda x: 0.5 * qd @ mass_matrix(robot, x) @ qd)(q)
 
 
-def inverse_dynamics(robot: Robot, q: jax.Array, qd: jax.Array, qdd: jax.Array) -> jax.Array:
-    """M(q) qdd + C(q, qd) qd + g(q) by the recursive Newton-Euler algorithm (world frame)."""
+def inverse_dynamics_3d(robot: Robot, q: jax.Array, qd: jax.Array, qdd: jax.Array) -> jax.Array:
+    """M(q) qdd + C(q, qd) qd + g(q) by the 3-D recursive Newton-Euler algorithm (world frame)."""
     q = _check_q(robot, q)
     qd = _check_q(robot, qd, "qd")
     qdd = _check_q(robot, qdd, "qdd")
@@ -464,6 +476,45 @@ def inverse_dynamics(robot: Robot, q: jax.Array, qd: jax.Array, qdd: jax.Array) 
         m = m + moments[i] + jnp.cross(coms[i], forces[i])
         tau[i] = z[i] @ m
     return jnp.stack(tau)
+
+
+def _use_planar(robot: Robot) -> bool:
+    return robot.planar and robot.pp is not None
+
+
+def mass_matrix(robot: Robot, q: jax.Array) -> jax.Array:
+    """Joint-space inertia matrix M(q) [n, n] of the rigid links (eq. 1; no motor inertia).
+
+    Planar robots use the exact closed-form planar chain (``jaxmon.planar``), others the 3-D path.
+    """
+    q = _check_q(robot, q)
+    if _use_planar(robot):
+        from jaxmon import planar
+
+        return planar.mass_matrix(robot.pp, q)
+    return mass_matrix_3d(robot, q)
+
+
+def gravity(robot: Robot, q: jax.Array) -> jax.Array:
+    """Gravity torques g(q) [n] (eq. 1: M qdd + C qd + g = tau)."""
+    q = _check_q(robot, q)
+    if _use_planar(robot):
+        from jaxmon import planar
+
+        return planar.gravity(robot.pp, q)
+    return gravity_3d(robot, q)
+
+
+def inverse_dynamics(robot: Robot, q: jax.Array, qd: jax.Array, qdd: jax.Array) -> jax.Array:
+    """M(q) qdd + C(q, qd) qd + g(q) by the recursive Newton-Euler algorithm."""
+    q = _check_q(robot, q)
+    qd = _check_q(robot, qd, "qd")
+    qdd = _check_q(robot, qdd, "qdd")
+    if _use_planar(robot):
+        from jaxmon import planar
+
+        return planar.inverse_dynamics(robot.pp, q, qd, qdd)
+    return inverse_dynamics_3d(robot, q, qd, qdd)
 
 
 def bias_forces(robot: Robot, q: jax.Array, qd: jax.Array) -> jax.Array:
