@@ -18,6 +18,28 @@ from jaxmon.robot import (
 )
 
 __version__ = "0.1.0"
+from jaxmon.classifier import ClassifierState, Mode, classifier_init, classifier_step
+from jaxmon.detector import DetectorState, detector_init, detector_step
+from jaxmon.envelope import EnvelopeState, envelope, envelope_init, envelope_step
+from jaxmon.monitor import (
+    MonitorOutput,
+    MonitorParams,
+    MonitorSample,
+    MonitorState,
+    MonitorStepOutput,
+    monitor_init,
+    monitor_step,
+    run_monitor,
+)
+from jaxmon.observer import ObserverState, observer_init, observer_step
+from jaxmon.tuning import (
+    TUNING_NAMES,
+    Tuning,
+    load_tuning,
+    save_tuning,
+    stack_tunings,
+    tuning,
+)
 from jaxmon.impact_map import (
     contact_normal_jacobian,
     corner_gaps,

@@ -1,0 +1,232 @@
+"""Classifier tuning parameters (Algorithm 1), the paper's Tab. 1 / Tab. 2, TOML load / save.
+
+A :class:`Tuning` is a frozen pytree whose EIGHT fields are all leaves, the integers ``m_max`` and
+``m_c`` included: a batch of tunings (leading axis on every field, see :func:`stack_tunings`) can
+be ``jax.vmap``-ed, e.g. to classify one simulation with many tunings or to grid-search
+``m_max`` / ``m_c``. Because ``m_max`` may be traced, the envelope's ring buffer capacity is a
+separate static argument (``max_window`` of :func:`jaxmon.run_monitor`).
+"""
+
+from __future__ import annotations
+
+import pathlib
+import tomllib
+from collections.abc import Sequence
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxmon._pytree import pytree_dataclass
+
+#: Field order of :class:`Tuning` (also the TOML keys).
+TUNING_FIELDS = ("m_max", "m_c", "a", "epsilon", "zeta", "xi", "e_m", "iota")
+_INT_FIELDS = ("m_max", "m_c")
+#: The paper's tunings by name: Tab. 1 (Fig. 7 a-c) and Tab. 2 (Fig. 8 a-b).
+TUNING_NAMES = ("fig7a", "fig7b", "fig7c", "fig8a", "fig8b")
+_TUNINGS_TOML = pathlib.Path(__file__).resolve().parent.parent / "models" / "tunings.toml"
+
+# field -> (predicate on a numpy array, what is allowed)
+_RULES = {
+    "m_max": (lambda v: v >= 1, "an integer >= 1 [samples]"),
+    "m_c": (lambda v: v >= 0, "an integer >= 0 [samples]"),
+    "a": (lambda v: v > 0, "a number > 0 [1/s]"),
+    "epsilon": (lambda v: v > 0, "a number > 0 [rad]"),
+    "zeta": (lambda v: v > 0, "a number > 0 [s]"),
+    "xi": (lambda v: v > 0, "a number > 0 [s]"),
+    "e_m": (lambda v: v >= 0, "a number >= 0 [rad/s]"),
+    "iota": (lambda v: v > 0, "a number > 0 [s]"),
+}
+
+
+def _is_traced(x: Any) -> bool:
+    return isinstance(x, jax.core.Tracer)
+
+
+def _concrete(x: Any) -> np.ndarray | None:
+    """``x`` as a NumPy array when it is a concrete number / array; None when traced or odd.
+
+    ``jax.tree_util`` sometimes rebuilds pytrees with placeholder leaves (``None``, ``object()``);
+    those are not validated.
+    """
+    if _is_traced(x) or x is None:
+        return None
+    if isinstance(x, (bool, np.bool_)):
+        return np.asarray(x)
+    if isinstance(x, (int, float, np.ndarray, np.generic, jax.Array)):
+        try:
+            return np.asarray(x)
+        except Exception:  # noqa: BLE001 - e.g. deleted / donated buffers
+            return None
+    return None
+
+
+@pytree_dataclass
+class Tuning:
+    """Parameters of the classifier, Algorithm 1 (every field a pytree leaf).
+
+    Construction from concrete values validates them (:meth:`validate`); under ``jit`` / ``vmap``
+    (traced fields) nothing is checked here, see :func:`jaxmon.run_monitor` for what is checked
+    at run time.
+
+    Attributes:
+        m_max: maximum envelope window length m_max [samples] (integer >= 1), Sec. III-E.
+        m_c: samples after an impact before time-window classification starts, eq. (18)
+            (integer >= 0).
+        a: envelope decay rate a [1/s] (> 0), eq. (16); a * dt < 1 is required at use.
+        epsilon: impact configuration error threshold [rad] (> 0), eq. (11).
+        zeta: impact time error threshold [s] (> 0), eq. (10).
+        xi: time until final classification [s] (> 0), t_end = t_j + xi.
+        e_m: envelope margin [rad/s] (>= 0), eq. (17).
+        iota: admissible time between consecutive impacts [s] (> 0), eq. (12).
+        Each field is a scalar, or ``[B]`` for a batch of tunings (:func:`stack_tunings`).
+    """
+
+    m_max: Any
+    m_c: Any
+    a: Any
+    epsilon: Any
+    zeta: Any
+    xi: Any
+    e_m: Any
+    iota: Any
+
+    def __post_init__(self) -> None:
+        values = [getattr(self, f) for f in TUNING_FIELDS]
+        if all(_concrete(v) is not None for v in values):
+            self.validate()
+
+    def validate(self, dt: float | None = None) -> Tuning:
+        """Check every concrete field (traced fields are skipped); return ``self``.
+
+        Args:
+            dt: the sampling time [s] the tuning will be used with (a float or an array of
+                step sizes); when given, a * dt < 1 is checked too (eq. 16 is a convex
+                combination only then).
+
+        Raises:
+            ValueError: naming the field, the bad value and what is allowed.
+        """
+        for name in TUNING_FIELDS:
+            v = _concrete(getattr(self, name))
+            if v is None:
+                continue
+            if name in _INT_FIELDS:
+                if v.dtype == np.bool_ or not np.issubdtype(v.dtype, np.integer):
+                    raise ValueError(
+                        f"Tuning.{name} = {getattr(self, name)!r}: must be {_RULES[name][1]} "
+                        f"(got dtype {v.dtype})"
+                    )
+            elif v.dtype == np.bool_ or not (
+                np.issubdtype(v.dtype, np.floating) or np.issubdtype(v.dtype, np.integer)
+            ):
+                raise ValueError(
+                    f"Tuning.{name} = {getattr(self, name)!r}: must be {_RULES[name][1]}"
+                )
+            ok, allowed = _RULES[name]
+            bad = ~ok(v) | (~np.isfinite(v) if v.dtype.kind == "f" else False)
+            if np.any(bad):
+                shown = (v[bad].flat[0] if v.ndim else v).item()
+                raise ValueError(f"Tuning.{name} = {shown!r}: must be {allowed}")
+        if dt is not None:
+            a = _concrete(self.a)
+            d = _concrete(dt)
+            if a is not None and d is not None:
+                adt = np.max(a) * np.max(d)
+                if not adt < 1:
+                    raise ValueError(
+                        f"Tuning.a * dt = {np.max(a)!r} * {np.max(d)!r} = {adt!r}: must be < 1 "
+                        "(eq. 16); lower a or sample faster"
+                    )
+        return self
+
+    @property
+    def batch_shape(self) -> tuple[int, ...]:
+        """Leading (batch) shape of the fields: () for one tuning, (B,) for a stacked batch."""
+        return tuple(np.shape(self.m_max))
+
+    def as_dict(self) -> dict[str, int | float]:
+        """The (unbatched, concrete) tuning as ``{field: Python number}``."""
+        out: dict[str, int | float] = {}
+        for name in TUNING_FIELDS:
+            v = _concrete(getattr(self, name))
+            if v is None or v.ndim != 0:
+                raise ValueError(
+                    f"Tuning.{name}: as_dict / save_tuning need one concrete tuning "
+                    f"(scalar fields), got {'a traced value' if v is None else f'shape {v.shape}'}"
+                )
+            out[name] = int(v) if name in _INT_FIELDS else float(v)
+        return out
+
+
+def _from_mapping(d: dict[str, Any], where: str) -> Tuning:
+    keys = set(d)
+    missing = [f for f in TUNING_FIELDS if f not in keys]
+    unknown = sorted(keys - set(TUNING_FIELDS))
+    if missing or unknown:
+        parts = []
+        if missing:
+            parts.append(f"missing keys {missing}")
+        if unknown:
+            parts.append(f"unknown keys {unknown}")
+        raise ValueError(f"{where}: {'; '.join(parts)}; expected exactly {list(TUNING_FIELDS)}")
+    try:
+        return Tuning(**{f: d[f] for f in TUNING_FIELDS})
+    except ValueError as exc:
+        raise ValueError(f"{where}: {exc}") from None
+
+
+def tuning(name: str) -> Tuning:
+    """The paper's tuning by name: "fig7a", "fig7b", "fig7c" (Tab. 1), "fig8a", "fig8b" (Tab. 2).
+
+    The numbers are read from ``models/tunings.toml``.
+
+    Raises:
+        ValueError: for an unknown name (the message lists the allowed ones).
+    """
+    if name not in TUNING_NAMES:
+        raise ValueError(f"unknown tuning {name!r}; allowed: {', '.join(TUNING_NAMES)}")
+    with open(_TUNINGS_TOML, "rb") as f:
+        table = tomllib.load(f)
+    return _from_mapping(table[name], f"{_TUNINGS_TOML} [{name}]")
+
+
+def load_tuning(path: str | pathlib.Path) -> Tuning:
+    """Load a tuning from a TOML file with exactly one top-level key per :class:`Tuning` field.
+
+    Raises:
+        ValueError: for missing / unknown keys or invalid values (naming the file and field).
+        FileNotFoundError: if ``path`` does not exist.
+    """
+    path = pathlib.Path(path)
+    with open(path, "rb") as f:
+        try:
+            d = tomllib.load(f)
+        except tomllib.TOMLDecodeError as exc:
+            raise ValueError(f"{path}: not valid TOML: {exc}") from None
+    return _from_mapping(d, str(path))
+
+
+def save_tuning(t: Tuning, path: str | pathlib.Path) -> None:
+    """Write one concrete tuning as TOML (one key per field, ints for m_max / m_c)."""
+    import tomli_w
+
+    d = t.as_dict()
+    pathlib.Path(path).write_text(tomli_w.dumps(d))
+
+
+def stack_tunings(tunings: Sequence[Tuning]) -> Tuning:
+    """Stack tunings into one batched :class:`Tuning` (every field ``[B]``) for ``jax.vmap``.
+
+    ``m_max`` / ``m_c`` become integer arrays, the other fields float arrays (the default JAX
+    float: float64 with x64 enabled).
+    """
+    if len(tunings) == 0:
+        raise ValueError("stack_tunings: need at least one tuning")
+    fields = {}
+    for name in TUNING_FIELDS:
+        vals = [getattr(t, name) for t in tunings]
+        dtype = jnp.int32 if name in _INT_FIELDS else float
+        fields[name] = jnp.stack([jnp.asarray(v, dtype=dtype) for v in vals])
+    return Tuning(**fields)
