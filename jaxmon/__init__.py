@@ -1,5 +1,29 @@
-"""jaxmon: aim-aware collision monitoring (JAX differentiable simulator + NumPy reference)."""
+"""jaxmon: aim-aware collision monitoring (JAX differentiable simulator + NumPy reference).
 
+The public API is re-exported here from one-stage-per-module private homes (MJX style).
+"""
+
+from jaxmon.classifier import ClassifierState, Mode, classifier_init, classifier_step
+from jaxmon.detector import DetectorState, detector_init, detector_step
+from jaxmon.envelope import EnvelopeState, envelope, envelope_init, envelope_step
+from jaxmon.impact_map import (
+    contact_normal_jacobian,
+    corner_gaps,
+    impact_map,
+    kinetic_energy,
+    surface_normal,
+)
+from jaxmon.monitor import (
+    MonitorOutput,
+    MonitorParams,
+    MonitorSample,
+    MonitorState,
+    MonitorStepOutput,
+    monitor_init,
+    monitor_step,
+    run_monitor,
+)
+from jaxmon.observer import ObserverState, observer_init, observer_step
 from jaxmon.robot import (
     Robot,
     bias_forces,
@@ -16,22 +40,8 @@ from jaxmon.robot import (
     mass_matrix,
     planar_pose,
 )
-
-__version__ = "0.1.0"
-from jaxmon.classifier import ClassifierState, Mode, classifier_init, classifier_step
-from jaxmon.detector import DetectorState, detector_init, detector_step
-from jaxmon.envelope import EnvelopeState, envelope, envelope_init, envelope_step
-from jaxmon.monitor import (
-    MonitorOutput,
-    MonitorParams,
-    MonitorSample,
-    MonitorState,
-    MonitorStepOutput,
-    monitor_init,
-    monitor_step,
-    run_monitor,
-)
-from jaxmon.observer import ObserverState, observer_init, observer_step
+from jaxmon.scenario import Scenario, SimConfig
+from jaxmon.simulate import STATUS_NAMES, Log, classify, simulate
 from jaxmon.tuning import (
     TUNING_NAMES,
     Tuning,
@@ -40,10 +50,7 @@ from jaxmon.tuning import (
     stack_tunings,
     tuning,
 )
-from jaxmon.impact_map import (
-    contact_normal_jacobian,
-    corner_gaps,
-    impact_map,
-    kinetic_energy,
-    surface_normal,
-)
+
+__version__ = "0.1.0"
+
+__all__ = [name for name in dir() if not name.startswith("_")]

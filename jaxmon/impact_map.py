@@ -31,7 +31,7 @@ def _is_concrete(x: jax.Array) -> bool:
 
 
 def impact_map(
-    robot: Robot, q: jax.Array, qd_minus: jax.Array, J_N: jax.Array
+    robot: Robot, q: jax.Array, qd_minus: jax.Array, J_N: jax.Array, B_theta: jax.Array | None = None
 ) -> tuple[jax.Array, jax.Array]:
     """Post-impact velocity and normal impulses of a simultaneous inelastic impact, eq. (4).
 
@@ -41,6 +41,9 @@ def impact_map(
         qd_minus: [n] ante-impact joint velocity.
         J_N: [n_c, n] contact normal Jacobian rows (normals pointing out of the surface, towards
             the robot, so that an approaching contact has J_N qd_minus < 0).
+        B_theta: [n] apparent reflected motor inertia in M_r = M + diag(B_theta); default
+            ``robot.B``. Under a joint torque controller with gain k_T the motors appear as
+            B / (1 + k_T) (the closed loop uses that).
 
     Returns:
         (qd_plus [n], impulses [n_c]): impulses >= 0 for approaching contacts.
@@ -54,7 +57,8 @@ def impact_map(
     J_N = jnp.asarray(J_N)
     if J_N.ndim != 2 or J_N.shape[1] != robot.n:
         raise ValueError(f"J_N has shape {J_N.shape}; needs [n_c, {robot.n}]")
-    Mr = mass_matrix(robot, q) + jnp.diag(robot.B)
+    B_theta = robot.B if B_theta is None else jnp.asarray(B_theta)
+    Mr = mass_matrix(robot, q) + jnp.diag(B_theta)
     MinvJt = jnp.linalg.solve(Mr, J_N.T)  # [n, n_c]
     G = J_N @ MinvJt
     # Rank test on the scale-free G: D^-1/2 G D^-1/2 has unit diagonal.
@@ -94,9 +98,12 @@ def contact_normal_jacobian(robot: Robot, q: jax.Array, beta: jax.Array = 0.0) -
     return jnp.einsum("d,cdn->cn", nrm, corner_jacobians(robot, q))
 
 
-def kinetic_energy(robot: Robot, q: jax.Array, qd: jax.Array) -> jax.Array:
+def kinetic_energy(
+    robot: Robot, q: jax.Array, qd: jax.Array, B_theta: jax.Array | None = None
+) -> jax.Array:
     """Kinetic energy 1/2 qd^T M_r qd of the rigid-joint equivalent (links + motors)."""
-    Mr = mass_matrix(robot, q) + jnp.diag(robot.B)
+    B_theta = robot.B if B_theta is None else jnp.asarray(B_theta)
+    Mr = mass_matrix(robot, q) + jnp.diag(B_theta)
     return 0.5 * qd @ Mr @ qd
 
 

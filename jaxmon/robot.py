@@ -172,6 +172,8 @@ class Robot:
         corners: [n_c, 3] contact points (plate corners) in the last body's frame.
         B, K, D: [n] reflected motor inertia, joint stiffness, joint damping (eq. 1).
         gravity_vec: [3] gravity in the base frame.
+        lower, upper: [n] URDF joint position limits.
+        pp: closed-form planar constants (``jaxmon.planar.PlanarParams``) of a planar robot.
     """
 
     name: str = static_field()
@@ -191,6 +193,8 @@ class Robot:
     K: jax.Array = None
     D: jax.Array = None
     gravity_vec: jax.Array = None
+    lower: jax.Array = None
+    upper: jax.Array = None
     pp: Any = None  # jaxmon.planar.PlanarParams for planar robots (closed-form fast path)
 
     @property
@@ -231,6 +235,12 @@ def load_robot(name: str = "panda_planar", end_effector: str | None = "flat") ->
 
 @functools.lru_cache(maxsize=None)
 def _load_robot_cached(name: str, end_effector: str | None) -> Robot:
+    # Concrete arrays even when first called inside a jit trace (the robot is cached).
+    with jax.ensure_compile_time_eval():
+        return _build_robot(name, end_effector)
+
+
+def _build_robot(name: str, end_effector: str | None) -> Robot:
     root = ET.parse(panda_urdf_path()).getroot()
     links = {lk.get("name"): lk for lk in root.findall("link")}
     joints = root.findall("joint")
@@ -277,6 +287,11 @@ def _load_robot_cached(name: str, end_effector: str | None) -> Robot:
                 visit(child, body, To @ _joint_motion(jtype, ax, value))
 
     visit(root_link, -1, np.eye(4))
+    limits = {}
+    for j in joints:
+        lim = j.find("limit")
+        if lim is not None:
+            limits[j.get("name")] = (float(lim.get("lower", "-inf")), float(lim.get("upper", "inf")))
 
     # End effector.
     if end_effector == "flat":
@@ -338,6 +353,8 @@ def _load_robot_cached(name: str, end_effector: str | None) -> Robot:
         K=f64(K),
         D=f64(D),
         gravity_vec=f64(GRAVITY),
+        lower=f64([limits[j][0] for j in active]),
+        upper=f64([limits[j][1] for j in active]),
         pp=pp,
     )
 

@@ -1,0 +1,62 @@
+"""Impact-aware task-space impedance control and the joint torque controller (Sec. III-A).
+
+At 1 kHz, from the measured q, qd, tau_J:
+
+    x = (x, z, phi) = FK(q),   xd = J(q) qd,
+    ante phase:  F = K_x (x_a - x) + D_x (v_a - xd)
+    post phase:  F = K_x (x_p - x) + D_x (v_p - xd)  in x and phi;   F_z = -f_press - D_z zd
+                 (the z direction is force controlled: a constant force presses the plate on the
+                 surface, along the planned normal, i.e. beta = 0),
+    tau_cmd = J^T F + M(q) J^-1 (a_ref - Jdot qd) + C(q, qd) qd + g(q),
+
+switching from the ante- to the post-impact reference at the first detected impact (reference
+spreading). The joint torque controller is a proportional torque feedback on the measured
+spring torque,
+
+    tau_act = tau_cmd + k_T (tau_cmd - tau_J),
+
+which makes the motors' reflected inertia appear (1 + k_T) times smaller to the link side.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from jaxmon import planar
+from jaxmon.rfj import spd_solve
+from jaxmon.trajectory import PlanarChain, planar_fk
+
+
+def impedance(
+    chain: PlanarChain,
+    pp: planar.PlanarParams,
+    q: jax.Array,
+    qd: jax.Array,
+    post: jax.Array,
+    x_ref: jax.Array,
+    v_ref: jax.Array,
+    a_ref: jax.Array,
+    K_x: jax.Array,
+    D_x: jax.Array,
+    f_press: float,
+) -> jax.Array:
+    """tau_cmd [n] of the impact-aware impedance controller; ``post`` a bool (phase)."""
+    fk = lambda x: planar_fk(chain, x)  # noqa: E731
+    x, xd = jax.jvp(fk, (q,), (qd,))
+    J = jax.jacfwd(fk)(q)
+    Jdot_qd = jax.jvp(lambda x: jax.jvp(fk, (x,), (qd,))[1], (q,), (qd,))[1]
+    F = K_x * (x_ref - x) + D_x * (v_ref - xd)
+    F_post_z = -f_press - D_x[1] * xd[1]
+    F = jnp.where(post, F.at[1].set(F_post_z), F)
+    M = planar.mass_matrix(pp, q)
+    qdd_ref = jnp.linalg.solve(J, a_ref - Jdot_qd)
+    return J.T @ F + M @ qdd_ref + planar.bias_forces(pp, q, qd)
+
+
+def torque_control(tau_cmd: jax.Array, tau_J: jax.Array, k_T: float) -> jax.Array:
+    """tau_act = tau_cmd + k_T (tau_cmd - tau_J)."""
+    return tau_cmd + k_T * (tau_cmd - tau_J)
+
+
+__all__ = ["impedance", "torque_control", "spd_solve"]

@@ -1,0 +1,164 @@
+"""Scenarios of the paper's numerical validation (Sec. IV-A, Fig. 5a) and the simulation config.
+
+A ``Scenario`` is ONE impact experiment: a frozen pytree whose float fields are traced (vmap over
+them for a sweep, differentiate with respect to them). ``SimConfig`` holds everything static
+(rates, durations, gains, contact law): it is hashable and passed to jit as a static argument.
+Defaults live in ``models/closed_loop.toml``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import pathlib
+import tomllib
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxmon._pytree import pytree_dataclass
+
+CONFIG_FILE = pathlib.Path(__file__).resolve().parent.parent / "models" / "closed_loop.toml"
+
+
+@pytree_dataclass
+class Scenario:
+    """One impact scenario.
+
+    Attributes:
+        alpha_deg: approach angle of the end-effector velocity at impact, deg, in (0, 180)
+            (90 = straight down; Fig. 5a).
+        x_imp: desired impact location, m, measured horizontally from the platform's reference
+            point ``SimConfig.x_origin`` (the paper's grid: 0.20 .. 0.40).
+        beta_deg: true surface inclination, deg (the planner always assumes 0).
+        seed: integer key of the sensor-noise draws.
+        noise_q, noise_qd, noise_tau: sensor noise standard deviations (rad, rad/s, Nm); 0 = none.
+        z_offset: true surface height minus the planned one, m.
+        K_scale: true joint stiffness / nominal (model error of the plant vs the monitor's model).
+        k_contact_scale: true contact stiffness / nominal.
+    """
+
+    alpha_deg: Any = 90.0
+    x_imp: Any = 0.3
+    beta_deg: Any = 0.0
+    seed: Any = 0
+    noise_q: Any = 0.0
+    noise_qd: Any = 0.0
+    noise_tau: Any = 0.0
+    z_offset: Any = 0.0
+    K_scale: Any = 1.0
+    k_contact_scale: Any = 1.0
+
+    def validate(self, config: SimConfig | None = None) -> Scenario:
+        """Check concrete values; raise ValueError naming the bad field and what is allowed."""
+        config = config or SimConfig()
+        for f in dataclasses.fields(self):
+            v = np.asarray(getattr(self, f.name))
+            if v.ndim != 0:
+                raise ValueError(f"Scenario.{f.name} must be a scalar (vmap for batches), got shape {v.shape}")
+            if not np.isfinite(v):
+                raise ValueError(f"Scenario.{f.name} = {v} is not finite")
+        if not 0.0 < float(self.alpha_deg) < 180.0:
+            raise ValueError(f"Scenario.alpha_deg = {self.alpha_deg}; allowed: 0 < alpha_deg < 180")
+        if not -60.0 < float(self.beta_deg) < 60.0:
+            raise ValueError(f"Scenario.beta_deg = {self.beta_deg}; allowed: -60 < beta_deg < 60")
+        for name in ("noise_q", "noise_qd", "noise_tau"):
+            if float(getattr(self, name)) < 0:
+                raise ValueError(f"Scenario.{name} = {getattr(self, name)}; allowed: >= 0")
+        for name in ("K_scale", "k_contact_scale"):
+            if float(getattr(self, name)) <= 0:
+                raise ValueError(f"Scenario.{name} = {getattr(self, name)}; allowed: > 0")
+        if int(self.seed) < 0 or int(self.seed) != float(self.seed):
+            raise ValueError(f"Scenario.seed = {self.seed}; allowed: an integer >= 0")
+        return self
+
+    def as_arrays(self, dtype: Any = jnp.float64) -> Scenario:
+        """All float fields as ``dtype`` arrays, the seed as uint32."""
+        kw = {
+            f.name: jnp.asarray(getattr(self, f.name), dtype)
+            for f in dataclasses.fields(self)
+            if f.name != "seed"
+        }
+        return Scenario(seed=jnp.asarray(self.seed, jnp.uint32), **kw)
+
+
+def _defaults() -> dict:
+    with open(CONFIG_FILE, "rb") as f:
+        return tomllib.load(f)
+
+
+_D = _defaults()
+
+
+@dataclasses.dataclass(frozen=True)
+class SimConfig:
+    """Static settings of the closed loop (hashable; a jit static argument).
+
+    Attributes: see ``models/closed_loop.toml``, where each default is documented.
+    """
+
+    robot: str = "panda_planar"
+    x_origin: float = _D["task"]["x_origin"]
+    z_imp: float = _D["task"]["z_imp"]
+    speed: float = _D["task"]["speed"]
+    t_d: float = _D["task"]["t_d"]
+    t_f: float = _D["task"]["t_f"]
+    duration: float = _D["task"]["duration"]
+    approach: float = _D["task"]["approach"]
+    post_slide: float = _D["task"]["post_slide"]
+    dt: float = _D["timing"]["dt"]
+    substeps: int = _D["timing"]["substeps"]
+    K_x: tuple = tuple(_D["control"]["K_x"])
+    D_x: tuple = tuple(_D["control"]["D_x"])
+    f_press: float = _D["control"]["f_press"]
+    k_T: float = _D["control"]["k_T"]
+    k_c: float = _D["contact"]["k_c"]
+    c_hc: float = _D["contact"]["c_hc"]
+    delta0: float = _D["contact"]["delta0"]
+    K_O: float = _D["monitor"]["K_O"]
+    r_b: float = _D["monitor"]["r_b"]
+    noise_q: float = _D["noise"]["q"]
+    noise_qd: float = _D["noise"]["qd"]
+    noise_tau: float = _D["noise"]["tau_J"]
+    dtype: str = "float64"
+
+    def __post_init__(self) -> None:
+        if self.robot != "panda_planar":
+            raise ValueError(
+                f"SimConfig.robot = {self.robot!r}; the closed loop supports 'panda_planar' "
+                "(the paper's planar task)"
+            )
+        if self.substeps < 1 or self.dt <= 0:
+            raise ValueError("SimConfig: need dt > 0 and substeps >= 1")
+        if not 0 < self.t_d < self.t_f:
+            raise ValueError(f"SimConfig: need 0 < t_d ({self.t_d}) < t_f ({self.t_f})")
+
+    @property
+    def plant_dt(self) -> float:
+        """The fine integration step."""
+        return self.dt / self.substeps
+
+    @property
+    def n_steps(self) -> int:
+        """Number of 1 kHz samples in the log."""
+        return int(round(self.duration / self.dt)) + 1
+
+    def replace(self, **changes: Any) -> SimConfig:
+        return dataclasses.replace(self, **changes)
+
+    @property
+    def jdtype(self) -> Any:
+        return jnp.float32 if self.dtype == "float32" else jnp.float64
+
+
+def scenario_with_noise(scenario: Scenario, config: SimConfig, on: bool | jax.Array = True) -> Scenario:
+    """The scenario with the config's default sensor noise levels switched on (or off)."""
+    s = jnp.asarray(on, jnp.float64) if not isinstance(on, bool) else float(on)
+    return scenario.replace(
+        noise_q=config.noise_q * s, noise_qd=config.noise_qd * s, noise_tau=config.noise_tau * s
+    )
+
+
+DEG = math.pi / 180.0

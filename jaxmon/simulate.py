@@ -1,0 +1,230 @@
+"""One scenario's closed loop (Sec. III-A, IV-A) as ONE ``lax.scan`` of a pure 1 kHz step.
+
+Each 1 kHz step k (time t_k = k dt):
+
+1. sensors: q, qd, theta, tau_J = K (theta - q) of the true plant (+ seeded Gaussian noise when
+   the scenario asks; dtau_J = K (thd - qd) noise-free);
+2. momentum observer eq. (6)-(7) -> r_k (nominal model), detector eq. (8)-(9);
+3. phase: post-impact from the first detected impact on (reference spreading);
+4. impedance controller on the phase's reference -> tau_cmd; joint torque control -> tau_act;
+5. the RFJ plant with Hunt-Crossley contact, ``substeps`` semi-implicit Euler steps with
+   tau_act held (zero-order hold) from t_k to t_{k+1}.
+
+The log holds the sensor samples at t_k (what a robot would record) and the true contact forces.
+``simulate`` is jit- and vmap-able in the scenario; ``SimConfig`` is static.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from jaxmon import planar, rfj
+from jaxmon.contact import surface_normal_xz
+from jaxmon.control import impedance, torque_control
+from jaxmon.detector import detector_init, detector_step
+from jaxmon.observer import observer_init, observer_step
+from jaxmon.robot import Robot, load_robot
+from jaxmon.scenario import DEG, Scenario, SimConfig
+from jaxmon.trajectory import Plan, plan, planar_chain, planar_ik, references
+
+#: status codes of a simulated scenario
+STATUS_OK, STATUS_DIVERGED, STATUS_INVALID = 0, 1, 2
+STATUS_NAMES = ("ok", "diverged", "invalid")
+#: joint speed above which a run counts as diverged [rad/s]
+DIVERGED_QD = 50.0
+
+
+class Log(NamedTuple):
+    """A simulated scenario at the 1 kHz rate.
+
+    Attributes:
+        t: [T] sample times.
+        q, qd, theta, tau_J, dtau_J: [T, n] sensor samples (noisy when the scenario asks).
+        r: [T, n] momentum observer residual (eq. 6).
+        q_d, qd_d: [T, n] post-impact joint reference (extended before t_d), eq. (14)'s qd_d.
+        contact_force: [T, n_c] true corner normal forces.
+        detected: [T] bool, the in-loop detector fired (eq. 9).
+        post: [T] bool, the controller runs on the post-impact reference.
+        t_d: () desired impact time; q_d_impact: [n] q_d(t_d); r_b: [n] detection threshold.
+        status: () int: 0 ok, 1 diverged, 2 invalid (see ``STATUS_NAMES``).
+        plan: the reference-spreading plan (impact map result included).
+    """
+
+    t: jax.Array
+    q: jax.Array
+    qd: jax.Array
+    theta: jax.Array
+    tau_J: jax.Array
+    dtau_J: jax.Array
+    r: jax.Array
+    q_d: jax.Array
+    qd_d: jax.Array
+    contact_force: jax.Array
+    detected: jax.Array
+    post: jax.Array
+    t_d: jax.Array
+    q_d_impact: jax.Array
+    r_b: jax.Array
+    status: jax.Array
+    plan: Plan
+
+
+class _Carry(NamedTuple):
+    plant: rfj.PlantState
+    obs: object
+    det: object
+    post: jax.Array
+
+
+def plant_params(robot: Robot, scenario: Scenario, config: SimConfig) -> rfj.PlantParams:
+    """The TRUE plant of a scenario: K and contact stiffness with their model errors, the
+    surface through the desired impact point with inclination beta (and height offset)."""
+    dt = config.jdtype
+    beta = jnp.asarray(scenario.beta_deg, dt) * DEG
+    point = jnp.stack(
+        [config.x_origin + jnp.asarray(scenario.x_imp, dt), config.z_imp + jnp.asarray(scenario.z_offset, dt)]
+    )
+    return rfj.PlantParams(
+        pp=robot.pp,
+        B=robot.B,
+        K=robot.K * jnp.asarray(scenario.K_scale, dt),
+        D=robot.D,
+        surf_point=point,
+        normal=surface_normal_xz(beta),
+        k_c=config.k_c * jnp.asarray(scenario.k_contact_scale, dt),
+        c_hc=jnp.asarray(config.c_hc, dt),
+        delta0=config.delta0,
+    )
+
+
+def initial_state(robot: Robot, p: rfj.PlantParams, q0: jax.Array) -> rfj.PlantState:
+    """At rest at q0 with the springs pre-loaded by gravity: K (theta - q) = g(q)."""
+    g0 = planar.gravity(p.pp, q0)
+    z = jnp.zeros_like(q0)
+    return rfj.PlantState(q0, z, q0 + g0 / p.K, z)
+
+
+def _robot(config: SimConfig) -> Robot:
+    return load_robot(config.robot).astype(config.jdtype)
+
+
+@functools.partial(jax.jit, static_argnames=("config",))
+def _simulate(scenario: Scenario, config: SimConfig) -> Log:
+    robot = _robot(config)
+    dtype = config.jdtype
+    chain = planar_chain(robot)
+    n, N = robot.n, config.n_steps
+    t = jnp.arange(N, dtype=dtype) * config.dt
+    pl = plan(robot, scenario, config)
+    refs = references(robot, pl, t, config)
+    pparams = plant_params(robot, scenario, config)
+    q0 = planar_ik(chain, pl.P0)
+    state0 = initial_state(robot, pparams, q0)
+
+    key = jax.random.PRNGKey(jnp.asarray(scenario.seed, jnp.uint32))
+    stds = jnp.stack(
+        [jnp.asarray(x, dtype) for x in (scenario.noise_q, scenario.noise_qd, scenario.noise_q, scenario.noise_tau)]
+    )
+    noise = jax.random.normal(key, (N, 4, n), dtype) * stds[None, :, None]
+
+    K_x = jnp.asarray(config.K_x, dtype)
+    D_x = jnp.asarray(config.D_x, dtype)
+    K_O = jnp.asarray(config.K_O, dtype)
+    r_b = jnp.full((n,), config.r_b, dtype)
+    h = config.plant_dt
+
+    def step(c: _Carry, xs):
+        tk, ax, av, aa, px, pv, pa, nz = xs
+        s = c.plant
+        # 1. sensors
+        tau_J_true = pparams.K * (s.theta - s.q)
+        q_m = s.q + nz[0]
+        qd_m = s.qd + nz[1]
+        th_m = s.theta + nz[2]
+        tau_J = tau_J_true + nz[3]
+        dtau_J = pparams.K * (s.theta_d - s.qd)
+        # 2. observer and detector (nominal model)
+        obs, r = observer_step(robot, K_O, c.obs, tk, q_m, qd_m, tau_J, dtau_J)
+        det, dout = detector_step(c.det, tk, r, r_b)
+        # 3. phase
+        post = c.post | dout.impact
+        # 4. control
+        x_ref = jnp.where(post, px, ax)
+        v_ref = jnp.where(post, pv, av)
+        a_ref = jnp.where(post, pa, aa)
+        tau_cmd = impedance(chain, robot.pp, q_m, qd_m, post, x_ref, v_ref, a_ref, K_x, D_x, config.f_press)
+        tau_act = torque_control(tau_cmd, tau_J, config.k_T)
+        F_now, _ = rfj.contact(pparams, s.q, s.qd, planar.kinematics(pparams.pp, s.q))
+        # 5. plant
+        s_next = jax.lax.fori_loop(0, config.substeps, lambda _, x: rfj.step(pparams, x, tau_act, h), s)
+        out = (q_m, qd_m, th_m, tau_J, dtau_J, r, F_now, dout.impact, post, jnp.max(jnp.abs(s.qd)))
+        return _Carry(s_next, obs, det, post), out
+
+    carry0 = _Carry(state0, observer_init(n, dtype), detector_init(n, dtype), jnp.zeros((), bool))
+    xs = (t, refs.ante_x, refs.ante_v, refs.ante_a, refs.post_x, refs.post_v, refs.post_a, noise)
+    _, outs = jax.lax.scan(step, carry0, xs)
+    q, qd, theta, tau_J, dtau_J, r, F, detected, post, qd_max = outs
+
+    alpha = jnp.asarray(scenario.alpha_deg, dtype)
+    in_limits = jnp.all((refs.q_d >= robot.lower) & (refs.q_d <= robot.upper)) & jnp.all(
+        (q0 >= robot.lower) & (q0 <= robot.upper)
+    )
+    invalid = (
+        ~((alpha > 0) & (alpha < 180))
+        | ~jnp.all(jnp.isfinite(refs.q_d))
+        | ~jnp.all(jnp.isfinite(refs.qd_d))
+        | ~jnp.all(jnp.isfinite(pl.qd_plus))
+        | ~in_limits
+    )
+    diverged = ~jnp.all(jnp.isfinite(q)) | ~jnp.all(jnp.isfinite(r)) | (jnp.max(qd_max) > DIVERGED_QD)
+    status = jnp.where(invalid, STATUS_INVALID, jnp.where(diverged, STATUS_DIVERGED, STATUS_OK))
+    return Log(
+        t=t, q=q, qd=qd, theta=theta, tau_J=tau_J, dtau_J=dtau_J, r=r, q_d=refs.q_d, qd_d=refs.qd_d,
+        contact_force=F, detected=detected, post=post, t_d=jnp.asarray(config.t_d, dtype),
+        q_d_impact=pl.q_imp, r_b=r_b, status=status.astype(jnp.int32), plan=pl,
+    )
+
+
+def _is_concrete(tree) -> bool:
+    return not any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(tree))
+
+
+def simulate(scenario: Scenario, config: SimConfig | None = None) -> Log:
+    """Simulate one scenario's closed loop; returns its 1 kHz ``Log``.
+
+    Called with concrete values, bad scenario values (alpha outside (0, 180), NaN, an
+    unreachable impact location) raise ``ValueError``; under jit / vmap nothing is raised and
+    the log's ``status`` says ``invalid`` (2) instead, so a sweep never classifies such a
+    scenario silently.
+    """
+    config = config or SimConfig()
+    if _is_concrete(scenario):
+        scenario.validate(config)
+        log = _simulate(scenario, config)
+        if int(log.status) == STATUS_INVALID:
+            raise ValueError(
+                f"scenario alpha_deg={scenario.alpha_deg}, x_imp={scenario.x_imp}, "
+                f"beta_deg={scenario.beta_deg} is not feasible: its reference trajectory leaves "
+                "the planar Panda's workspace or joint limits (x_imp allowed roughly 0.15 .. 0.45 m)"
+            )
+        return log
+    return _simulate(scenario, config)
+
+
+def classify(tuning, log: Log, *, max_window: int | None = None):
+    """Algorithm 1 over a simulated log: ``jm.run_monitor`` on its r, q, qd, qd_d (jit/vmap-able).
+
+    Returns the ``MonitorOutput`` (``impact``, ``inst``, ``post``, ``lb``, ``ub``, ``detected``,
+    ``verdict``, ``margin`` ...). A log whose ``status`` is not ok should not be classified: a
+    sweep reports such scenarios as diverged / invalid instead.
+    """
+    from jaxmon.monitor import run_monitor
+
+    return run_monitor(
+        tuning, log.t, log.r, log.q, log.qd, log.qd_d, log.t_d, log.q_d_impact, log.r_b,
+        max_window=max_window,
+    )
