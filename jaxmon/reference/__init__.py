@@ -1,0 +1,76 @@
+"""Plain-NumPy reference implementation of jaxmon's pipeline.
+
+An independent second implementation: nothing here imports jaxmon's JAX code (or JAX).
+``robot`` is the Panda's rigid-body model (CRBA, Newton-Euler, Christoffel-consistent Coriolis
+matrix, kinematics); ``monitor`` the momentum observer, impact detector, envelope filter and
+Algorithm 1, with an online :class:`Monitor` for a 1 kHz loop.
+
+Note: ``import jaxmon.reference`` runs ``jaxmon/__init__.py`` first, which (today) imports the
+JAX model; to load the reference without JAX, see ``tests/test_reference_monitor.py``.
+"""
+
+from jaxmon.reference.monitor import (
+    Mode,
+    MomentumObserver,
+    Monitor,
+    MonitorResult,
+    TuningParams,
+    as_tuning,
+    detect_impacts,
+    envelope,
+    load_tuning,
+    momentum_observer,
+    run_monitor,
+)
+from jaxmon.reference.robot import (
+    RobotModel,
+    bias_forces,
+    body_poses,
+    coriolis_matrix,
+    coriolis_transpose_qd,
+    corner_jacobians,
+    corner_positions,
+    ee_jacobian,
+    ee_pose,
+    fast_momentum_terms,
+    gravity,
+    inverse_dynamics,
+    load_robot,
+    mass_matrix,
+    momentum,
+    momentum_terms,
+    panda_urdf,
+    planar_pose,
+)
+
+__all__ = [
+    "Mode",
+    "MomentumObserver",
+    "Monitor",
+    "MonitorResult",
+    "RobotModel",
+    "TuningParams",
+    "as_tuning",
+    "bias_forces",
+    "body_poses",
+    "coriolis_matrix",
+    "coriolis_transpose_qd",
+    "corner_jacobians",
+    "corner_positions",
+    "detect_impacts",
+    "ee_jacobian",
+    "ee_pose",
+    "envelope",
+    "fast_momentum_terms",
+    "gravity",
+    "inverse_dynamics",
+    "load_robot",
+    "load_tuning",
+    "mass_matrix",
+    "momentum",
+    "momentum_observer",
+    "momentum_terms",
+    "panda_urdf",
+    "planar_pose",
+    "run_monitor",
+]

@@ -1,0 +1,785 @@
+"""Plain-NumPy / plain-Python reference of the aim-aware collision monitor (one sample at a time).
+
+The momentum observer eq. (6)-(7), the impact detector eq. (8)-(9), the causal envelope filter
+eq. (15)-(16) and the classifier eq. (10)-(12), (17)-(18), Algorithm 1, written independently of
+jaxmon's JAX code (nothing here imports it). A robot's 1 kHz loop would run :class:`Monitor`;
+:func:`run_monitor` runs the very same per-sample step over a recorded log.
+
+Exactly this reading of the paper (issue 3), sample index k = 0, 1, ..., T - 1:
+
+- Detector: dr_k = (r_k - r_{k-1}) / (t_k - t_{k-1}) for k >= 1, dr_0 = 0 (eq. 8). Step k >= 1
+  is an impact time iff for some joint i, |dr_{k,i}| >= r_b,i and |dr_{k-1,i}| < r_b,i (eq. 9).
+  Step 0 is never an impact time.
+- Envelope over e_vel = qd - qd_d (eq. 14): x_min, x_max over samples max(0, k - m) .. k
+  (eq. 15), then lb_k = min(x_min, (1 - a dt) lb_{k-1} + a dt x_min), likewise ub with max
+  (eq. 16), dt = t_k - t_{k-1}. lb_0 = ub_0 = e_vel,0.
+- Algorithm 1. Start: Impact = YetUnknown, Inst = YetUnknown, Post = Off, m = 1. At step k:
+
+  1. if k is an impact time: m = 1; record t_j = t_k, q(t_j); if (10) |t_j - t_d| <= zeta,
+     (11) ||q(t_j) - q_d||_2 <= epsilon and (12) |t_j - t_{j-1}| <= iota hold for ALL impacts
+     recorded so far (a violation at an earlier impact makes every later one Unexpected), then
+     Inst = Expected, Post = YetUnknown, else Inst = Post = Unexpected; lb_k = ub_k = e_vel,k.
+     Else (k >= 1) lb_k, ub_k by eq. (15)-(16) with window m, from lb_{k-1}, ub_{k-1}.
+  2. if Post = YetUnknown: if NOT (17) [for all joints lb_k - e_m <= 0 <= ub_k + e_m] and (18)
+     [t_k >= m_c dt + t_j] then Post = Unexpected, else if t_k - t_j > xi then Post = Expected.
+  3. if Post is neither YetUnknown nor Off and t_k - t_j > xi: Impact = Expected if Inst and
+     Post are both Expected, else Unexpected. (Impact keeps its value across a later impact
+     until this rule fires again.)
+  4. if m < m_max: m = m + 1.
+
+  dt = t_k - t_{k-1}; at k = 0 nothing uses dt (no impact, Post = Off), so the online monitor
+  needs no look-ahead.
+
+Floating-point forms, exactly as evaluated (the JAX side uses the same so that the integer
+outputs agree bit for bit): ``abs((r_k - r_p) / (t_k - t_p)) >= r_b``;
+``abs(t_j - t_d) <= zeta``; ``sqrt(sum((q_j - q_d) ** 2)) <= epsilon``;
+``abs(t_j - t_prev_impact) <= iota``; ``adt = a * dt``; ``(1 - adt) * lb + adt * x_min``;
+``not (lb - e_m <= 0 and 0 <= ub + e_m)``; ``t_k >= m_c * dt + t_j``; ``t_k - t_j > xi``.
+
+The ``margin`` of a run: the minimum, over the steps where rule 2 evaluated (17) with (18) true
+while Post was YetUnknown, of min over joints of min(ub + e_m, e_m - lb); +inf if never. It is
+negative exactly when some such step violated (17).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import math
+import pathlib
+import tomllib
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from jaxmon.reference.robot import RobotModel, fast_momentum_terms, load_robot
+
+__all__ = [
+    "Mode",
+    "MomentumObserver",
+    "Monitor",
+    "MonitorResult",
+    "TuningParams",
+    "as_tuning",
+    "detect_impacts",
+    "envelope",
+    "load_tuning",
+    "momentum_observer",
+    "run_monitor",
+]
+
+_TUNINGS = pathlib.Path(__file__).resolve().parents[2] / "models" / "tunings.toml"
+_FIELDS = ("m_max", "m_c", "a", "epsilon", "zeta", "xi", "e_m", "iota")
+
+
+class Mode(enum.IntEnum):
+    """Classifier modes of Algorithm 1 (Impact, InstImpact, Post-Impact)."""
+
+    YET_UNKNOWN = 0
+    EXPECTED = 1
+    UNEXPECTED = 2
+    OFF = 3
+
+
+_YET, _EXP, _UNEXP, _OFF = 0, 1, 2, 3  # plain ints in the hot path
+_MODES = tuple(Mode)
+
+
+# ------------------------------------------------------------------------------------------
+# Tuning
+# ------------------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class TuningParams:
+    """Classifier thresholds of Algorithm 1 (the paper's Tab. 1 / Tab. 2 rows).
+
+    Attributes:
+        m_max: maximum envelope window length [samples], >= 1.
+        m_c: samples after an impact before time-window classification starts (18), >= 0.
+        a: envelope decay rate (16) [1/s], > 0 (and a * dt < 1).
+        epsilon: impact-configuration threshold (11) [rad], > 0.
+        zeta: impact-time threshold (10) [s], > 0.
+        xi: time until final classification (13) [s], > 0.
+        e_m: envelope margin (17) [rad/s], >= 0.
+        iota: admissible time between consecutive impacts (12) [s], > 0.
+    """
+
+    m_max: int
+    m_c: int
+    a: float
+    epsilon: float
+    zeta: float
+    xi: float
+    e_m: float
+    iota: float
+
+
+def as_tuning(tuning: Any) -> TuningParams:
+    """Validate and convert a tuning: any object with the 8 attributes, or a mapping.
+
+    Raises:
+        ValueError: a missing field, a non-integer m_max / m_c, or a value out of range.
+    """
+    if isinstance(tuning, TuningParams):
+        return tuning
+    get = tuning.__getitem__ if isinstance(tuning, Mapping) else lambda k: getattr(tuning, k)
+    vals = {}
+    for f in _FIELDS:
+        try:
+            x = get(f)
+        except (KeyError, AttributeError):
+            raise ValueError(f"tuning lacks field {f!r}; needs {', '.join(_FIELDS)}") from None
+        try:
+            vals[f] = float(np.asarray(x))
+        except (TypeError, ValueError):
+            raise ValueError(f"tuning.{f} = {x!r} is not a real scalar") from None
+    for f in ("m_max", "m_c"):
+        x = vals[f]
+        lo = 1 if f == "m_max" else 0
+        if not (math.isfinite(x) and x == int(x) and x >= lo):
+            raise ValueError(f"tuning.{f} = {x!r}; allowed: an integer >= {lo}")
+        vals[f] = int(x)
+    for f in ("a", "epsilon", "zeta", "xi", "iota"):
+        if not (math.isfinite(vals[f]) and vals[f] > 0):
+            raise ValueError(f"tuning.{f} = {vals[f]!r}; allowed: a finite value > 0")
+    if not (math.isfinite(vals["e_m"]) and vals["e_m"] >= 0):
+        raise ValueError(f"tuning.e_m = {vals['e_m']!r}; allowed: a finite value >= 0")
+    return TuningParams(**vals)
+
+
+def load_tuning(name_or_path: str | pathlib.Path) -> TuningParams:
+    """A tuning by name ("fig7a", "fig7b", "fig7c", "fig8a", "fig8b": the paper's Tab. 1 / 2,
+    from ``models/tunings.toml``) or from a TOML file with one key per field."""
+    with open(_TUNINGS, "rb") as f:
+        tables = tomllib.load(f)
+    if str(name_or_path) in tables:
+        return as_tuning(tables[str(name_or_path)])
+    path = pathlib.Path(name_or_path)
+    if not path.is_file():
+        raise ValueError(
+            f"unknown tuning {str(name_or_path)!r}; allowed: {', '.join(tables)} "
+            "or the path of a TOML file with keys " + ", ".join(_FIELDS)
+        )
+    with open(path, "rb") as f:
+        return as_tuning(tomllib.load(f))
+
+
+# ------------------------------------------------------------------------------------------
+# Input checks
+# ------------------------------------------------------------------------------------------
+
+
+def _finite(x: np.ndarray, what: str) -> None:
+    bad = ~np.isfinite(x)
+    if bad.any():
+        idx = tuple(int(i) for i in np.argwhere(bad)[0])
+        where = ", ".join(map(str, idx))
+        raise ValueError(f"{what}[{where}] = {float(x[idx])!r}; allowed: finite values only")
+
+
+def _check_time(t: Any, what: str = "t") -> np.ndarray:
+    t = np.asarray(t, dtype=float)
+    if t.ndim != 1 or t.shape[0] < 1:
+        raise ValueError(f"{what} has shape {t.shape}; allowed: [T] with T >= 1")
+    _finite(t, what)
+    d = np.diff(t)
+    if (d <= 0).any():
+        k = int(np.argmax(d <= 0)) + 1
+        raise ValueError(
+            f"{what} must be strictly increasing: {what}[{k}] = {float(t[k])!r} <= "
+            f"{what}[{k - 1}] = {float(t[k - 1])!r}"
+        )
+    return t
+
+
+def _check_signal(x: Any, what: str, shape: tuple) -> np.ndarray:
+    x = np.asarray(x, dtype=float)
+    if x.shape != shape:
+        raise ValueError(f"{what} has shape {x.shape}; allowed: {shape} (like r: [T, n])")
+    _finite(x, what)
+    return x
+
+
+def _check_rb(r_b: Any, n: int) -> list[float]:
+    rb = np.asarray(r_b, dtype=float)
+    if rb.ndim == 0:
+        rb = np.full(n, float(rb))
+    if rb.shape != (n,):
+        raise ValueError(f"r_b has shape {rb.shape}; allowed: a scalar or [{n}]")
+    if np.isnan(rb).any() or (rb <= 0).any():
+        i = int(np.argmax(np.isnan(rb) | (rb <= 0)))
+        raise ValueError(f"r_b[{i}] = {float(rb[i])!r}; allowed: > 0 (inf: never detect)")
+    return rb.tolist()
+
+
+def _sample(x: Any, n: int, what: str) -> list[float]:
+    """One sample as a list of n finite floats (ValueError otherwise)."""
+    if type(x) is np.ndarray and x.ndim == 1 and x.dtype.kind == "f":
+        v = x.tolist()
+    else:
+        try:
+            v = [float(e) for e in x]
+        except TypeError:
+            v = None
+    if v is None or len(v) != n:
+        raise ValueError(f"{what} has shape {np.shape(x)}; allowed: ({n},), one sample")
+    if not math.isfinite(math.fsum(v)):
+        for i, e in enumerate(v):
+            if not math.isfinite(e):
+                raise ValueError(f"{what}[{i}] = {e!r}; allowed: finite values only")
+    return v
+
+
+# ------------------------------------------------------------------------------------------
+# Detector, eq. (8)-(9), and envelope, eq. (15)-(16), over whole signals
+# ------------------------------------------------------------------------------------------
+
+
+def detect_impacts(t: Any, r: Any, r_b: Any) -> np.ndarray:
+    """Impact times by eq. (8)-(9): ``[T]`` bool (step 0 never; dr_0 = 0).
+
+    Args:
+        t: [T] strictly increasing sample times.
+        r: [T, n] observer residuals.
+        r_b: detection bound, scalar or [n], > 0.
+    """
+    t = _check_time(t)
+    r = np.asarray(r, dtype=float)
+    if r.ndim != 2 or r.shape[0] != t.shape[0]:
+        raise ValueError(f"r has shape {r.shape}; allowed: [T, n] with T = {t.shape[0]}")
+    _finite(r, "r")
+    rb = np.asarray(_check_rb(r_b, r.shape[1]))
+    dr = np.zeros_like(r)
+    dr[1:] = (r[1:] - r[:-1]) / (t[1:] - t[:-1])[:, None]  # eq. (8)
+    over = np.abs(dr) >= rb
+    hit = np.zeros(t.shape[0], bool)
+    hit[1:] = (over[1:] & ~over[:-1]).any(axis=1)  # eq. (9)
+    return hit
+
+
+def envelope(x: Any, window: int, decay: float, dt: Any) -> tuple[np.ndarray, np.ndarray]:
+    """Causal envelope filter eq. (15)-(16) with a fixed window.
+
+    lb_0 = ub_0 = x_0; for k >= 1, x_min / x_max over samples max(0, k - window) .. k (15),
+    lb_k = min(x_min, (1 - a dt) lb_{k-1} + a dt x_min), ub_k likewise with max (16), a = decay.
+
+    Args:
+        x: [T, n] (or [T]) signal.
+        window: m >= 0, samples back (the window holds up to m + 1 samples).
+        decay: a > 0 [1/s].
+        dt: sampling time, scalar, or [T] per step (entry k = t_k - t_{k-1}; entry 0 unused).
+
+    Returns:
+        (lb, ub), each shaped like x.
+    """
+    x = np.asarray(x, dtype=float)
+    vec = x.ndim == 1
+    if vec:
+        x = x[:, None]
+    if x.ndim != 2 or x.shape[0] < 1:
+        raise ValueError(f"x has shape {x.shape}; allowed: [T, n] or [T] with T >= 1")
+    _finite(x, "x")
+    if int(window) != window or window < 0:
+        raise ValueError(f"window = {window!r}; allowed: an integer >= 0")
+    window = int(window)
+    decay = float(decay)
+    if not (math.isfinite(decay) and decay > 0):
+        raise ValueError(f"decay = {decay!r}; allowed: a finite value > 0")
+    T = x.shape[0]
+    dts = np.asarray(dt, dtype=float)
+    dts = np.full(T, float(dts)) if dts.ndim == 0 else dts
+    if dts.shape != (T,):
+        raise ValueError(f"dt has shape {dts.shape}; allowed: a scalar or [{T}]")
+    _finite(dts[1:], "dt[1:]")
+    if T > 1 and ((dts[1:] <= 0).any() or (decay * dts[1:] >= 1).any()):
+        k = int(np.argmax((dts[1:] <= 0) | (decay * dts[1:] >= 1))) + 1
+        raise ValueError(f"dt[{k}] = {float(dts[k])!r}; allowed: dt > 0 with decay * dt < 1")
+    # eq. (15): sliding min / max over samples max(0, k - window) .. k
+    pad = np.concatenate([np.repeat(x[:1], window, axis=0), x], axis=0)
+    win = np.lib.stride_tricks.sliding_window_view(pad, window + 1, axis=0)  # [T, n, m+1]
+    xmin, xmax = win.min(axis=2), win.max(axis=2)
+    lb = np.empty_like(x)
+    ub = np.empty_like(x)
+    lb[0] = ub[0] = x[0]
+    for k in range(1, T):  # eq. (16)
+        adt = decay * dts[k]
+        lb[k] = np.minimum(xmin[k], (1 - adt) * lb[k - 1] + adt * xmin[k])
+        ub[k] = np.maximum(xmax[k], (1 - adt) * ub[k - 1] + adt * xmax[k])
+    return (lb[:, 0], ub[:, 0]) if vec else (lb, ub)
+
+
+# ------------------------------------------------------------------------------------------
+# Momentum observer, eq. (6)-(7)
+# ------------------------------------------------------------------------------------------
+
+
+class MomentumObserver:
+    """Discrete-time momentum observer, eq. (6)-(7), one sample at a time.
+
+    With f_k = tau_J,k + (D / K) * dtau_J,k + C(q_k, qd_k)^T qd_k - g(q_k), p_k = M(q_k) qd_k,
+    dt_k = t_k - t_{k-1}, and at k = 0: I_0 = 0, r_0 = 0, p_0 = M(q_0) qd_0. For k >= 1:
+
+    ``method="rectangle"`` (default; the reading given to both implementations): the integral
+    of eq. (6) by the rectangle rule with the integrand from the samples at k and the previous
+    residual,
+
+        I_k = I_{k-1} + dt_k * (f_k + r_{k-1}),   r_k = K_O * (p_k - I_k - p_0).
+
+    For a constant tau_ext this is r_k = (1 - K_O dt) r_{k-1} + K_O dt tau_ext (eq. 7 by explicit
+    Euler), stable for K_O dt < 2.
+
+    ``method="trapezoid"`` (the form jaxmon.observer documents): the trapezoidal rule on the whole
+    integrand, the implicit r_k solved in closed form,
+
+        J_k = I_{k-1} + dt_k / 2 * (f_k + f_{k-1} + r_{k-1}),
+        r_k = K_O * (p_k - J_k - p_0) / (1 + K_O dt_k / 2),   I_k = J_k + dt_k / 2 * r_k,
+
+    i.e. the bilinear (Tustin) discretisation of eq. (7).
+
+    Attributes:
+        robot: the reference RobotModel (its D and K enter the D K^-1 dtau_J term).
+        K_O: [n] observer gains [1/s] (list).
+        method: "rectangle" or "trapezoid".
+        r: the last residual (list of n floats); I: the integral; p0: p at the first sample.
+    """
+
+    def __init__(self, robot: RobotModel | str, K_O: Any, method: str = "rectangle"):
+        self.robot = load_robot(robot) if isinstance(robot, str) else robot
+        n = self.robot.n
+        ko = np.asarray(K_O, dtype=float)
+        ko = np.full(n, float(ko)) if ko.ndim == 0 else ko
+        if ko.shape != (n,) or not np.isfinite(ko).all() or (ko <= 0).any():
+            raise ValueError(f"K_O = {K_O!r}; allowed: a finite scalar or [{n}], > 0")
+        if method not in ("rectangle", "trapezoid"):
+            raise ValueError(f"method = {method!r}; allowed: 'rectangle', 'trapezoid'")
+        self.n = n
+        self.K_O = ko.tolist()
+        self.method = method
+        self._dk = (self.robot.D / self.robot.K).tolist()  # D K^-1 (eq. 1, 6)
+        self._terms = fast_momentum_terms(self.robot)
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to the state before the first sample."""
+        self.k = 0
+        self.t_prev = -math.inf
+        self.I = [0.0] * self.n
+        self.r = [0.0] * self.n
+        self.p0 = [0.0] * self.n
+        self._f_prev = [0.0] * self.n
+
+    def update(self, t: float, q: Any, qd: Any, tau_J: Any, dtau_J: Any, check: bool = True):
+        """Feed one sample; returns r_k (list of n floats)."""
+        n = self.n
+        if check:
+            t = float(t)
+            if not math.isfinite(t) or t <= self.t_prev:
+                raise ValueError(f"t = {t!r}; allowed: finite and > the previous t {self.t_prev}")
+            q, qd = _sample(q, n, "q"), _sample(qd, n, "qd")
+            tau_J, dtau_J = _sample(tau_J, n, "tau_J"), _sample(dtau_J, n, "dtau_J")
+        p, ctqd, g = self._terms(q, qd)
+        # f = tau_J + D K^-1 dtau_J + C^T qd - g, eq. (6)
+        f = [
+            tj + dk * dtj + ct - gi
+            for tj, dk, dtj, ct, gi in zip(tau_J, self._dk, dtau_J, ctqd, g, strict=True)
+        ]
+        if self.k == 0:
+            self.p0 = list(p)
+            self.I = [0.0] * n
+            self.r = [0.0] * n
+        elif self.method == "rectangle":
+            dt = t - self.t_prev
+            integ = [I_i + dt * (fi + ri) for I_i, fi, ri in zip(self.I, f, self.r)]
+            self.I = integ
+            self.r = [
+                ko * (pi - I_i - p0i) for ko, pi, I_i, p0i in zip(self.K_O, p, integ, self.p0)
+            ]
+        else:
+            h = 0.5 * (t - self.t_prev)
+            J = [
+                I_i + h * (fi + fp + ri) for I_i, fi, fp, ri in zip(self.I, f, self._f_prev, self.r)
+            ]
+            self.r = [
+                ko * (pi - Ji - p0i) / (1.0 + ko * h)
+                for ko, pi, Ji, p0i in zip(self.K_O, p, J, self.p0)
+            ]
+            self.I = [Ji + h * ri for Ji, ri in zip(J, self.r)]
+        self._f_prev = f
+        self.k += 1
+        self.t_prev = t
+        return self.r
+
+
+def momentum_observer(
+    robot: RobotModel | str,
+    K_O: Any,
+    t: Any,
+    q: Any,
+    qd: Any,
+    tau_J: Any,
+    dtau_J: Any,
+    method: str = "rectangle",
+) -> np.ndarray:
+    """Residuals r [T, n] of the discrete momentum observer (see :class:`MomentumObserver`)."""
+    obs = MomentumObserver(robot, K_O, method)
+    t = _check_time(t)
+    shape = (t.shape[0], obs.n)
+    arrs = [
+        _check_signal(x, w, shape).tolist()
+        for x, w in ((q, "q"), (qd, "qd"), (tau_J, "tau_J"), (dtau_J, "dtau_J"))
+    ]
+    out = np.empty(shape)
+    for k, tk in enumerate(t.tolist()):
+        out[k] = obs.update(tk, arrs[0][k], arrs[1][k], arrs[2][k], arrs[3][k], check=False)
+    return out
+
+
+# ------------------------------------------------------------------------------------------
+# The monitor: detector + envelope + Algorithm 1, one sample at a time
+# ------------------------------------------------------------------------------------------
+
+
+class Monitor:
+    """Online aim-aware collision monitor (Algorithm 1), one 1 kHz sample per :meth:`update`.
+
+    Args:
+        tuning: :class:`TuningParams`, any object with the 8 fields (e.g. ``jm.Tuning``), or a
+            mapping.
+        t_d: desired impact time [s] (10).
+        q_d: [n] desired impact configuration (11).
+        r_b: detection bound (9), scalar or [n], > 0.
+        robot, K_O: optional; with both, :meth:`update_raw` runs a :class:`MomentumObserver`
+            on (q, qd, tau_J, dtau_J) and feeds its residual to :meth:`update`.
+        observer_method: the observer's discretisation, "rectangle" or "trapezoid".
+
+    Attributes (after each update; lists of n floats or Mode values):
+        impact, inst, post: the modes of Algorithm 1 (impact is the verdict).
+        detected: whether this sample was an impact time (9).
+        lb, ub: the envelope of e_vel.
+        k: samples seen; n_impacts; first_impact_t (nan before any); t_j (last impact time);
+        margin: see the module docstring (+inf until a step evaluates (17) under (18)).
+    """
+
+    def __init__(
+        self,
+        tuning: Any,
+        t_d: float,
+        q_d: Any,
+        r_b: Any,
+        robot: RobotModel | str | None = None,
+        K_O: Any = None,
+        observer_method: str = "rectangle",
+    ):
+        tp = as_tuning(tuning)
+        self.tuning = tp
+        qd_ = np.asarray(q_d, dtype=float)
+        if qd_.ndim != 1 or qd_.shape[0] < 1:
+            raise ValueError(f"q_d has shape {qd_.shape}; allowed: [n] with n >= 1")
+        _finite(qd_, "q_d")
+        self.n = n = qd_.shape[0]
+        self.q_d = qd_.tolist()
+        self.t_d = float(t_d)
+        if not math.isfinite(self.t_d):
+            raise ValueError(f"t_d = {t_d!r}; allowed: a finite time")
+        self.r_b = _check_rb(r_b, n)
+        self.observer = None
+        if (robot is None) != (K_O is None):
+            raise ValueError("give both robot and K_O (observer included) or neither")
+        if robot is not None:
+            self.observer = MomentumObserver(robot, K_O, observer_method)
+            if self.observer.n != n:
+                raise ValueError(f"q_d has {n} entries; robot has n = {self.observer.n}")
+        self._win = tp.m_max + 1  # the longest window holds m_max + 1 samples
+        # the tuning as plain floats (attribute access in the hot path)
+        self._m_max, self._m_c, self._a = tp.m_max, tp.m_c, tp.a
+        self._epsilon, self._zeta, self._xi = tp.epsilon, tp.zeta, tp.xi
+        self._e_m, self._iota = tp.e_m, tp.iota
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to the initial state of Algorithm 1 (and of the observer, if any)."""
+        n = self.n
+        self.k = 0
+        self.t_prev = -math.inf
+        self._r_prev = [0.0] * n
+        self._over_prev = [False] * n  # |dr_{k-1}| >= r_b
+        self._hist = [[] for _ in range(n)]  # e_vel history per joint (the last <= 2 windows)
+        self._lb = [0.0] * n
+        self._ub = [0.0] * n
+        self.m = 1
+        self._impact = _YET
+        self._inst = _YET
+        self._post = _OFF
+        self.detected = False
+        self.t_j = math.nan
+        self._all_ok = True  # (10)-(12) held at every impact so far
+        self.n_impacts = 0
+        self.first_impact_t = math.nan
+        self.margin = math.inf
+        if self.observer is not None:
+            self.observer.reset()
+
+    @property
+    def verdict(self) -> Mode:
+        """The current Impact verdict of Algorithm 1."""
+        return _MODES[self._impact]
+
+    @property
+    def impact(self) -> Mode:
+        """Impact mode (the verdict)."""
+        return _MODES[self._impact]
+
+    @property
+    def inst(self) -> Mode:
+        """InstImpact mode."""
+        return _MODES[self._inst]
+
+    @property
+    def post(self) -> Mode:
+        """Post-Impact mode."""
+        return _MODES[self._post]
+
+    @property
+    def lb(self) -> np.ndarray:
+        """[n] lower envelope of e_vel at the last sample."""
+        return np.array(self._lb)
+
+    @property
+    def ub(self) -> np.ndarray:
+        """[n] upper envelope of e_vel at the last sample."""
+        return np.array(self._ub)
+
+    def update(self, t: float, r: Any, q: Any, qd: Any, qd_d: Any) -> Mode:
+        """Feed one sample (t, r, q, qd, qd_d); returns the Impact verdict.
+
+        Raises:
+            ValueError: a wrong length, a non-finite value, t not after the previous sample, or
+                a * dt >= 1 (the state is left unchanged).
+        """
+        n = self.n
+        t = float(t)
+        if not math.isfinite(t) or t <= self.t_prev:
+            raise ValueError(f"t = {t!r}; allowed: finite and > the previous t {self.t_prev!r}")
+        if self.k and self.tuning.a * (t - self.t_prev) >= 1.0:
+            raise ValueError(
+                f"t = {t!r}: dt = {t - self.t_prev!r} gives a * dt >= 1; allowed: a * dt < 1"
+            )
+        self._step(
+            t, _sample(r, n, "r"), _sample(q, n, "q"), _sample(qd, n, "qd"),
+            _sample(qd_d, n, "qd_d"),
+        )  # fmt: skip
+        return _MODES[self._impact]
+
+    def update_raw(self, t: float, q: Any, qd: Any, tau_J: Any, dtau_J: Any, qd_d: Any) -> Mode:
+        """Observer included: r from (q, qd, tau_J, dtau_J) by eq. (6)-(7), then :meth:`update`."""
+        if self.observer is None:
+            raise ValueError("update_raw needs Monitor(..., robot=..., K_O=...)")
+        n = self.n
+        t = float(t)
+        if not math.isfinite(t) or t <= self.t_prev:
+            raise ValueError(f"t = {t!r}; allowed: finite and > the previous t {self.t_prev!r}")
+        if self.k and self.tuning.a * (t - self.t_prev) >= 1.0:
+            raise ValueError(f"t = {t!r}: a * dt >= 1; allowed: a * dt < 1")
+        q, qd = _sample(q, n, "q"), _sample(qd, n, "qd")
+        tau_J, dtau_J = _sample(tau_J, n, "tau_J"), _sample(dtau_J, n, "dtau_J")
+        qd_d = _sample(qd_d, n, "qd_d")
+        r = self.observer.update(t, q, qd, tau_J, dtau_J, check=False)
+        self._step(t, r, q, qd, qd_d)
+        return _MODES[self._impact]
+
+    def _step(self, t: float, r: list, q: list, qd: list, qd_d: list) -> None:
+        """One step of eq. (8)-(9), (15)-(16) and Algorithm 1 on checked float lists.
+
+        Plain Python floats on purpose: for n <= 7 NumPy's per-call overhead would dominate.
+        """
+        k = self.k
+        hist = self._hist
+        win2 = 2 * self._win
+        # --- e_vel (14) into the window history; detector (8)-(9), dr_0 = 0
+        if k == 0:
+            dt = math.nan  # nothing uses dt at k = 0 (no impact; Post = Off)
+            for h, a, b in zip(hist, qd, qd_d):
+                h.append(a - b)
+            over = [0.0 >= b for b in self.r_b]
+            detected = False
+        else:
+            dt = t - self.t_prev
+            over = []
+            detected = False
+            for h, a, b, ri, rp, rb, op in zip(
+                hist, qd, qd_d, r, self._r_prev, self.r_b, self._over_prev
+            ):
+                h.append(a - b)
+                if len(h) > win2:
+                    del h[: -self._win]
+                o = abs((ri - rp) / dt) >= rb  # (8), (9)
+                over.append(o)
+                if o and not op:
+                    detected = True
+        self._r_prev = r
+        self._over_prev = over
+        self.detected = detected
+        post = self._post
+        e_m = self._e_m
+        # --- Algorithm 1
+        if detected:
+            self.m = 1
+            qn = math.sqrt(math.fsum([(a - b) ** 2 for a, b in zip(q, self.q_d)]))
+            ok = abs(t - self.t_d) <= self._zeta and qn <= self._epsilon  # (10), (11)
+            if self.n_impacts:
+                ok = ok and abs(t - self.t_j) <= self._iota  # (12)
+            else:
+                self.first_impact_t = t
+            self._all_ok = self._all_ok and ok
+            self.t_j = t
+            self.n_impacts += 1
+            if self._all_ok:
+                self._inst, post = _EXP, _YET
+            else:
+                self._inst, post = _UNEXP, _UNEXP
+            lb = [h[-1] for h in hist]
+            ub = list(lb)
+        elif k == 0:
+            lb = [h[-1] for h in hist]
+            ub = list(lb)
+        else:  # eq. (15)-(16), window m: samples max(0, k - m) .. k
+            L = -(min(k, self.m) + 1)
+            adt = self._a * dt
+            c = 1.0 - adt
+            lb, ub = [], []
+            for h, lo, hi in zip(hist, self._lb, self._ub):
+                w = h[L:]
+                xmin = min(w)
+                xmax = max(w)
+                lo = c * lo + adt * xmin
+                hi = c * hi + adt * xmax
+                lb.append(xmin if xmin < lo else lo)  # noqa: FURB136 (min() is slower here)
+                ub.append(xmax if xmax > hi else hi)  # noqa: FURB136
+        self._lb = lb
+        self._ub = ub
+        t_j = self.t_j
+        if post == _YET:
+            c18 = t >= self._m_c * dt + t_j  # (18)
+            ok17 = True  # (17)
+            mg = math.inf
+            for lo, hi in zip(lb, ub):
+                if not (lo - e_m <= 0.0 <= hi + e_m):
+                    ok17 = False
+                mg = min(mg, hi + e_m, e_m - lo)
+            if c18 and mg < self.margin:
+                self.margin = mg
+            if not ok17 and c18:
+                post = _UNEXP
+            elif t - t_j > self._xi:
+                post = _EXP
+        self._post = post
+        if post != _YET and post != _OFF and t - t_j > self._xi:
+            self._impact = _EXP if (self._inst == _EXP and post == _EXP) else _UNEXP
+        if self.m < self._m_max:
+            self.m += 1
+        self.k = k + 1
+        self.t_prev = t
+
+
+@dataclasses.dataclass(frozen=True)
+class MonitorResult:
+    """Algorithm 1 over a whole log.
+
+    Attributes:
+        impact, inst, post: [T] int, Mode codes (0 YetUnknown, 1 Expected, 2 Unexpected, 3 Off).
+        lb, ub: [T, n] envelope of e_vel.
+        detected: [T] bool, impact times (9).
+        verdict: the Impact mode at the last sample.
+        n_impacts: number of detected impacts.
+        first_impact_t: time of the first detected impact (nan if none).
+        margin: see the module docstring (+inf if (17) was never evaluated under (18)).
+    """
+
+    impact: np.ndarray
+    inst: np.ndarray
+    post: np.ndarray
+    lb: np.ndarray
+    ub: np.ndarray
+    detected: np.ndarray
+    verdict: Mode
+    n_impacts: int
+    first_impact_t: float
+    margin: float
+
+
+def run_monitor(
+    tuning: Any,
+    t: Any,
+    r: Any,
+    q: Any,
+    qd: Any,
+    qd_d: Any,
+    t_d: float,
+    q_d: Any,
+    r_b: Any,
+) -> MonitorResult:
+    """Run the detector and Algorithm 1 over a log, sample by sample (:class:`Monitor`'s step).
+
+    Args:
+        tuning: see :class:`Monitor`.
+        t: [T] strictly increasing times.
+        r: [T, n] observer residuals; q, qd, qd_d: [T, n] positions, velocities, desired
+            (post-impact reference) velocities.
+        t_d: desired impact time; q_d: [n] desired impact configuration; r_b: scalar or [n].
+
+    Raises:
+        ValueError: mismatched shapes, non-increasing t, non-finite samples, a * dt >= 1, or an
+            invalid tuning, naming the argument and the index.
+    """
+    tp = as_tuning(tuning)
+    t = _check_time(t)
+    r = np.asarray(r, dtype=float)
+    if r.ndim != 2 or r.shape[0] != t.shape[0] or r.shape[1] < 1:
+        raise ValueError(f"r has shape {r.shape}; allowed: [T, n] with T = len(t) = {len(t)}")
+    shape = r.shape
+    r = _check_signal(r, "r", shape)
+    q = _check_signal(q, "q", shape)
+    qd = _check_signal(qd, "qd", shape)
+    qd_d = _check_signal(qd_d, "qd_d", shape)
+    if np.shape(q_d) != (shape[1],):
+        raise ValueError(f"q_d has shape {np.shape(q_d)}; allowed: ({shape[1]},) like r[k]")
+    if t.shape[0] > 1:
+        adt = tp.a * np.diff(t)
+        if (adt >= 1).any():
+            k = int(np.argmax(adt >= 1)) + 1
+            raise ValueError(
+                f"t[{k}] - t[{k - 1}] = {float(t[k] - t[k - 1])!r} gives a * dt >= 1 "
+                f"(a = {tp.a}); allowed: a * dt < 1"
+            )
+    mon = Monitor(tp, t_d, q_d, r_b)
+    T = shape[0]
+    impact = np.empty(T, np.int64)
+    inst = np.empty(T, np.int64)
+    post = np.empty(T, np.int64)
+    detected = np.empty(T, bool)
+    lb = np.empty(shape)
+    ub = np.empty(shape)
+    rl, ql, qdl, qddl = r.tolist(), q.tolist(), qd.tolist(), qd_d.tolist()
+    step = mon._step
+    for k, tk in enumerate(t.tolist()):
+        step(tk, rl[k], ql[k], qdl[k], qddl[k])
+        impact[k] = mon._impact
+        inst[k] = mon._inst
+        post[k] = mon._post
+        detected[k] = mon.detected
+        lb[k] = mon._lb
+        ub[k] = mon._ub
+    return MonitorResult(
+        impact=impact,
+        inst=inst,
+        post=post,
+        lb=lb,
+        ub=ub,
+        detected=detected,
+        verdict=Mode(int(impact[-1])),
+        n_impacts=mon.n_impacts,
+        first_impact_t=mon.first_impact_t,
+        margin=mon.margin,
+    )
