@@ -14,6 +14,7 @@ from jaxmon.reference import Mode
 
 DT = 1.0 / 1024  # exact in binary: times and differences below are exact
 Y, E, U, O = Mode.YET_UNKNOWN, Mode.EXPECTED, Mode.UNEXPECTED, Mode.OFF
+assert (Mode.YetUnknown, Mode.Expected, Mode.Unexpected, Mode.Off) == (Y, E, U, O) == (0, 1, 2, 3)
 
 
 def tuning(**kw):

@@ -80,6 +80,11 @@ class Mode(enum.IntEnum):
     EXPECTED = 1
     UNEXPECTED = 2
     OFF = 3
+    # the paper's spelling (also jaxmon.Mode's), as aliases
+    YetUnknown = 0
+    Expected = 1
+    Unexpected = 2
+    Off = 3
 
 
 _YET, _EXP, _UNEXP, _OFF = 0, 1, 2, 3  # plain ints in the hot path
