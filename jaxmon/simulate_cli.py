@@ -1,0 +1,246 @@
+"""``jaxmon simulate``: simulate one scenario, classify it, print the verdict, write plots / a log.
+
+    jaxmon simulate --alpha 90 --x-imp 0.3 --beta 0 [--tuning fig7b|FILE.toml] [--seed N]
+                    [--noise] [--out DIR] [--log FILE.csv]
+
+``--out DIR`` writes ``fig4.png`` (residual, eq. 6-9) and ``fig6a.png`` (envelope of e_vel,
+eq. 14-17). ``--log FILE.csv`` writes the simulated scenario as a robot log (see
+:func:`write_robot_log` and the README's "Robot log format").
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import pathlib
+from typing import Any
+
+import numpy as np
+
+#: version of the robot log format written by ``--log``
+LOG_FORMAT = "jaxmon-robot-log/1"
+#: CSV column groups in order: prefix -> Log field
+LOG_COLUMNS = (
+    ("q", "q"),
+    ("dq", "qd"),
+    ("tau_J", "tau_J"),
+    ("dtau_J", "dtau_J"),
+    ("theta", "theta"),
+    ("q_d", "q_d"),
+    ("dq_d", "qd_d"),
+)
+
+
+def register(parser: argparse.ArgumentParser) -> None:
+    """Add ``jaxmon simulate``'s arguments."""
+    parser.add_argument(
+        "--alpha",
+        type=float,
+        default=90.0,
+        help="approach angle [deg], 0 < alpha < 180 (default 90)",
+    )
+    parser.add_argument(
+        "--x-imp",
+        type=float,
+        default=0.3,
+        help="desired impact location [m] (default 0.3; paper grid 0.2 .. 0.4)",
+    )
+    parser.add_argument(
+        "--beta", type=float, default=0.0, help="true surface inclination [deg] (default 0)"
+    )
+    parser.add_argument(
+        "--tuning",
+        default="fig7b",
+        help="classifier tuning: a paper name (fig7a..fig8b) or a TOML file",
+    )
+    parser.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
+    parser.add_argument(
+        "--noise",
+        action="store_true",
+        help="add the default sensor noise (models/closed_loop.toml [noise])",
+    )
+    parser.add_argument("--out", type=pathlib.Path, help="write fig4.png and fig6a.png here")
+    parser.add_argument(
+        "--log",
+        type=pathlib.Path,
+        metavar="FILE.csv",
+        help="write the simulated scenario as a robot log (+ FILE.json sidecar)",
+    )
+
+
+def _tuning(jm, spec: str):
+    from jaxmon.cli import UsageError
+
+    try:
+        if spec.endswith(".toml") or pathlib.Path(spec).is_file():
+            return jm.load_tuning(spec)
+        return jm.tuning(spec)
+    except (ValueError, KeyError, OSError) as exc:
+        msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise UsageError(f"--tuning {spec!r}: {msg}") from None
+
+
+def _check_args(args: argparse.Namespace) -> None:
+    from jaxmon.cli import UsageError
+
+    for flag, v in (("--alpha", args.alpha), ("--x-imp", args.x_imp), ("--beta", args.beta)):
+        if not math.isfinite(v):
+            raise UsageError(f"{flag} = {v} is not finite")
+    if not 0.0 < args.alpha < 180.0:
+        raise UsageError(f"--alpha = {args.alpha:g}; allowed: 0 < alpha < 180 (deg)")
+    if args.seed < 0:
+        raise UsageError(f"--seed = {args.seed}; allowed: an integer >= 0")
+    if args.log is not None and args.log.suffix.lower() != ".csv":
+        raise UsageError(f"--log {str(args.log)!r}: the file name must end in .csv")
+
+
+def sidecar_path(csv_path: pathlib.Path) -> pathlib.Path:
+    """The JSON sidecar of a robot log CSV: FILE.csv -> FILE.json."""
+    return pathlib.Path(csv_path).with_suffix(".json")
+
+
+def write_robot_log(path: pathlib.Path, log: Any, config: Any, scenario: Any = None) -> None:
+    """Write a simulated ``Log`` as a robot log: a 1 kHz CSV plus a JSON sidecar.
+
+    CSV columns (libfranka ``RobotState`` names where one exists, joints numbered 1..n in the
+    robot model's order): ``time`` [s], ``q_i`` [rad], ``dq_i`` [rad/s], ``tau_J_i`` [Nm],
+    ``dtau_J_i`` [Nm/s], ``theta_i`` [rad] (motor position), ``q_d_i`` [rad], ``dq_d_i`` [rad/s]
+    (the post-impact reference, extended before t_d). The sidecar FILE.json holds ``format``,
+    ``robot``, ``joint_names``, ``n_joints``, ``dt`` [s], ``t_d`` [s], ``q_d`` (q_d(t_d), [rad]),
+    ``r_b`` ([Nm/s] per joint), ``K_O`` [1/s], ``columns`` and, for simulated logs, the
+    ``scenario`` and ``status``.
+
+    Args:
+        path: the CSV file (its sidecar is :func:`sidecar_path`).
+        log: a single-scenario ``jaxmon.Log``.
+        config: the ``jaxmon.SimConfig`` it was simulated with.
+        scenario: the ``jaxmon.Scenario`` (recorded in the sidecar when given).
+    """
+    import dataclasses
+
+    from jaxmon.simulate import STATUS_NAMES
+
+    path = pathlib.Path(path)
+    t = np.asarray(log.t, float)
+    n = np.asarray(log.q).shape[1]
+    names = ["time"]
+    blocks = [t[:, None]]
+    for prefix, field in LOG_COLUMNS:
+        names += [f"{prefix}_{i + 1}" for i in range(n)]
+        blocks.append(np.asarray(getattr(log, field), float))
+    data = np.hstack(blocks)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    np.savetxt(path, data, delimiter=",", header=",".join(names), comments="", fmt="%.17g")
+    joint_names = {3: ["panda_joint2", "panda_joint4", "panda_joint6"]}.get(
+        n, [f"panda_joint{i + 1}" for i in range(n)]
+    )
+    meta = {
+        "format": LOG_FORMAT,
+        "robot": config.robot,
+        "joint_names": joint_names,
+        "n_joints": n,
+        "dt": float(config.dt),
+        "t_d": float(log.t_d),
+        "q_d": np.asarray(log.q_d_impact, float).tolist(),
+        "r_b": np.broadcast_to(np.asarray(log.r_b, float), (n,)).tolist(),
+        "K_O": float(config.K_O),
+        "columns": names,
+        "status": STATUS_NAMES[int(log.status)],
+    }
+    if scenario is not None:
+        meta["scenario"] = {
+            f.name: (int(v) if f.name == "seed" else float(v))
+            for f in dataclasses.fields(scenario)
+            for v in [np.asarray(getattr(scenario, f.name)).item()]
+        }
+    sidecar_path(path).write_text(json.dumps(meta, indent=2) + "\n")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Simulate, classify, print; write plots / the robot log when asked."""
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    import jaxmon as jm
+    from jaxmon.cli import UsageError
+    from jaxmon.scenario import scenario_with_noise
+    from jaxmon.simulate import STATUS_NAMES, STATUS_OK
+
+    _check_args(args)
+    tuning = _tuning(jm, args.tuning)
+    config = jm.SimConfig()
+    scenario = jm.Scenario(
+        alpha_deg=args.alpha, x_imp=args.x_imp, beta_deg=args.beta, seed=args.seed
+    )
+    if args.noise:
+        scenario = scenario_with_noise(scenario, config)
+    try:
+        scenario.validate(config)
+        log = jm.simulate(scenario, config)
+    except ValueError as exc:
+        raise UsageError(str(exc).splitlines()[0]) from None
+    status = STATUS_NAMES[int(log.status)]
+    log = jax.tree_util.tree_map(np.asarray, log)
+    t = log.t
+    print(
+        f"scenario: alpha = {args.alpha:g} deg, x_imp = {args.x_imp:g} m, "
+        f"beta = {args.beta:g} deg, seed = {args.seed}, noise {'on' if args.noise else 'off'}"
+    )
+    if int(log.status) != STATUS_OK:
+        print(f"status: {status} (not classified)")
+        if args.log is not None:
+            write_robot_log(args.log, log, config, scenario)
+            print(f"wrote {args.log} and {sidecar_path(args.log)}")
+        return 1
+    out = jax.tree_util.tree_map(np.asarray, jm.classify(tuning, log))
+    det = t[out.detected]
+    F = log.contact_force.max(axis=1)
+    first = f"{t[np.argmax(F > 1e-3)]:.3f} s" if (F > 1e-3).any() else "none"
+    verdict = jm.Mode(int(out.verdict)).name
+    print(f"verdict: {verdict}")
+    print(
+        f"  instantaneous (eq. 10-12): {jm.Mode(int(out.inst[-1])).name}; "
+        f"time window (eq. 17-18): {jm.Mode(int(out.post[-1])).name}; "
+        f"margin of (17): {float(out.margin):.4g} rad/s"
+    )
+    print(
+        f"  detected impacts (eq. 9): {len(det)} at [{', '.join(f'{x:.3f}' for x in det)}] s "
+        f"(t_d = {float(log.t_d):.3f} s); first contact {first}; tuning {args.tuning}"
+    )
+    if args.out is not None:
+        _plots(jm, args, log, out, tuning, verdict)
+    if args.log is not None:
+        try:
+            write_robot_log(args.log, log, config, scenario)
+        except OSError as exc:
+            raise UsageError(f"--log {str(args.log)!r}: {exc.strerror or exc}") from None
+        print(f"wrote {args.log} and {sidecar_path(args.log)}")
+    return 0
+
+
+def _plots(jm, args, log, out, tuning, verdict: str) -> None:
+    from jaxmon import plots
+    from jaxmon.cli import UsageError
+
+    plt = plots._plt()
+    try:
+        args.out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UsageError(f"--out {str(args.out)!r}: {exc.strerror or exc}") from None
+    label = (
+        f"$\\alpha$ = {args.alpha:g} deg, $x_{{imp}}$ = {args.x_imp:g} m, "
+        f"$\\beta$ = {args.beta:g} deg: {verdict}"
+    )
+    fig = plots.fig4(log.t, log.r, log.r_b, out.detected, t_d=float(log.t_d), title=label)
+    fig.savefig(args.out / "fig4.png", dpi=150)
+    plt.close(fig)
+    fig = plots.fig6a(
+        [plots.monitor_case(log, out, title=label)],
+        e_m=float(tuning.e_m),
+        m_c=int(tuning.m_c),
+        xi=float(tuning.xi),
+    )
+    fig.savefig(args.out / "fig6a.png", dpi=150)
+    plt.close(fig)
+    print(f"wrote {args.out / 'fig4.png'} and {args.out / 'fig6a.png'}")
