@@ -15,6 +15,7 @@ import sys
 #: subcommand -> (module, one-line help). Modules are imported lazily (fast --help).
 COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("jaxmon.demo", "print the Panda's M(q) and an impact-map result"),
+    "simulate": ("jaxmon.simulate_cli", "simulate one scenario, print its verdict, write plots / a log"),
 }
 
 
