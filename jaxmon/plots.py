@@ -248,7 +248,7 @@ def fig6a(
             n,
             ncol,
             sharex="col",
-            figsize=(3.4 * ncol + 0.6, 1.5 * n + 1.0),
+            figsize=(max(3.4 * ncol + 0.6, 6.0), 1.5 * n + 1.0),
             layout="constrained",
             squeeze=False,
         )
@@ -313,7 +313,7 @@ def fig6a(
         order = [
             k for k in (r"$e_{vel}$", "envelope", "envelope interior", "(17) violated") if k in seen
         ]
-        fig.legend([seen[k] for k in order], order, loc="outside lower center", ncols=len(order))
+        fig.legend([seen[k] for k in order], order, loc="outside lower center", ncols=4)
     return fig
 
 
