@@ -24,15 +24,11 @@ import jax
 import jax.numpy as jnp
 
 from jaxmon import planar
-from jaxmon.rfj import spd_solve
-from jaxmon.trajectory import PlanarChain, planar_fk
+from jaxmon.rfj import ModelTerms
 
 
 def impedance(
-    chain: PlanarChain,
-    pp: planar.PlanarParams,
-    q: jax.Array,
-    qd: jax.Array,
+    terms: ModelTerms,
     post: jax.Array,
     x_ref: jax.Array,
     v_ref: jax.Array,
@@ -41,17 +37,16 @@ def impedance(
     D_x: jax.Array,
     f_press: float,
 ) -> jax.Array:
-    """tau_cmd [n] of the impact-aware impedance controller; ``post`` a bool (phase)."""
-    fk = lambda x: planar_fk(chain, x)  # noqa: E731
-    x, xd = jax.jvp(fk, (q,), (qd,))
-    J = jax.jacfwd(fk)(q)
-    Jdot_qd = jax.jvp(lambda x: jax.jvp(fk, (x,), (qd,))[1], (q,), (qd,))[1]
-    F = K_x * (x_ref - x) + D_x * (v_ref - xd)
-    F_post_z = -f_press - D_x[1] * xd[1]
+    """tau_cmd [n] of the impact-aware impedance controller; ``post`` a bool (phase).
+
+    ``terms`` (``jaxmon.rfj.model_terms``) holds the nominal model at the measured (q, qd): the
+    task pose x, its rate, J, Jdot qd, M and C qd + g, shared with the momentum observer.
+    """
+    F = K_x * (x_ref - terms.x) + D_x * (v_ref - terms.xd)
+    F_post_z = -f_press - D_x[1] * terms.xd[1]
     F = jnp.where(post, F.at[1].set(F_post_z), F)
-    M = planar.mass_matrix(pp, q)
-    qdd_ref = jnp.linalg.solve(J, a_ref - Jdot_qd)
-    return J.T @ F + M @ qdd_ref + planar.bias_forces(pp, q, qd)
+    qdd_ref = planar.solve3(terms.J, a_ref - terms.Jdot_qd)
+    return terms.J.T @ F + terms.M @ qdd_ref + terms.h
 
 
 def torque_control(tau_cmd: jax.Array, tau_J: jax.Array, k_T: float) -> jax.Array:
@@ -59,4 +54,4 @@ def torque_control(tau_cmd: jax.Array, tau_J: jax.Array, k_T: float) -> jax.Arra
     return tau_cmd + k_T * (tau_cmd - tau_J)
 
 
-__all__ = ["impedance", "torque_control", "spd_solve"]
+__all__ = ["impedance", "torque_control"]

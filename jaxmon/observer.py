@@ -66,6 +66,7 @@ def observer_step(
     qd: jax.Array,
     tau_J: jax.Array,
     dtau_J: jax.Array,
+    model_terms: tuple[jax.Array, jax.Array] | None = None,
 ) -> tuple[ObserverState, jax.Array]:
     """Feed one sensor sample; return (new state, r_k).
 
@@ -76,10 +77,16 @@ def observer_step(
         t: sample time t_k [s].
         q, qd: [n] link positions / velocities.
         tau_J, dtau_J: [n] joint (spring) torque and its time derivative.
+        model_terms: optional precomputed (M(q) [n, n], C(q, qd)^T qd - g(q) [n]) at this sample,
+            for a caller (the closed loop) that already evaluated the model at (q, qd).
     """
-    M = mass_matrix(robot, q)
+    if model_terms is None:
+        M = mass_matrix(robot, q)
+        CTqd_minus_g = coriolis_transpose_qd(robot, q, qd) - gravity(robot, q)
+    else:
+        M, CTqd_minus_g = model_terms
     p = M @ qd  # eq. (5)
-    f = tau_J + robot.D / robot.K * dtau_J + coriolis_transpose_qd(robot, q, qd) - gravity(robot, q)
+    f = tau_J + robot.D / robot.K * dtau_J + CTqd_minus_g
     started = state.started
     dt = jnp.where(started, t - state.t_prev, 0.0)
     K_O = jnp.asarray(K_O)

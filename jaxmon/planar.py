@@ -181,3 +181,48 @@ def corner_jacobians(pp: PlanarParams, q, kin: Kinematics | None = None) -> jax.
     n = pp.mass.shape[0]
     pts = corners(pp, q, kin)
     return _jac_points(pp, kin, pts, jnp.full((pts.shape[0],), n - 1))
+
+
+def coriolis_transpose_qd(pp: PlanarParams, q, qd, kin: Kinematics | None = None) -> jax.Array:
+    """C(q, qd)^T qd = dM/dt qd - C qd (since dM/dt = C + C^T), forward mode only."""
+    kin = kinematics(pp, q) if kin is None else kin
+    Mdot = jax.jvp(lambda x: mass_matrix(pp, x), (q,), (qd,))[1]
+    h = bias_forces(pp, q, qd, kin)
+    return Mdot @ qd - (h - gravity(pp, q, kin))
+
+
+class TaskKinematics(NamedTuple):
+    """End-effector (plate centre) pose, velocity, Jacobian and Jdot qd in (x, z, phi)."""
+
+    x: jax.Array  # [3]
+    xd: jax.Array  # [3]
+    J: jax.Array  # [3, n]
+    Jdot_qd: jax.Array  # [3]
+
+
+def task_kinematics(pp: PlanarParams, q, qd, phi0: float = 0.0, kin: Kinematics | None = None):
+    """(x, z, phi) of the end-effector frame origin, its rate, J and Jdot qd, in closed form.
+
+    P = o_0 + sum_i Rot(psi_i) l_i, so J[:2, j] = s_j perp(P - o_j), J[2, j] = s_j and, with
+    qdd = 0, the acceleration of P is Jdot qd = -sum_i psidot_i^2 Rot(psi_i) l_i.
+    """
+    kin = kinematics(pp, q) if kin is None else kin
+    n = pp.mass.shape[0]
+    P = kin.o[n]
+    psi_d = jnp.cumsum(pp.s * qd)
+    steps = kin.o[1:] - kin.o[:-1]  # Rot(psi_i) l_i
+    Jp = (pp.s[:, None] * _perp(P[None, :] - kin.o[:n])).T  # [2, n]
+    J = jnp.concatenate([Jp, pp.s[None, :]], axis=0)
+    x = jnp.stack([P[0], P[1], phi0 + kin.psi[n - 1]])
+    acc = -jnp.sum((psi_d**2)[:, None] * steps, axis=0)
+    Jdot_qd = jnp.stack([acc[0], acc[1], jnp.zeros_like(acc[0])])
+    return TaskKinematics(x, J @ qd, J, Jdot_qd)
+
+
+def solve3(A: jax.Array, b: jax.Array) -> jax.Array:
+    """Solve a 3x3 system by Cramer's rule (fusible; A well conditioned)."""
+    a, bb, c = A[0], A[1], A[2]
+    c0 = jnp.cross(bb, c)
+    det = a @ c0
+    inv = jnp.stack([c0, jnp.cross(c, a), jnp.cross(a, bb)], axis=1) / det
+    return inv @ b

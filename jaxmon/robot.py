@@ -456,6 +456,10 @@ def coriolis_transpose_qd(robot: Robot, q: jax.Array, qd: jax.Array) -> jax.Arra
     """C(q, qd)^T qd = 1/2 d(qd^T M(q) qd)/dq, the term of the momentum observer eq. (6)."""
     q = _check_q(robot, q)
     qd = _check_q(robot, qd, "qd")
+    if _use_planar(robot):
+        from jaxmon import planar
+
+        return planar.coriolis_transpose_qd(robot.pp, q, qd)
     return jax.grad(lambda x: 0.5 * qd @ mass_matrix(robot, x) @ qd)(q)
 
 

@@ -123,6 +123,9 @@ class SimConfig:
     noise_qd: float = _D["noise"]["qd"]
     noise_tau: float = _D["noise"]["tau_J"]
     dtype: str = "float64"
+    #: draw sensor noise at all (static). False skips the random draws (faster) and IGNORES the
+    #: scenario's noise levels; ``jm.simulate`` and ``jm.sweep`` set it from the scenarios.
+    sensor_noise: bool = True
 
     def __post_init__(self) -> None:
         if self.robot != "panda_planar":

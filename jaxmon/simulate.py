@@ -73,6 +73,12 @@ class Log(NamedTuple):
     plan: Plan
 
 
+_FLOAT_FIELDS = (
+    "alpha_deg", "x_imp", "beta_deg", "noise_q", "noise_qd", "noise_tau", "z_offset", "K_scale",
+    "k_contact_scale",
+)
+
+
 class _Carry(NamedTuple):
     plant: rfj.PlantState
     obs: object
@@ -129,13 +135,17 @@ def _simulate(scenario: Scenario, config: SimConfig) -> Log:
     stds = jnp.stack(
         [jnp.asarray(x, dtype) for x in (scenario.noise_q, scenario.noise_qd, scenario.noise_q, scenario.noise_tau)]
     )
-    noise = jax.random.normal(key, (N, 4, n), dtype) * stds[None, :, None]
+    if config.sensor_noise:
+        noise = jax.random.normal(key, (N, 4, n), dtype) * stds[None, :, None]
+    else:
+        noise = jnp.zeros((N, 4, n), dtype)
 
     K_x = jnp.asarray(config.K_x, dtype)
     D_x = jnp.asarray(config.D_x, dtype)
     K_O = jnp.asarray(config.K_O, dtype)
     r_b = jnp.full((n,), config.r_b, dtype)
     h = config.plant_dt
+    cc = rfj.chain_consts(load_robot(config.robot).pp)
 
     def step(c: _Carry, xs):
         tk, ax, av, aa, px, pv, pa, nz = xs
@@ -147,8 +157,14 @@ def _simulate(scenario: Scenario, config: SimConfig) -> Log:
         th_m = s.theta + nz[2]
         tau_J = tau_J_true + nz[3]
         dtau_J = pparams.K * (s.theta_d - s.qd)
+        # model terms at the measured state, shared by observer and controller
+        barrier = tk >= 0  # a runtime, unbatched True: enables rfj's fusion barriers
+        terms = rfj.model_terms(cc, q_m, qd_m, chain.phi0, barrier)
         # 2. observer and detector (nominal model)
-        obs, r = observer_step(robot, K_O, c.obs, tk, q_m, qd_m, tau_J, dtau_J)
+        obs, r = observer_step(
+            robot, K_O, c.obs, tk, q_m, qd_m, tau_J, dtau_J,
+            model_terms=(terms.M, terms.CTqd_minus_g),
+        )
         det, dout = detector_step(c.det, tk, r, r_b)
         # 3. phase
         post = c.post | dout.impact
@@ -156,11 +172,10 @@ def _simulate(scenario: Scenario, config: SimConfig) -> Log:
         x_ref = jnp.where(post, px, ax)
         v_ref = jnp.where(post, pv, av)
         a_ref = jnp.where(post, pa, aa)
-        tau_cmd = impedance(chain, robot.pp, q_m, qd_m, post, x_ref, v_ref, a_ref, K_x, D_x, config.f_press)
+        tau_cmd = impedance(terms, post, x_ref, v_ref, a_ref, K_x, D_x, config.f_press)
         tau_act = torque_control(tau_cmd, tau_J, config.k_T)
-        F_now, _ = rfj.contact(pparams, s.q, s.qd, planar.kinematics(pparams.pp, s.q))
-        # 5. plant
-        s_next = jax.lax.fori_loop(0, config.substeps, lambda _, x: rfj.step(pparams, x, tau_act, h), s)
+        # 5. plant (and the contact forces at t_k)
+        s_next, F_now = rfj.integrate(cc, pparams, s, tau_act, h, config.substeps, barrier)
         out = (q_m, qd_m, th_m, tau_J, dtau_J, r, F_now, dout.impact, post, jnp.max(jnp.abs(s.qd)))
         return _Carry(s_next, obs, det, post), out
 
@@ -173,8 +188,20 @@ def _simulate(scenario: Scenario, config: SimConfig) -> Log:
     in_limits = jnp.all((refs.q_d >= robot.lower) & (refs.q_d <= robot.upper)) & jnp.all(
         (q0 >= robot.lower) & (q0 <= robot.upper)
     )
+    fields = [jnp.asarray(getattr(scenario, f), dtype) for f in _FLOAT_FIELDS]
+    beta = jnp.asarray(scenario.beta_deg, dtype)
+    noise_ok = (
+        (jnp.asarray(scenario.noise_q, dtype) >= 0)
+        & (jnp.asarray(scenario.noise_qd, dtype) >= 0)
+        & (jnp.asarray(scenario.noise_tau, dtype) >= 0)
+    )
+    scales_ok = (jnp.asarray(scenario.K_scale, dtype) > 0) & (jnp.asarray(scenario.k_contact_scale, dtype) > 0)
     invalid = (
-        ~((alpha > 0) & (alpha < 180))
+        ~jnp.all(jnp.isfinite(jnp.stack(fields)))
+        | ~(jnp.abs(beta) < 60.0)
+        | ~noise_ok
+        | ~scales_ok
+        | ~((alpha > 0) & (alpha < 180))
         | ~jnp.all(jnp.isfinite(refs.q_d))
         | ~jnp.all(jnp.isfinite(refs.qd_d))
         | ~jnp.all(jnp.isfinite(pl.qd_plus))
@@ -204,6 +231,8 @@ def simulate(scenario: Scenario, config: SimConfig | None = None) -> Log:
     config = config or SimConfig()
     if _is_concrete(scenario):
         scenario.validate(config)
+        noisy = any(float(getattr(scenario, f)) > 0 for f in ("noise_q", "noise_qd", "noise_tau"))
+        config = config.replace(sensor_noise=noisy)
         log = _simulate(scenario, config)
         if int(log.status) == STATUS_INVALID:
             raise ValueError(

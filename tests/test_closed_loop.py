@@ -270,17 +270,10 @@ def test_bad_scenario_invalid_under_vmap(batch):
     logs, _ = batch
     for row in INVALID:
         assert int(logs.status[_index(row)]) == STATUS_INVALID, row
-    # not invalid, but never ok either: a sweep does not classify it (see the xfail below)
-    assert int(logs.status[_index(NAN_BETA)]) != STATUS_OK
     for row in VALID:
         assert int(logs.status[_index(row)]) == STATUS_OK, row
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="simulate.py: a NaN beta_deg (or z_offset, K_scale, ...) under jit/vmap gives status "
-    "diverged (1), not invalid (2): only alpha / q_d / qd_plus are checked for invalidity",
-)
 def test_nan_beta_invalid_under_vmap(batch):
     logs, _ = batch
     assert int(logs.status[_index(NAN_BETA)]) == STATUS_INVALID
