@@ -344,13 +344,29 @@ def _rigid_motion(robot, T, dt, tau_ext_fn):
     return t, q, qd, tau_J, dtau, tau_ext
 
 
+def test_observer_default_is_trapezoid():
+    robot = ref.load_robot("panda_planar")
+    assert ref.MomentumObserver(robot, 50.0).method == "trapezoid"
+    mon = ref.Monitor(tuning(), 0.0, np.zeros(3), 1.0, robot=robot, K_O=50.0)
+    assert mon.observer.method == "trapezoid"
+    rng = np.random.default_rng(3)
+    t = np.arange(10) * 1e-3
+    q, qd, tau, dtau = (rng.normal(size=(10, 3)) for _ in range(4))
+    np.testing.assert_array_equal(
+        ref.momentum_observer(robot, 50.0, t, q, qd, tau, dtau),
+        ref.momentum_observer(robot, 50.0, t, q, qd, tau, dtau, method="trapezoid"),
+    )
+    with pytest.raises(ValueError, match="method = 'euler'; allowed: 'trapezoid', 'rectangle'"):
+        ref.MomentumObserver(robot, 50.0, method="euler")
+
+
 @pytest.mark.parametrize("name", ["panda_planar", "panda"])
-def test_observer_first_order_response(name):
+def test_observer_rectangle_first_order_response(name):
     robot = ref.load_robot(name)
     dt, K_O, T, ks = 1e-3, 50.0, 300, 100
     step = np.linspace(1.0, 3.0, robot.n)
     t, q, qd, tau_J, dtau, _ = _rigid_motion(robot, T, dt, lambda tk: step * (tk >= ks * dt))
-    r = ref.momentum_observer(robot, K_O, t, q, qd, tau_J, dtau)
+    r = ref.momentum_observer(robot, K_O, t, q, qd, tau_J, dtau, method="rectangle")
     assert np.abs(r[:ks]).max() < 0.02  # no external torque: r ~ 0 (discretisation error)
     # eq. (7): r = tau_ext (1 - exp(-K_O (t - t_s))); explicit Euler: 1 - (1 - K_O dt)^(k-ks+1)
     kk = np.arange(ks, T)
@@ -359,18 +375,46 @@ def test_observer_first_order_response(name):
     np.testing.assert_allclose(r[ks:], disc[:, None] * step, atol=0.02)
     np.testing.assert_allclose(r[ks:], cont[:, None] * step, atol=1.1 * K_O * dt * step.max())
     # without the D K^-1 dtau_J term the residual would be off by it: the sign is right
-    r_wrong = ref.momentum_observer(robot, K_O, t, q, qd, tau_J, 0 * dtau)
+    r_wrong = ref.momentum_observer(robot, K_O, t, q, qd, tau_J, 0 * dtau, method="rectangle")
     assert np.abs(r_wrong[:ks]).max() > 10 * np.abs(r[:ks]).max()
 
 
-def test_observer_discretisation_exact():
-    # the documented recursion, by hand, on random (non-physical) samples
-    robot = ref.load_robot("panda_planar")
-    rng = np.random.default_rng(1)
-    T, K_O = 20, np.array([40.0, 50.0, 60.0])
+def _random_samples(seed, T=20):
+    rng = np.random.default_rng(seed)
     t = np.cumsum(rng.uniform(0.5e-3, 1.5e-3, T))
-    q, qd, tau, dtau = (rng.normal(size=(T, 3)) for _ in range(4))
+    return (t, *(rng.normal(size=(T, 3)) for _ in range(4)))
+
+
+def test_observer_trapezoid_discretisation_exact():
+    # the documented (default) recursion, by hand, on random (non-physical) samples
+    robot = ref.load_robot("panda_planar")
+    K_O = np.array([40.0, 50.0, 60.0])
+    t, q, qd, tau, dtau = _random_samples(2)
     r = ref.momentum_observer(robot, K_O, t, q, qd, tau, dtau)
+    I_ = np.zeros(3)
+    rp = np.zeros(3)
+    f_prev = np.zeros(3)
+    p0 = ref.mass_matrix(robot, q[0]) @ qd[0]
+    for k in range(len(t)):
+        ct = ref.coriolis_matrix(robot, q[k], qd[k]).T @ qd[k]
+        f = tau[k] + robot.D / robot.K * dtau[k] + ct - ref.gravity(robot, q[k])
+        if k:
+            h = 0.5 * (t[k] - t[k - 1])
+            J = I_ + h * (f + f_prev + rp)
+            rp = K_O * (ref.mass_matrix(robot, q[k]) @ qd[k] - J - p0) / (1 + K_O * h)
+            I_ = J + h * rp
+        f_prev = f
+        np.testing.assert_allclose(r[k], rp, rtol=1e-10, atol=1e-10)
+    assert (r[0] == 0).all()
+
+
+def test_observer_rectangle_discretisation_exact():
+    # the documented rectangle recursion, by hand, on random (non-physical) samples
+    robot = ref.load_robot("panda_planar")
+    K_O = np.array([40.0, 50.0, 60.0])
+    t, q, qd, tau, dtau = _random_samples(1)
+    T = len(t)
+    r = ref.momentum_observer(robot, K_O, t, q, qd, tau, dtau, method="rectangle")
     I_ = np.zeros(3)
     rp = np.zeros(3)
     p0 = ref.mass_matrix(robot, q[0]) @ qd[0]

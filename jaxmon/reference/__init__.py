@@ -3,7 +3,9 @@
 An independent second implementation: nothing here imports jaxmon's JAX code (or JAX).
 ``robot`` is the Panda's rigid-body model (CRBA, Newton-Euler, Christoffel-consistent Coriolis
 matrix, kinematics); ``monitor`` the momentum observer, impact detector, envelope filter and
-Algorithm 1, with an online :class:`Monitor` for a 1 kHz loop.
+Algorithm 1, with an online :class:`Monitor` for a 1 kHz loop; ``plant`` (planar kinematics,
+dynamics, Hunt-Crossley contact, the flexible-joint plant), ``trajectory`` (reference spreading,
+the impact map) and ``simulate`` (the closed loop, :func:`simulate` and :func:`classify`).
 
 Note: ``import jaxmon.reference`` runs ``jaxmon/__init__.py`` first, which (today) imports the
 JAX model; to load the reference without JAX, see ``tests/test_reference_monitor.py``.
@@ -22,6 +24,7 @@ from jaxmon.reference.monitor import (
     momentum_observer,
     run_monitor,
 )
+from jaxmon.reference.plant import PlanarChain, PlantParams, planar_chain
 from jaxmon.reference.robot import (
     RobotModel,
     bias_forces,
@@ -42,17 +45,38 @@ from jaxmon.reference.robot import (
     panda_urdf,
     planar_pose,
 )
+from jaxmon.reference.simulate import (
+    STATUS_NAMES,
+    Log,
+    Scenario,
+    SimConfig,
+    as_config,
+    as_scenario,
+    classify,
+    simulate,
+)
+from jaxmon.reference.trajectory import Plan, impact_map
 
 __all__ = [
+    "STATUS_NAMES",
+    "Log",
     "Mode",
     "MomentumObserver",
     "Monitor",
     "MonitorResult",
+    "Plan",
+    "PlanarChain",
+    "PlantParams",
     "RobotModel",
+    "Scenario",
+    "SimConfig",
     "TuningParams",
+    "as_config",
+    "as_scenario",
     "as_tuning",
     "bias_forces",
     "body_poses",
+    "classify",
     "coriolis_matrix",
     "coriolis_transpose_qd",
     "corner_jacobians",
@@ -63,6 +87,7 @@ __all__ = [
     "envelope",
     "fast_momentum_terms",
     "gravity",
+    "impact_map",
     "inverse_dynamics",
     "load_robot",
     "load_tuning",
@@ -71,6 +96,8 @@ __all__ = [
     "momentum_observer",
     "momentum_terms",
     "panda_urdf",
+    "planar_chain",
     "planar_pose",
     "run_monitor",
+    "simulate",
 ]

@@ -326,31 +326,32 @@ class MomentumObserver:
     With f_k = tau_J,k + (D / K) * dtau_J,k + C(q_k, qd_k)^T qd_k - g(q_k), p_k = M(q_k) qd_k,
     dt_k = t_k - t_{k-1}, and at k = 0: I_0 = 0, r_0 = 0, p_0 = M(q_0) qd_0. For k >= 1:
 
-    ``method="rectangle"`` (default; the reading given to both implementations): the integral
-    of eq. (6) by the rectangle rule with the integrand from the samples at k and the previous
-    residual,
-
-        I_k = I_{k-1} + dt_k * (f_k + r_{k-1}),   r_k = K_O * (p_k - I_k - p_0).
-
-    For a constant tau_ext this is r_k = (1 - K_O dt) r_{k-1} + K_O dt tau_ext (eq. 7 by explicit
-    Euler), stable for K_O dt < 2.
-
-    ``method="trapezoid"`` (the form jaxmon.observer documents): the trapezoidal rule on the whole
-    integrand, the implicit r_k solved in closed form,
+    ``method="trapezoid"`` (default; the discretisation of ``jaxmon.observer``, so that the two
+    implementations agree): the trapezoidal rule on the whole integrand, the implicit r_k solved
+    in closed form,
 
         J_k = I_{k-1} + dt_k / 2 * (f_k + f_{k-1} + r_{k-1}),
         r_k = K_O * (p_k - J_k - p_0) / (1 + K_O dt_k / 2),   I_k = J_k + dt_k / 2 * r_k,
 
-    i.e. the bilinear (Tustin) discretisation of eq. (7).
+    i.e. the bilinear (Tustin) discretisation of eq. (7): unconditionally stable, and a smooth
+    motion leaves r ~ 0 up to O(dt^2).
+
+    ``method="rectangle"`` (an option): the integral of eq. (6) by the rectangle rule with the
+    integrand from the samples at k and the previous residual,
+
+        I_k = I_{k-1} + dt_k * (f_k + r_{k-1}),   r_k = K_O * (p_k - I_k - p_0).
+
+    For a constant tau_ext this is r_k = (1 - K_O dt) r_{k-1} + K_O dt tau_ext (eq. 7 by explicit
+    Euler), stable for K_O dt < 2; it leaves an O(dt df/dt) bias in r.
 
     Attributes:
         robot: the reference RobotModel (its D and K enter the D K^-1 dtau_J term).
         K_O: [n] observer gains [1/s] (list).
-        method: "rectangle" or "trapezoid".
+        method: "trapezoid" (default) or "rectangle".
         r: the last residual (list of n floats); I: the integral; p0: p at the first sample.
     """
 
-    def __init__(self, robot: RobotModel | str, K_O: Any, method: str = "rectangle"):
+    def __init__(self, robot: RobotModel | str, K_O: Any, method: str = "trapezoid"):
         self.robot = load_robot(robot) if isinstance(robot, str) else robot
         n = self.robot.n
         ko = np.asarray(K_O, dtype=float)
@@ -358,7 +359,7 @@ class MomentumObserver:
         if ko.shape != (n,) or not np.isfinite(ko).all() or (ko <= 0).any():
             raise ValueError(f"K_O = {K_O!r}; allowed: a finite scalar or [{n}], > 0")
         if method not in ("rectangle", "trapezoid"):
-            raise ValueError(f"method = {method!r}; allowed: 'rectangle', 'trapezoid'")
+            raise ValueError(f"method = {method!r}; allowed: 'trapezoid', 'rectangle'")
         self.n = n
         self.K_O = ko.tolist()
         self.method = method
@@ -425,7 +426,7 @@ def momentum_observer(
     qd: Any,
     tau_J: Any,
     dtau_J: Any,
-    method: str = "rectangle",
+    method: str = "trapezoid",
 ) -> np.ndarray:
     """Residuals r [T, n] of the discrete momentum observer (see :class:`MomentumObserver`)."""
     obs = MomentumObserver(robot, K_O, method)
@@ -457,7 +458,7 @@ class Monitor:
         r_b: detection bound (9), scalar or [n], > 0.
         robot, K_O: optional; with both, :meth:`update_raw` runs a :class:`MomentumObserver`
             on (q, qd, tau_J, dtau_J) and feeds its residual to :meth:`update`.
-        observer_method: the observer's discretisation, "rectangle" or "trapezoid".
+        observer_method: the observer's discretisation, "trapezoid" (default) or "rectangle".
 
     Attributes (after each update; lists of n floats or Mode values):
         impact, inst, post: the modes of Algorithm 1 (impact is the verdict).
@@ -475,7 +476,7 @@ class Monitor:
         r_b: Any,
         robot: RobotModel | str | None = None,
         K_O: Any = None,
-        observer_method: str = "rectangle",
+        observer_method: str = "trapezoid",
     ):
         tp = as_tuning(tuning)
         self.tuning = tp

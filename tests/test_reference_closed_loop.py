@@ -1,0 +1,263 @@
+"""The NumPy reference closed loop (issue 4) against ``jm.simulate``, and on its own.
+
+Agreement metric, per log field: max_k,i |ref - jax| / max(max_k,i |jax|, 1) <= 1e-8 (float64);
+the boolean fields, the status and the classifier's per-step modes are compared exactly. The JAX
+scenarios run as ONE ``jit(vmap(simulate))`` batch (one compile); the reference takes ~0.3-0.7 s
+per scenario.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import pathlib
+import subprocess
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxmon as jm
+import jaxmon.reference as ref
+from jaxmon.reference import plant
+from jaxmon.reference.simulate import STATUS_OK
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+CFG = jm.SimConfig()
+RTOL = 1e-8
+FIELDS = ("q", "qd", "theta", "tau_J", "dtau_J", "r", "q_d", "qd_d", "contact_force")
+PLAN_FIELDS = ("P0", "P_imp", "V_imp", "V_plus", "P_f", "q_imp", "qd_minus", "qd_plus", "impulses",
+               "ante_c", "post_c")  # fmt: skip
+TUNINGS = ("fig7a", "fig7b", "fig7c")
+# (alpha_deg, x_imp, beta_deg, seed, noisy) across the paper's grid; the last one with sensor noise
+CASES = [
+    (60.0, 0.2, 0.0, 0, False),
+    (60.0, 0.4, -5.0, 0, False),
+    (90.0, 0.2, 5.0, 0, False),
+    (90.0, 0.4, 10.0, 0, False),
+    (120.0, 0.2, -5.0, 0, False),
+    (120.0, 0.4, 0.0, 0, False),
+    (100.0, 0.3, 3.0, 7, True),
+]
+
+
+def _scenario(a, x, b, seed, noisy) -> jm.Scenario:
+    """A jm.Scenario, with the config's default sensor noise levels when ``noisy``."""
+    on = float(noisy)
+    return jm.Scenario(alpha_deg=a, x_imp=x, beta_deg=b, seed=seed, noise_q=on * CFG.noise_q,
+                       noise_qd=on * CFG.noise_qd, noise_tau=on * CFG.noise_tau)  # fmt: skip
+
+
+def rel_err(a, b) -> float:
+    """max |a - b| / max(max |b|, 1) (the module's metric)."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    return float(np.max(np.abs(a - b)) / max(float(np.max(np.abs(b))), 1.0))
+
+
+@pytest.fixture(scope="module")
+def jax_batch():
+    """Every case through one ``jit(vmap(simulate))``, as NumPy, plus the verdicts per tuning."""
+    scs = [_scenario(*c) for c in CASES]
+    batch = jax.tree_util.tree_map(lambda *xs: jnp.stack([jnp.asarray(x) for x in xs]), *scs)
+    logs = jax.jit(jax.vmap(jm.simulate))(batch)
+    outs = {}
+    for name in TUNINGS:
+        tun = jm.tuning(name)
+        outs[name] = jax.tree_util.tree_map(
+            np.asarray, jax.jit(jax.vmap(lambda lg, tun=tun: jm.classify(tun, lg)))(logs)
+        )
+    return jax.tree_util.tree_map(np.asarray, logs), outs
+
+
+@pytest.fixture(scope="module")
+def ref_logs():
+    """The reference's logs of every case, and the time each took."""
+    logs, times = [], []
+    for i, (a, x, b, seed, noisy) in enumerate(CASES):
+        sc = _scenario(a, x, b, seed, noisy)
+        # duck typing: a jm.Scenario, a mapping, the reference's own Scenario, in turn
+        arg = (
+            sc
+            if noisy
+            else [sc, {"alpha_deg": a, "x_imp": x, "beta_deg": b}, ref.Scenario(a, x, b)][i % 3]
+        )
+        noise = None
+        if noisy:  # the JAX draws, so that both add the same noise
+            key = jax.random.PRNGKey(seed)
+            noise = np.asarray(jax.random.normal(key, (CFG.n_steps, 4, 3), jnp.float64))
+        t0 = time.perf_counter()
+        logs.append(ref.simulate(arg, CFG if i == 0 else None, noise=noise))
+        times.append(time.perf_counter() - t0)
+    return logs, times
+
+
+def _jax_row(batch, i):
+    return jax.tree_util.tree_map(lambda v: v[i], batch)
+
+
+@pytest.mark.parametrize("i", range(len(CASES)))
+def test_logs_agree_with_jax(jax_batch, ref_logs, i):
+    J = _jax_row(jax_batch[0], i)
+    R = ref_logs[0][i]
+    assert R.status == int(J.status) == STATUS_OK
+    errs = {f: rel_err(getattr(R, f), getattr(J, f)) for f in FIELDS}
+    errs.update({"plan." + f: rel_err(getattr(R.plan, f), getattr(J.plan, f)) for f in PLAN_FIELDS})
+    bad = {f: e for f, e in errs.items() if not e <= RTOL}
+    assert not bad, bad
+    np.testing.assert_array_equal(R.t, J.t)
+    np.testing.assert_array_equal(R.detected, J.detected)
+    np.testing.assert_array_equal(R.post, J.post)
+    assert R.detected.any()  # every case has an impact
+    np.testing.assert_allclose(R.q_d_impact, J.q_d_impact, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(R.r_b, J.r_b)
+    assert R.t_d == float(J.t_d)
+
+
+@pytest.mark.parametrize("name", TUNINGS)
+def test_verdicts_agree_with_jax(jax_batch, ref_logs, name):
+    out = jax_batch[1][name]
+    for i, R in enumerate(ref_logs[0]):
+        res = ref.classify(name, R)
+        assert int(res.verdict) == int(out.verdict[i]), (CASES[i], name)
+        np.testing.assert_array_equal(res.impact, out.impact[i])
+        np.testing.assert_array_equal(res.inst, out.inst[i])
+        np.testing.assert_array_equal(res.post, out.post[i])
+        assert res.n_impacts == int(out.n_impacts[i])
+    # the reference classify takes a jm.Tuning and a jm.Log too (duck typing)
+    J0 = _jax_row(jax_batch[0], 0)
+    assert int(ref.classify(jm.tuning(name), J0).verdict) == int(out.verdict[0])
+
+
+def test_reference_speed(ref_logs):
+    times = ref_logs[1]
+    print(f"reference closed loop: {np.mean(times):.2f} s per scenario (max {max(times):.2f} s)")
+    assert max(times) < 10.0  # a few tenths of a second on a laptop core; generous for CI
+
+
+def test_own_rng_noise_is_seeded():
+    cfg = ref.SimConfig(duration=0.05)
+    sc = ref.Scenario(seed=3, noise_q=1e-4, noise_qd=2e-3, noise_tau=0.05)
+    a, b = ref.simulate(sc, cfg), ref.simulate(sc, cfg)
+    np.testing.assert_array_equal(a.q, b.q)
+    clean = ref.simulate(dataclasses.replace(sc, noise_q=0.0, noise_qd=0.0, noise_tau=0.0), cfg)
+    assert 0 < np.abs(a.q - clean.q).max() < 1e-3
+    off = ref.simulate(sc, cfg.replace(sensor_noise=False))
+    np.testing.assert_array_equal(off.q, clean.q)
+
+
+# ------------------------------------------------------------------------------------------
+# The reference's planar model against its own 3-D model
+# ------------------------------------------------------------------------------------------
+
+
+def test_planar_model_matches_reference_robot():
+    robot = ref.load_robot("panda_planar")
+    ch = ref.planar_chain(robot)
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        q = rng.uniform([-1.0, -2.8, 0.2], [1.0, -0.5, 3.0])
+        qd = rng.normal(size=3)
+        M, h = plant.planar_dynamics(ch, q, qd)
+        np.testing.assert_allclose(M, ref.mass_matrix(robot, q), atol=1e-13)
+        np.testing.assert_allclose(h, ref.bias_forces(robot, q, qd), atol=1e-12)
+        np.testing.assert_allclose(plant.planar_fk(ch, q), ref.planar_pose(robot, q), atol=1e-14)
+        Jref = ref.ee_jacobian(robot, q)  # rows: linear x y z, angular x y z
+        J = np.array(plant.task_jacobian(ch, q))
+        np.testing.assert_allclose(J[:2], Jref[[0, 2]], atol=1e-14)
+        np.testing.assert_allclose(J[2], -Jref[4], atol=1e-14)  # phi turns about -y
+        np.testing.assert_allclose(plant.planar_ik(ch, plant.planar_fk(ch, q)), q, atol=1e-12)
+        # the corners, through the contact forces' geometry: a plane just touching corner 0
+        P = ref.corner_positions(robot, q)[:, [0, 2]]
+        p = plant.PlantParams((1.0,) * 3, (1.0,) * 3, (1.0,) * 3, tuple(P[0]), (0.0, 1.0),
+                              1.0, 0.0, 1e-5)  # fmt: skip
+        F = plant.contact_forces(ch, p, q, np.zeros(3))
+        expect = 1e-5 * math.log(2.0)  # softplus gap at delta = 0
+        assert F[0] == pytest.approx(expect**1.5, rel=1e-9)
+
+
+def test_hunt_crossley_documented_form():
+    p = plant.PlantParams((1.0,), (1.0,), (1.0,), (0.0, 0.0), (0.0, 1.0), 2e7, 8.0, 1e-5)
+    d = 1e-3  # deep contact: the plain Hunt-Crossley law
+    assert plant._hunt_crossley(d, 0.01, p) == pytest.approx(2e7 * d**1.5 * 1.08, rel=1e-12)
+    assert 0.0 < plant._hunt_crossley(-1e-3, 0.0, p) < 1e-60  # 1 mm away: exponentially small
+    assert plant._hunt_crossley(-1e-2, 0.0, p) == 0.0  # far away: exactly zero (underflow)
+    assert plant._hunt_crossley(d, -1.0, p) == 0.0  # fast separation: no pulling force
+    s = 1e-5 * math.log1p(math.exp(-1.0))  # delta = -delta0: smooth, exponentially small
+    assert plant._hunt_crossley(-1e-5, 0.0, p) == pytest.approx(2e7 * s**1.5, rel=1e-12)
+
+
+# ------------------------------------------------------------------------------------------
+# Bad input
+# ------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("kw", "match"),
+    [
+        ({"alpha_deg": 0.0}, r"Scenario.alpha_deg = 0.0; allowed: 0 < alpha_deg < 180"),
+        ({"alpha_deg": 180.0}, r"Scenario.alpha_deg = 180.0"),
+        ({"alpha_deg": -5.0}, r"Scenario.alpha_deg = -5.0"),
+        ({"alpha_deg": math.nan}, r"Scenario.alpha_deg = nan is not finite"),
+        ({"x_imp": math.nan}, r"Scenario.x_imp = nan is not finite"),
+        ({"beta_deg": math.inf}, r"Scenario.beta_deg = inf is not finite"),
+        ({"x_imp": 2.0}, r"Scenario.x_imp = 2.0 \(with alpha_deg = 90.0\) is not feasible"),
+        ({"beta_deg": 70.0}, r"Scenario.beta_deg = 70.0; allowed: -60 < beta_deg < 60"),
+        ({"noise_qd": -1.0}, r"Scenario.noise_qd = -1.0; allowed: >= 0"),
+        ({"K_scale": 0.0}, r"Scenario.K_scale = 0.0; allowed: > 0"),
+        ({"seed": 1.5}, r"Scenario.seed = 1.5; allowed: an integer >= 0"),
+    ],
+)
+def test_bad_scenario_raises_naming_the_field(kw, match):
+    with pytest.raises(ValueError, match=match):
+        ref.simulate({"alpha_deg": 90.0, "x_imp": 0.3, **kw})
+
+
+def test_bad_scenario_flagged_when_not_strict():
+    cfg = ref.SimConfig(duration=0.02)
+    for kw in ({"alpha_deg": 0.0}, {"x_imp": 2.0}, {"alpha_deg": math.nan}):
+        log = ref.simulate(kw, cfg, strict=False)
+        assert log.status == 2 and ref.STATUS_NAMES[log.status] == "invalid"
+        assert np.isnan(log.q).all() and not log.detected.any()
+        with pytest.raises(ValueError, match=r"log.status = 2 \(invalid\); only an ok log"):
+            ref.classify("fig7a", log)
+
+
+def test_bad_arguments():
+    with pytest.raises(ValueError, match=r"noise has shape \(3, 4, 3\); allowed: \(21, 4, 3\)"):
+        ref.simulate({}, ref.SimConfig(duration=0.02), noise=np.zeros((3, 4, 3)))
+    with pytest.raises(ValueError, match="unknown field"):
+        ref.simulate({"alpha": 90.0})
+    with pytest.raises(ValueError, match="unknown field"):
+        ref.simulate({}, {"K_p": 1.0})
+    with pytest.raises(ValueError, match="must be a scalar"):
+        ref.simulate({"x_imp": [0.2, 0.3]})
+    with pytest.raises(ValueError, match="SimConfig.robot = 'panda'"):
+        ref.SimConfig(robot="panda")
+    with pytest.raises(ValueError, match="unknown tuning 'fig9'"):
+        ref.classify("fig9", ref.simulate({}, ref.SimConfig(duration=0.02)))
+
+
+def test_config_duck_typed():
+    # jm.SimConfig (same TOML data file) converts to the reference's defaults field by field
+    assert ref.as_config(jm.SimConfig()) == ref.SimConfig()
+    assert ref.as_config({"substeps": 5}).plant_dt == pytest.approx(2e-4)
+    assert ref.SimConfig().n_steps == CFG.n_steps
+
+
+def test_closed_loop_runs_without_jax():
+    code = f"""
+import sys, types
+pkg = types.ModuleType("jaxmon"); pkg.__path__ = [{str(ROOT / "jaxmon")!r}]
+sys.modules["jaxmon"] = pkg
+import jaxmon.reference as ref
+log = ref.simulate({{"alpha_deg": 80.0}}, {{"duration": 0.03}})
+assert log.status == 0 and log.q.shape == (31, 3)
+bad = [m for m in sys.modules if m.split(".")[0] in ("jax", "jaxlib")]
+assert not bad, bad
+print("ok")
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False)
+    assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr
