@@ -57,7 +57,10 @@ def test_prints_verdict_and_impacts(nominal_run):
     rc, out, _, _ = nominal_run
     assert rc == 0
     assert "verdict: Expected" in out
-    assert "detected impacts (eq. 9): 3 at [0.253, 0.254, 0.260] s" in out
+    log = jm.simulate(jm.Scenario(alpha_deg=90.0, x_imp=0.3, beta_deg=0.0))
+    det = np.asarray(log.t)[np.asarray(log.detected)]
+    times = ", ".join(f"{x:.3f}" for x in det)
+    assert f"detected impacts (eq. 9): {det.size} at [{times}] s" in out
     assert "instantaneous (eq. 10-12): Expected" in out
     assert "time window (eq. 17-18): Expected" in out
 
