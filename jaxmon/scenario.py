@@ -126,6 +126,9 @@ class SimConfig:
     #: draw sensor noise at all (static). False skips the random draws (faster) and IGNORES the
     #: scenario's noise levels; ``jm.simulate`` and ``jm.sweep`` set it from the scenarios.
     sensor_noise: bool = True
+    #: rematerialise each 1 kHz step in reverse mode (``jax.checkpoint``): gradients through the
+    #: whole scan then need memory for the step inputs only (static).
+    checkpoint: bool = False
 
     def __post_init__(self) -> None:
         if self.robot != "panda_planar":

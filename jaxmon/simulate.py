@@ -179,6 +179,8 @@ def _simulate(scenario: Scenario, config: SimConfig) -> Log:
         out = (q_m, qd_m, th_m, tau_J, dtau_J, r, F_now, dout.impact, post, jnp.max(jnp.abs(s.qd)))
         return _Carry(s_next, obs, det, post), out
 
+    if config.checkpoint:
+        step = jax.checkpoint(step)
     carry0 = _Carry(state0, observer_init(n, dtype), detector_init(n, dtype), jnp.zeros((), bool))
     xs = (t, refs.ante_x, refs.ante_v, refs.ante_a, refs.post_x, refs.post_v, refs.post_a, noise)
     _, outs = jax.lax.scan(step, carry0, xs)
