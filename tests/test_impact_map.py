@@ -1,0 +1,266 @@
+"""The impact map eq. (4) (M_r = M + diag(B)): properties, and Pinocchio's impulseDynamics.
+
+Contact set-up: the surface is parallel to the plate's contact face (normal n = -z of the plate,
+pointing towards the robot), all listed corners touching: the 2 corners of the planar model, 3
+of the 4 corners of the full one (4 coplanar corners constrain only 3 directions: dependent rows,
+tested separately). Ante-impact velocity: the plate translating along -n at 0.3 m/s (no
+rotation), plus, for the 7-DoF arm, a random self-motion that leaves the plate's velocity alone.
+
+Pinocchio has two impulse APIs. ``impulseDynamics(model, data, q, v, J, r, damping)`` takes an
+arbitrary constraint Jacobian, so J = J_N gives exactly the frictionless normal-only problem of
+eq. (4): compared to 1e-9. Its contact-model API (``RigidConstraintModel``) only knows 3-D and
+6-D contacts (``ContactType``: CONTACT_3D, CONTACT_6D), i.e. sticking contacts, not normal-only
+ones; it is compared with ``impact_map`` given the full 3-row Jacobian of one corner.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pinocchio as pin
+import pytest
+from test_mujoco_references import pinocchio_model, random_states
+
+import jaxmon as jm
+
+RTOL = 1e-9
+N_STATES = 4
+N_CORNERS = {"panda_planar": 2, "panda": 3}
+APPROACH_SPEED = 0.3  # m/s
+FAST_COMPILE = {"xla_backend_optimization_level": 0, "xla_llvm_disable_expensive_passes": True}
+
+
+def _normal_jacobian(robot, q, n_c):
+    """J_N [n_c, n] for a surface parallel to the plate face, and that normal [3] (world)."""
+    _, R = jm.ee_pose(robot, q)
+    nrm = -R[:, 2]
+    return jnp.einsum("d,cdn->cn", nrm, jm.corner_jacobians(robot, q)[:n_c]), nrm
+
+
+def _one(robot, q, w, n_c):
+    J_N, nrm = _normal_jacobian(robot, q, n_c)
+    J_ee = jm.ee_jacobian(robot, q)
+    v = jnp.concatenate([-APPROACH_SPEED * nrm, jnp.zeros(3, q.dtype)])
+    pinv = jnp.linalg.pinv(J_ee)
+    qd_minus = pinv @ v + (jnp.eye(robot.n) - pinv @ J_ee) @ w  # w: self-motion (7-DoF)
+    qd_plus, impulses = jm.impact_map(robot, q, qd_minus, J_N)
+    out = {
+        "J_N": J_N,
+        "qd_minus": qd_minus,
+        "qd_plus": qd_plus,
+        "impulses": impulses,
+        "T_minus": jm.kinetic_energy(robot, q, qd_minus),
+        "T_plus": jm.kinetic_energy(robot, q, qd_plus),
+    }
+    if robot.n == 7:  # a sticking contact of corner 1 (3 rows), for Pinocchio's CONTACT_3D
+        out["qd_plus_3d"], out["impulses_3d"] = jm.impact_map(
+            robot, q, qd_minus, jm.corner_jacobians(robot, q)[1]
+        )
+    return out
+
+
+@functools.cache
+def _batched(n_c):
+    return jax.jit(
+        jax.vmap(functools.partial(_one, n_c=n_c), in_axes=(None, 0, 0)),
+        compiler_options=FAST_COMPILE,
+    )
+
+
+@functools.cache
+def _case(name):
+    robot = jm.load_robot(name)
+    q, w = random_states(name, np.random.default_rng(7), N_STATES)
+    out = _batched(N_CORNERS[name])(robot, jnp.asarray(q), jnp.asarray(w))
+    return robot, q, jax.tree_util.tree_map(np.asarray, out)
+
+
+@functools.cache
+def _impact_batch(name):
+    """jit(vmap(impact_map)) for robot ``name``, compiled once."""
+    robot = jm.load_robot(name)
+    f = jax.vmap(lambda q, qd, J: jm.impact_map(robot, q, qd, J))
+    return jax.jit(f, compiler_options=FAST_COMPILE)
+
+
+names = pytest.mark.parametrize("name", ["panda_planar", "panda"])
+
+
+def _pin_with_armature(name, robot):
+    model = pinocchio_model(name, "flat").copy()
+    model.armature = np.asarray(robot.B)
+    return model
+
+
+@names
+def test_approaching_and_normal_velocity_vanishes(name):
+    _, _, out = _case(name)
+    approach = np.einsum("kcn,kn->kc", out["J_N"], out["qd_minus"])
+    np.testing.assert_allclose(approach, -APPROACH_SPEED, rtol=1e-12)
+    after = np.einsum("kcn,kn->kc", out["J_N"], out["qd_plus"])
+    np.testing.assert_allclose(after, 0.0, atol=1e-12)  # eq. (3) with e = 0
+
+
+@names
+def test_kinetic_energy_not_increased(name):
+    _, _, out = _case(name)
+    assert np.all(out["T_plus"] <= out["T_minus"] * (1 + 1e-12))
+    assert np.all(out["T_plus"] < out["T_minus"])  # an inelastic impact dissipates
+
+
+@names
+def test_agrees_with_pinocchio_impulse_dynamics(name):
+    """impulseDynamics with the constraint Jacobian J_N, restitution 0, armature = B."""
+    robot, q, out = _case(name)
+    model = _pin_with_armature(name, robot)
+    data = model.createData()
+    for k in range(N_STATES):
+        v_after = pin.impulseDynamics(
+            model, data, q[k], out["qd_minus"][k], out["J_N"][k], 0.0, 0.0
+        )
+        scale = np.abs(out["qd_minus"][k]).max()
+        assert np.abs(out["qd_plus"][k] - v_after).max() <= RTOL * scale
+        # Same sign convention: M_r (v+ - v-) = J_N^T impulse.
+        lam = np.asarray(data.impulse_c)
+        assert np.abs(out["impulses"][k] - lam).max() <= RTOL * np.abs(lam).max()
+
+
+def test_agrees_with_pinocchio_contact_3d():
+    """Pinocchio's contact-model API (one CONTACT_3D corner, sticking) vs impact_map(J_corner)."""
+    robot, q, out = _case("panda")
+    model = _pin_with_armature("panda", robot)
+    data = model.createData()
+    frame = model.frames[model.getFrameId("corner1")]
+    models = pin.StdVec_RigidConstraintModel()
+    models.append(
+        pin.RigidConstraintModel(
+            pin.ContactType.CONTACT_3D,
+            model,
+            frame.parentJoint,
+            frame.placement,
+            pin.ReferenceFrame.LOCAL_WORLD_ALIGNED,
+        )
+    )
+    datas = pin.StdVec_RigidConstraintData()
+    datas.append(models[0].createData())
+    pin.initConstraintDynamics(model, data, models, datas)
+    prox = pin.ProximalSettings(1e-14, 1e-12, 10)
+    for k in range(N_STATES):
+        qd_minus = out["qd_minus"][k]
+        v_after = pin.impulseDynamics(model, data, q[k], qd_minus, models, datas, 0.0, prox)
+        assert np.abs(out["qd_plus_3d"][k] - v_after).max() <= RTOL * np.abs(qd_minus).max()
+        lam = np.asarray(data.impulse_c)
+        assert np.abs(out["impulses_3d"][k] - lam).max() <= RTOL * np.abs(lam).max()
+
+
+@names
+def test_consistent_impacts_give_nonnegative_impulses(name, rng):
+    """Built backwards from impulses > 0 (Pinocchio's M_r): approaching, and recovered exactly.
+
+    qd_plus is any velocity with J_N qd_plus = 0, qd_minus = qd_plus - M_r^-1 J_N^T lambda.
+    lambda = 1 or G^-1 1 (G = J_N M_r^-1 J_N^T), whichever makes every contact approach.
+    """
+    robot, q, out = _case(name)
+    model = _pin_with_armature(name, robot)
+    data = model.createData()
+    qd_minus, lams, qd_pluses = [], [], []
+    for k in range(N_STATES):
+        J_N = out["J_N"][k]
+        Mr = pin.crba(model, data, q[k])
+        Mr = np.triu(Mr) + np.triu(Mr, 1).T  # includes the armature B
+        MinvJt = np.linalg.solve(Mr, J_N.T)
+        G = J_N @ MinvJt
+        ones = np.ones(J_N.shape[0])
+        lam = next(
+            x for x in (ones, np.linalg.solve(G, ones)) if np.all(x > 0) and np.all(G @ x > 0)
+        )
+        w = rng.normal(size=robot.n)
+        qd_plus = w - np.linalg.pinv(J_N) @ (J_N @ w)
+        qd_minus.append(qd_plus - MinvJt @ lam)
+        lams.append(lam)
+        qd_pluses.append(qd_plus)
+        assert np.all(J_N @ qd_minus[-1] < 0)  # every contact approaches
+    got_plus, got_lam = _impact_batch(name)(q, np.stack(qd_minus), out["J_N"])
+    assert np.all(np.asarray(got_lam) >= 0)
+    np.testing.assert_allclose(got_lam, np.stack(lams), rtol=1e-9)
+    scale = np.abs(np.stack(qd_minus)).max()
+    np.testing.assert_allclose(got_plus, np.stack(qd_pluses), rtol=0, atol=1e-9 * scale)
+
+
+def test_face_down_plate_moving_down_gives_nonnegative_impulses(planar):
+    """The plate facing down, translating straight down onto a horizontal surface.
+
+    Both corners approach at the same speed. eq. (4) is an equality, not a complementarity
+    problem, so lambda >= 0 is not guaranteed by it: with the plate offset from joint 6's axis
+    (the plate of models/flat_end_effector.toml before it was centred under joint 6), 134 of 183
+    such configurations gave one negative impulse. With the centred plate, none does.
+    """
+
+    @jax.jit
+    @jax.vmap
+    def downward(q):
+        J_N = jm.contact_normal_jacobian(planar, q, 0.0)
+        qd_minus = jnp.linalg.pinv(jm.ee_jacobian(planar, q)) @ jnp.array([0, 0, -0.3, 0, 0, 0.0])
+        pos, R = jm.ee_pose(planar, q)
+        return J_N @ qd_minus, jm.impact_map(planar, q, qd_minus, J_N)[1], R[2, 2], pos[2]
+
+    q, _ = random_states("panda_planar", np.random.default_rng(3), 1000)
+    approach, impulses, zz, height = (np.asarray(x) for x in downward(q))
+    face_down = (zz < -0.97) & (height > 0.05)
+    assert face_down.sum() > 30
+    np.testing.assert_allclose(approach[face_down], -0.3, rtol=1e-9)
+    assert np.all(impulses[face_down] >= 0)
+
+
+def test_dependent_rows_raise_outside_jit_nan_inside(panda):
+    _, q, out = _case("panda_planar")
+    q, J_N, qd = q[0], out["J_N"][0], out["qd_minus"][0]
+    dup = np.stack([J_N[0], 2.0 * J_N[0]])
+    with pytest.raises(ValueError, match="2 contact rows of J_N are linearly dependent"):
+        jm.impact_map(jm.load_robot("panda_planar"), q, qd, dup)
+    # Inside jit (here under vmap): NaN for the dependent pair, finite for the independent one.
+    qd_plus, impulses = _impact_batch("panda_planar")(
+        np.stack([q, q]), np.stack([qd, qd]), np.stack([dup, J_N])
+    )
+    assert np.all(np.isnan(qd_plus[0])) and np.all(np.isnan(impulses[0]))
+    assert np.all(np.isfinite(qd_plus[1])) and np.all(np.isfinite(impulses[1]))
+    # Four coplanar corners of the full arm constrain 3 directions only (rank 3).
+    q7 = jnp.asarray([0.0, -0.3, 0.0, -2.2, 0.0, 2.0, np.pi / 4])
+    J4 = jax.jit(lambda x: jm.contact_normal_jacobian(panda, x, 0.0))(q7)
+    assert J4.shape == (4, 7) and np.linalg.matrix_rank(np.asarray(J4)) == 3
+    with pytest.raises(ValueError, match="4 contact rows of J_N are linearly dependent"):
+        jm.impact_map(panda, q7, jnp.ones(7), J4)
+
+
+def test_bad_shapes_raise(planar):
+    q = jnp.zeros(3)
+    with pytest.raises(ValueError, match=r"J_N has shape \(2, 7\); needs \[n_c, 3\]"):
+        jm.impact_map(planar, q, q, jnp.zeros((2, 7)))
+    with pytest.raises(ValueError, match=r"qd_minus has shape \(7,\)"):
+        jm.impact_map(planar, q, jnp.zeros(7), jnp.zeros((2, 3)))
+
+
+def test_normal_jacobian_and_gaps(planar):
+    """contact_normal_jacobian(beta = phi) is the face-parallel J_N; both corner gaps agree."""
+    q = jnp.asarray([0.3, -2.0, 2.2])
+    phi = jm.planar_pose(planar, q)[2]
+    J_ref, _ = _normal_jacobian(planar, q, 2)
+    np.testing.assert_allclose(jm.contact_normal_jacobian(planar, q, phi), J_ref, atol=1e-14)
+    corners = jm.corner_positions(planar, q)
+    gaps = jm.corner_gaps(planar, q, corners[0] - 0.01 * jm.surface_normal(phi), phi)
+    np.testing.assert_allclose(gaps, 0.01, atol=1e-14)
+
+
+def test_gradient_through_impact_map_is_finite(planar):
+    q = jnp.asarray([0.3, -2.0, 2.2])
+    qd = jnp.asarray([0.1, -0.4, 0.3])
+
+    def loss(x):
+        qd_plus, impulses = jm.impact_map(planar, x, qd, jm.contact_normal_jacobian(planar, x, 0.0))
+        return jnp.sum(qd_plus**2) + jnp.sum(impulses)
+
+    grad = jax.jit(jax.grad(loss))(q)
+    assert np.all(np.isfinite(grad)) and np.any(grad != 0)
