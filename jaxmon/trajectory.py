@@ -118,6 +118,13 @@ def planar_ik(chain: PlanarChain, pose: jax.Array) -> jax.Array:
     return jnp.stack([chain.s[0] * psi1, chain.s[1] * (psi2 - psi1), chain.s[2] * (psi3 - psi2)])
 
 
+def _solve3(A: jax.Array, b: jax.Array) -> jax.Array:
+    """3x3 solve by Cramer's rule (fusible, unlike a batched LAPACK call)."""
+    from jaxmon.planar import solve3
+
+    return solve3(A, b)
+
+
 def planar_jacobian(chain: PlanarChain, q: jax.Array) -> jax.Array:
     """d(x, z, phi)/dq [3, 3]."""
     return jax.jacfwd(lambda x: planar_fk(chain, x))(q)
@@ -244,5 +251,5 @@ def references(robot: Robot, p: Plan, t: jax.Array, config: SimConfig) -> Refere
     ax, av, aa = jax.vmap(lambda tk: ante_reference(p, tk, config))(t)
     px, pv, pa = jax.vmap(lambda tk: post_reference(p, tk, config))(t)
     q_d = jax.vmap(lambda x: planar_ik(chain, x))(px)
-    qd_d = jax.vmap(lambda q, v: jnp.linalg.solve(planar_jacobian(chain, q), v))(q_d, pv)
+    qd_d = jax.vmap(lambda q, v: _solve3(planar_jacobian(chain, q), v))(q_d, pv)
     return References(ax, av, aa, px, pv, pa, q_d, qd_d)
