@@ -11,25 +11,15 @@ eq. 14-17). ``--log FILE.csv`` writes the simulated scenario as a robot log (see
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import pathlib
 from typing import Any
 
 import numpy as np
 
-#: version of the robot log format written by ``--log``
-LOG_FORMAT = "jaxmon-robot-log/1"
-#: CSV column groups in order: prefix -> Log field
-LOG_COLUMNS = (
-    ("q", "q"),
-    ("dq", "qd"),
-    ("tau_J", "tau_J"),
-    ("dtau_J", "dtau_J"),
-    ("theta", "theta"),
-    ("q_d", "q_d"),
-    ("dq_d", "qd_d"),
-)
+from jaxmon.logs import LOG_COLUMNS, LOG_FORMAT, sidecar_path, write_log_csv
+
+__all__ = ["LOG_COLUMNS", "LOG_FORMAT", "register", "run", "sidecar_path", "write_robot_log"]
 
 
 def register(parser: argparse.ArgumentParser) -> None:
@@ -95,11 +85,6 @@ def _check_args(args: argparse.Namespace) -> None:
         raise UsageError(f"--log {str(args.log)!r}: the file name must end in .csv")
 
 
-def sidecar_path(csv_path: pathlib.Path) -> pathlib.Path:
-    """The JSON sidecar of a robot log CSV: FILE.csv -> FILE.json."""
-    return pathlib.Path(csv_path).with_suffix(".json")
-
-
 def write_robot_log(path: pathlib.Path, log: Any, config: Any, scenario: Any = None) -> None:
     """Write a simulated ``Log`` as a robot log: a 1 kHz CSV plus a JSON sidecar.
 
@@ -121,17 +106,7 @@ def write_robot_log(path: pathlib.Path, log: Any, config: Any, scenario: Any = N
 
     from jaxmon.simulate import STATUS_NAMES
 
-    path = pathlib.Path(path)
-    t = np.asarray(log.t, float)
     n = np.asarray(log.q).shape[1]
-    names = ["time"]
-    blocks = [t[:, None]]
-    for prefix, field in LOG_COLUMNS:
-        names += [f"{prefix}_{i + 1}" for i in range(n)]
-        blocks.append(np.asarray(getattr(log, field), float))
-    data = np.hstack(blocks)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    np.savetxt(path, data, delimiter=",", header=",".join(names), comments="", fmt="%.17g")
     joint_names = {3: ["panda_joint2", "panda_joint4", "panda_joint6"]}.get(
         n, [f"panda_joint{i + 1}" for i in range(n)]
     )
@@ -145,7 +120,7 @@ def write_robot_log(path: pathlib.Path, log: Any, config: Any, scenario: Any = N
         "q_d": np.asarray(log.q_d_impact, float).tolist(),
         "r_b": np.broadcast_to(np.asarray(log.r_b, float), (n,)).tolist(),
         "K_O": float(config.K_O),
-        "columns": names,
+        "columns": None,  # filled in by write_log_csv
         "status": STATUS_NAMES[int(log.status)],
     }
     if scenario is not None:
@@ -154,7 +129,8 @@ def write_robot_log(path: pathlib.Path, log: Any, config: Any, scenario: Any = N
             for f in dataclasses.fields(scenario)
             for v in [np.asarray(getattr(scenario, f.name)).item()]
         }
-    sidecar_path(path).write_text(json.dumps(meta, indent=2) + "\n")
+    signals = {prefix: getattr(log, field) for prefix, field in LOG_COLUMNS}
+    write_log_csv(path, log.t, signals, meta)
 
 
 def run(args: argparse.Namespace) -> int:

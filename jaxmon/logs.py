@@ -1,0 +1,468 @@
+"""Robot logs: the CSV + JSON sidecar format of ``jaxmon simulate --log`` and ``jaxmon monitor``.
+
+A log is a CSV file with a header row and one row per sample at a fixed rate, plus a JSON sidecar
+with the same name and the suffix ``.json`` (``run.csv`` -> ``run.json``). Column names follow
+libfranka's ``RobotState`` where one exists; joints are numbered ``1..n`` in the robot model's
+order (``panda_planar``: the Panda's joints 2, 4, 6). Column order is free; unknown columns are
+ignored.
+
+========== ======== ========= ==================================================================
+column     unit     required  meaning
+========== ======== ========= ==================================================================
+time       s        yes       sample time, strictly increasing, fixed step (see RATE_TOL)
+q_i        rad      yes       measured link position
+dq_i       rad/s    yes       measured link velocity
+tau_J_i    Nm       yes       measured joint (spring) torque
+dtau_J_i   Nm/s     no        its derivative; missing: the causal backward difference of tau_J
+theta_i    rad      no        motor position (read and checked, not used by the monitor)
+q_d_i      rad      no        post-impact position reference (read and checked, not used)
+dq_d_i     rad/s    no        post-impact velocity reference qd_d of eq. (14); missing: 0
+========== ======== ========= ==================================================================
+
+Sidecar keys: ``t_d`` [s] (desired impact time, eq. 10), ``q_d`` (q_d(t_d), [n] rad, eq. 11),
+``r_b`` (detection threshold, scalar or [n], Nm/s, eq. 9), ``robot`` (``"panda_planar"`` or
+``"panda"``) and ``K_O`` (momentum observer gain, scalar or [n], 1/s, eq. 7) are required;
+``format`` (``"jaxmon-robot-log/1"``), ``dt`` [s] (the nominal step; default: the median step of
+``time``), ``n_joints``, ``joint_names``, ``columns``, ``status`` and ``scenario`` are optional
+(checked where they constrain the log).
+
+Everything here is NumPy only. Errors are :class:`LogError` (a ``ValueError``) with ONE line that
+names the file, and the line / sample and column or the sidecar key.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import math
+import pathlib
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "LOG_COLUMNS",
+    "LOG_FORMAT",
+    "RATE_TOL",
+    "REQUIRED_SIDECAR_KEYS",
+    "LogError",
+    "RobotLog",
+    "read_robot_log",
+    "read_sidecar",
+    "sidecar_path",
+    "write_log_csv",
+]
+
+#: version of the robot log format
+LOG_FORMAT = "jaxmon-robot-log/1"
+#: CSV column groups in the order written: prefix -> ``jaxmon.Log`` field
+LOG_COLUMNS = (
+    ("q", "q"),
+    ("dq", "qd"),
+    ("tau_J", "tau_J"),
+    ("dtau_J", "dtau_J"),
+    ("theta", "theta"),
+    ("q_d", "q_d"),
+    ("dq_d", "qd_d"),
+)
+#: joint-column prefixes a log must have (plus ``time``)
+REQUIRED_PREFIXES = ("q", "dq", "tau_J")
+#: joint-column prefixes a log may have
+OPTIONAL_PREFIXES = ("dtau_J", "theta", "q_d", "dq_d")
+REQUIRED_SIDECAR_KEYS = ("t_d", "q_d", "r_b", "robot", "K_O")
+#: "fixed rate": every step t_k - t_{k-1} within RATE_TOL * dt of the nominal step dt
+RATE_TOL = 0.01
+#: joint counts of the robot models
+ROBOT_JOINTS = {"panda_planar": 3, "panda": 7}
+
+
+class LogError(ValueError):
+    """A bad robot log or sidecar; the message is one line naming the place."""
+
+
+def sidecar_path(csv_path: str | pathlib.Path) -> pathlib.Path:
+    """The JSON sidecar of a robot log CSV: FILE.csv -> FILE.json."""
+    return pathlib.Path(csv_path).with_suffix(".json")
+
+
+@dataclasses.dataclass(frozen=True)
+class RobotLog:
+    """A validated robot log.
+
+    Attributes:
+        path: the CSV file.
+        t: [T] sample times [s].
+        q, dq, tau_J, dtau_J: [T, n] measured link positions, velocities, joint torques and
+            their derivatives (dtau_J estimated when the log lacks it, see ``notes``).
+        dq_d: [T, n] post-impact velocity reference (zeros when the log lacks it).
+        theta, q_d: [T, n] or None (not in the log).
+        robot: the robot model's name; n: its joint count.
+        t_d: desired impact time [s]; q_d_impact: [n] q_d(t_d); r_b: [n]; K_O: [n].
+        dt: the nominal sampling step [s].
+        joint_names: n names (the sidecar's, else ``joint1`` ...).
+        notes: what was filled in or estimated (one line each).
+        meta: the sidecar as read.
+    """
+
+    path: pathlib.Path
+    t: np.ndarray
+    q: np.ndarray
+    dq: np.ndarray
+    tau_J: np.ndarray
+    dtau_J: np.ndarray
+    dq_d: np.ndarray
+    theta: np.ndarray | None
+    q_d: np.ndarray | None
+    robot: str
+    n: int
+    t_d: float
+    q_d_impact: np.ndarray
+    r_b: np.ndarray
+    K_O: np.ndarray
+    dt: float
+    joint_names: tuple[str, ...]
+    notes: tuple[str, ...]
+    meta: dict
+
+    @property
+    def n_samples(self) -> int:
+        """Number of samples T."""
+        return int(self.t.shape[0])
+
+
+# ------------------------------------------------------------------------------------------
+# Sidecar
+# ------------------------------------------------------------------------------------------
+
+
+def _is_num(x: Any) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
+def _vector(meta: Mapping, key: str, n: int, where: str, *, scalar_ok: bool) -> np.ndarray:
+    """meta[key] as [n] floats (a scalar broadcast when scalar_ok), else LogError."""
+    x = meta[key]
+    if scalar_ok and _is_num(x):
+        return np.full(n, float(x))
+    if not (isinstance(x, list) and all(_is_num(e) for e in x)):
+        kind = "a number or a list" if scalar_ok else "a list"
+        raise LogError(f"{where}: key {key!r} = {x!r}; allowed: {kind} of {n} numbers")
+    if len(x) != n:
+        raise LogError(f"{where}: key {key!r} has {len(x)} entries; the robot has n = {n} joints")
+    return np.asarray(x, dtype=float)
+
+
+def read_sidecar(path: str | pathlib.Path) -> dict:
+    """Read and check a sidecar JSON (the keys of the module docstring).
+
+    Returns:
+        The sidecar as a dict, plus ``n`` (the robot's joint count) and the checked ``q_d``,
+        ``r_b``, ``K_O`` as [n] arrays, ``t_d`` and ``dt`` (None if absent) as floats.
+
+    Raises:
+        LogError: a missing or unreadable file, invalid JSON, a missing key (all named) or a
+            value out of range (the key named).
+    """
+    path = pathlib.Path(path)
+    where = f"sidecar {path}"
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise LogError(
+            f"{where} not found (needs keys {', '.join(REQUIRED_SIDECAR_KEYS)})"
+        ) from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise LogError(f"{where}: {getattr(exc, 'strerror', None) or exc}") from None
+    if not text.strip():
+        raise LogError(f"{where} is empty (needs keys {', '.join(REQUIRED_SIDECAR_KEYS)})")
+    try:
+        meta = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise LogError(f"{where}: invalid JSON at line {exc.lineno} column {exc.colno}: {exc.msg}")
+    if not isinstance(meta, dict):
+        raise LogError(f"{where}: expected a JSON object, got {type(meta).__name__}")
+    missing = [k for k in REQUIRED_SIDECAR_KEYS if k not in meta]
+    if missing:
+        raise LogError(f"{where}: missing key(s) {', '.join(missing)}")
+    fmt = meta.get("format", LOG_FORMAT)
+    if not (isinstance(fmt, str) and fmt.split("/")[0] == LOG_FORMAT.split("/")[0]):
+        raise LogError(f"{where}: key 'format' = {fmt!r}; allowed: {LOG_FORMAT!r}")
+    if fmt != LOG_FORMAT:
+        raise LogError(
+            f"{where}: format {fmt!r} is not supported; this jaxmon reads {LOG_FORMAT!r}"
+        )
+    robot = meta["robot"]
+    if robot not in ROBOT_JOINTS:
+        raise LogError(
+            f"{where}: key 'robot' = {robot!r}; allowed: {', '.join(map(repr, ROBOT_JOINTS))}"
+        )
+    n = ROBOT_JOINTS[robot]
+    if "n_joints" in meta and meta["n_joints"] != n:
+        raise LogError(
+            f"{where}: key 'n_joints' = {meta['n_joints']!r}, but robot {robot!r} has {n} joints"
+        )
+    t_d = meta["t_d"]
+    if not (_is_num(t_d) and math.isfinite(t_d)):
+        raise LogError(f"{where}: key 't_d' = {t_d!r}; allowed: a finite time [s]")
+    q_d = _vector(meta, "q_d", n, where, scalar_ok=False)
+    if not np.isfinite(q_d).all():
+        i = int(np.argmax(~np.isfinite(q_d)))
+        raise LogError(f"{where}: key 'q_d'[{i}] = {float(q_d[i])!r}; allowed: finite values")
+    r_b = _vector(meta, "r_b", n, where, scalar_ok=True)
+    if (np.isnan(r_b) | (r_b <= 0)).any():
+        i = int(np.argmax(np.isnan(r_b) | (r_b <= 0)))
+        raise LogError(
+            f"{where}: key 'r_b'[{i}] = {float(r_b[i])!r}; allowed: > 0 (Infinity: never)"
+        )
+    K_O = _vector(meta, "K_O", n, where, scalar_ok=True)
+    if (~np.isfinite(K_O) | (K_O <= 0)).any():
+        i = int(np.argmax(~np.isfinite(K_O) | (K_O <= 0)))
+        raise LogError(f"{where}: key 'K_O'[{i}] = {float(K_O[i])!r}; allowed: finite and > 0")
+    dt = meta.get("dt")
+    if dt is not None and not (_is_num(dt) and math.isfinite(dt) and dt > 0):
+        raise LogError(f"{where}: key 'dt' = {dt!r}; allowed: a finite step > 0 [s]")
+    names = meta.get("joint_names")
+    if names is not None and not (
+        isinstance(names, list) and len(names) == n and all(isinstance(s, str) for s in names)
+    ):
+        raise LogError(f"{where}: key 'joint_names' = {names!r}; allowed: a list of {n} strings")
+    out = dict(meta)
+    out.update(
+        n=n,
+        t_d=float(t_d),
+        q_d=q_d,
+        r_b=r_b,
+        K_O=K_O,
+        dt=None if dt is None else float(dt),
+    )
+    return out
+
+
+# ------------------------------------------------------------------------------------------
+# CSV
+# ------------------------------------------------------------------------------------------
+
+
+def _joint_columns(header: Sequence[str], prefix: str) -> dict[int, int]:
+    """{joint number: column index} of the columns ``prefix_<int>``."""
+    out = {}
+    for j, name in enumerate(header):
+        head, sep, tail = name.rpartition("_")
+        if sep and head == prefix and tail.isdigit() and not tail.startswith("0"):
+            out[int(tail)] = j
+    return out
+
+
+def _read_csv(path: pathlib.Path) -> tuple[list[str], list[int], list[list[str]]]:
+    """Header, file line numbers and fields of the data rows (blank lines skipped)."""
+    try:
+        with open(path, newline="") as f:
+            reader = csv.reader(f)
+            header = None
+            lines, rows = [], []
+            for row in reader:
+                if not row or all(not c.strip() for c in row):
+                    continue
+                if header is None:
+                    header = [c.strip() for c in row]
+                    continue
+                lines.append(reader.line_num)
+                rows.append(row)
+    except FileNotFoundError:
+        raise LogError(f"{path}: no such file") from None
+    except IsADirectoryError:
+        raise LogError(f"{path}: is a directory, not a CSV file") from None
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        raise LogError(f"{path}: cannot read as CSV: {getattr(exc, 'strerror', None) or exc}")
+    if header is None:
+        raise LogError(f"{path}: empty file (no header row, no samples)")
+    return header, lines, rows
+
+
+def read_robot_log(
+    path: str | pathlib.Path,
+    sidecar: str | pathlib.Path | None = None,
+    *,
+    rate_tol: float = RATE_TOL,
+) -> RobotLog:
+    """Read and validate a robot log (CSV + sidecar JSON; the format of the module docstring).
+
+    Checks, each failure a :class:`LogError` with one line naming the place: the sidecar (see
+    :func:`read_sidecar`); an empty file or one without samples; duplicate, missing (all named)
+    or extra joint columns (a joint count other than the robot's); rows with the wrong number of
+    fields or a non-number (line, sample and column); NaN / inf values (the first, by line and
+    column); ``time`` not strictly increasing, or a step off the nominal ``dt`` by more than
+    ``rate_tol * dt`` (line and sample).
+
+    Args:
+        path: the CSV file.
+        sidecar: its JSON sidecar (default: :func:`sidecar_path`).
+        rate_tol: relative tolerance of the fixed rate (default :data:`RATE_TOL`, 1 %).
+
+    Returns:
+        The :class:`RobotLog`.
+    """
+    path = pathlib.Path(path)
+    meta = read_sidecar(sidecar_path(path) if sidecar is None else sidecar)
+    n, robot = meta["n"], meta["robot"]
+    header, lines, rows = _read_csv(path)
+    seen: dict[str, int] = {}
+    for j, name in enumerate(header):
+        if name in seen:
+            raise LogError(
+                f"{path}: column {name!r} appears twice (columns {seen[name] + 1}, {j + 1})"
+            )
+        seen[name] = j
+    # the joint count: any joint column numbered above n, or a required group longer than n
+    for prefix in REQUIRED_PREFIXES + OPTIONAL_PREFIXES:
+        extra = sorted(i for i in _joint_columns(header, prefix) if i > n)
+        if extra:
+            m = max(extra)
+            raise LogError(
+                f"{path}: column {prefix}_{m} found, but robot {robot!r} (sidecar) has "
+                f"n = {n} joints; columns {prefix}_1..{prefix}_{n} expected"
+            )
+    missing = [] if "time" in seen else ["time"]
+    missing += [
+        f"{p}_{i}" for p in REQUIRED_PREFIXES for i in range(1, n + 1) if f"{p}_{i}" not in seen
+    ]
+    if missing:
+        raise LogError(
+            f"{path}: missing column(s) {', '.join(missing)} (robot {robot!r}, n = {n}; "
+            f"required: time, q_1..q_{n}, dq_1..dq_{n}, tau_J_1..tau_J_{n})"
+        )
+    groups = {}
+    for p in OPTIONAL_PREFIXES:
+        have = [i for i in range(1, n + 1) if f"{p}_{i}" in seen]
+        if have and len(have) != n:
+            gone = [f"{p}_{i}" for i in range(1, n + 1) if f"{p}_{i}" not in seen]
+            raise LogError(
+                f"{path}: missing column(s) {', '.join(gone)} (the optional group {p}_* is "
+                f"partly present; give all {n} or none)"
+            )
+        groups[p] = bool(have)
+    if not rows:
+        raise LogError(f"{path}: empty file (a header row but no samples)")
+    if len(rows) < 2:
+        raise LogError(f"{path}: only 1 sample (line {lines[0]}); at least 2 needed")
+    used = ["time"] + [
+        f"{p}_{i}"
+        for p in REQUIRED_PREFIXES + tuple(p for p in OPTIONAL_PREFIXES if groups[p])
+        for i in range(1, n + 1)
+    ]
+    col = {c: j for j, c in enumerate(used)}  # name -> column of `data`
+    idx = [seen[c] for c in used]  # ... -> field of the CSV row; other columns are not parsed
+    ncol = len(header)
+    data = np.empty((len(rows), len(used)))
+    for k, (line, row) in enumerate(zip(lines, rows)):
+        if len(row) != ncol:
+            raise LogError(
+                f"{path}: line {line} (sample {k}) has {len(row)} fields; the header has {ncol}"
+            )
+        try:
+            data[k] = [float(row[j]) for j in idx]
+        except ValueError:
+            for c, j in zip(used, idx):
+                try:
+                    float(row[j])
+                except ValueError:
+                    raise LogError(
+                        f"{path}: line {line} (sample {k}), column {c}: {row[j].strip()!r} "
+                        "is not a number"
+                    ) from None
+    bad = ~np.isfinite(data)
+    if bad.any():
+        k, jj = (int(v) for v in np.argwhere(bad)[0])
+        raise LogError(
+            f"{path}: line {lines[k]} (sample {k}), column {used[jj]}: value "
+            f"{float(data[k, jj])!r} is not finite"
+        )
+    t = data[:, col["time"]]
+    d = np.diff(t)
+    if (d <= 0).any():
+        k = int(np.argmax(d <= 0)) + 1
+        raise LogError(
+            f"{path}: line {lines[k]} (sample {k}), column time: t = {float(t[k])!r} is not after "
+            f"the previous sample's t = {float(t[k - 1])!r}; time must be strictly increasing"
+        )
+    dt = meta["dt"] if meta["dt"] is not None else float(np.median(d))
+    off = np.abs(d - dt) > rate_tol * dt
+    if off.any():
+        k = int(np.argmax(off)) + 1
+        raise LogError(
+            f"{path}: line {lines[k]} (sample {k}), column time: step t_k - t_(k-1) = "
+            f"{d[k - 1]:.6g} s, not the fixed rate dt = {dt:.6g} s "
+            f"(tolerance {rate_tol:g} * dt)"
+        )
+
+    def block(p: str) -> np.ndarray:
+        return data[:, [col[f"{p}_{i}"] for i in range(1, n + 1)]]
+
+    notes = []
+    tau_J = block("tau_J")
+    if groups["dtau_J"]:
+        dtau_J = block("dtau_J")
+    else:
+        # causal, so the online monitor can do the same: dtau_J,0 = 0, backward difference after
+        dtau_J = np.zeros_like(tau_J)
+        dtau_J[1:] = np.diff(tau_J, axis=0) / d[:, None]
+        notes.append("no dtau_J_* columns: dtau_J estimated by backward differences of tau_J")
+    if groups["dq_d"]:
+        dq_d = block("dq_d")
+    else:
+        dq_d = np.zeros_like(tau_J)
+        notes.append("no dq_d_* columns: the post-impact reference velocity dq_d taken as 0")
+    names = meta.get("joint_names") or [f"joint{i}" for i in range(1, n + 1)]
+    return RobotLog(
+        path=path,
+        t=t,
+        q=block("q"),
+        dq=block("dq"),
+        tau_J=tau_J,
+        dtau_J=dtau_J,
+        dq_d=dq_d,
+        theta=block("theta") if groups["theta"] else None,
+        q_d=block("q_d") if groups["q_d"] else None,
+        robot=robot,
+        n=n,
+        t_d=meta["t_d"],
+        q_d_impact=meta["q_d"],
+        r_b=meta["r_b"],
+        K_O=meta["K_O"],
+        dt=dt,
+        joint_names=tuple(names),
+        notes=tuple(notes),
+        meta=meta,
+    )
+
+
+def write_log_csv(
+    path: str | pathlib.Path,
+    t: Any,
+    signals: Mapping[str, Any],
+    meta: Mapping[str, Any],
+) -> None:
+    """Write a robot log: the CSV (``time`` then ``prefix_1..prefix_n`` per signal) and its sidecar.
+
+    Args:
+        path: the CSV file; the sidecar goes to :func:`sidecar_path`.
+        t: [T] sample times.
+        signals: prefix -> [T, n] values, in column order (e.g. the :data:`LOG_COLUMNS` prefixes).
+        meta: the sidecar's keys (``columns`` is added: the CSV header).
+    """
+    path = pathlib.Path(path)
+    t = np.asarray(t, float)
+    names = ["time"]
+    blocks = [t[:, None]]
+    for prefix, x in signals.items():
+        x = np.asarray(x, float)
+        names += [f"{prefix}_{i + 1}" for i in range(x.shape[1])]
+        blocks.append(x)
+    data = np.hstack(blocks)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    np.savetxt(path, data, delimiter=",", header=",".join(names), comments="", fmt="%.17g")
+    out = dict(meta)
+    out["columns"] = names
+    sidecar_path(path).write_text(json.dumps(out, indent=2) + "\n")

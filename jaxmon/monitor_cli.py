@@ -1,0 +1,175 @@
+"""``jaxmon monitor``: classify a recorded robot log with the NumPy reference's online monitor.
+
+    jaxmon monitor LOG.csv [--sidecar LOG.json] [--tuning fig7b|FILE.toml] [--json]
+                   [--plot OUT.png]
+
+Reads and validates the log (:mod:`jaxmon.logs`: CSV + JSON sidecar), then feeds it sample by
+sample to :class:`jaxmon.reference.online.OnlineMonitor`: the momentum observer eq. (6)-(7) on the
+logged q, dq, tau_J, dtau_J with the reference robot model, the detector eq. (8)-(9) and
+Algorithm 1. Prints the verdict, the detected impact times and why (which condition failed);
+``--json`` prints one JSON object instead; ``--plot`` writes a Fig. 6a-style plot of e_vel and
+its envelope. Exit 0 with a verdict, 2 on bad input (one line on stderr).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import sys
+
+import numpy as np
+
+
+def register(parser: argparse.ArgumentParser) -> None:
+    """Add ``jaxmon monitor``'s arguments."""
+    parser.add_argument("log", type=pathlib.Path, metavar="LOG.csv", help="the robot log (CSV)")
+    parser.add_argument(
+        "--sidecar",
+        type=pathlib.Path,
+        metavar="FILE.json",
+        help="the log's JSON sidecar (default: LOG.json beside LOG.csv)",
+    )
+    parser.add_argument(
+        "--tuning",
+        default="fig7b",
+        help="classifier tuning: a paper name (fig7a..fig8b) or a TOML file (default fig7b)",
+    )
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument(
+        "--plot", type=pathlib.Path, metavar="OUT.png", help="write a Fig. 6a-style plot"
+    )
+
+
+def _tuning(spec: str):
+    from jaxmon.cli import UsageError
+    from jaxmon.reference.monitor import load_tuning
+
+    try:
+        return load_tuning(spec)
+    except (ValueError, KeyError, OSError) as exc:
+        msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise UsageError(f"--tuning {spec!r}: {msg}") from None
+
+
+def classify_log(log, tuning, record: bool = False):
+    """Run the online monitor over a :class:`jaxmon.logs.RobotLog`, sample by sample.
+
+    Args:
+        log: the validated log.
+        tuning: a reference ``TuningParams`` (or anything ``OnlineMonitor`` takes).
+        record: also return the per-sample envelope and detections (for plots).
+
+    Returns:
+        (monitor, trace): the :class:`OnlineMonitor` after the last sample and, with ``record``,
+        a dict with ``lb``, ``ub`` [T, n] and ``detected`` [T] (else None).
+
+    Raises:
+        ValueError: a sample the monitor refuses (message prefixed with the sample index).
+    """
+    from jaxmon.reference.online import OnlineMonitor, Sample
+
+    given = log.meta.get("joint_names")
+    names = [f"joint {i + 1}" + (f" ({given[i]})" if given else "") for i in range(log.n)]
+    mon = OnlineMonitor(
+        tuning, log.t_d, log.q_d_impact, log.r_b, log.robot, log.K_O, joint_names=names
+    )
+    T, n = log.q.shape
+    trace = None
+    if record:
+        trace = {"lb": np.empty((T, n)), "ub": np.empty((T, n)), "detected": np.empty(T, bool)}
+    t = log.t.tolist()
+    q, dq, tau, dtau, dqd = log.q, log.dq, log.tau_J, log.dtau_J, log.dq_d
+    for k in range(T):
+        try:
+            mon.update(Sample(t[k], q[k], dq[k], tau[k], dtau[k], dqd[k]))
+        except ValueError as exc:
+            raise ValueError(f"sample {k}: {exc}") from None
+        if record:
+            trace["lb"][k] = mon.monitor._lb
+            trace["ub"][k] = mon.monitor._ub
+            trace["detected"][k] = mon.monitor.detected
+    return mon, trace
+
+
+def run(args: argparse.Namespace) -> int:
+    """Read the log, run the monitor, print the verdict (text or JSON); plot when asked."""
+    from jaxmon.cli import UsageError
+    from jaxmon.logs import LogError, read_robot_log
+    from jaxmon.reference.online import MODE_NAMES
+
+    if args.plot is not None and args.plot.suffix.lower() != ".png":
+        raise UsageError(f"--plot {str(args.plot)!r}: the file name must end in .png")
+    tuning = _tuning(args.tuning)
+    try:
+        log = read_robot_log(args.log, args.sidecar)
+    except LogError as exc:
+        raise UsageError(str(exc).splitlines()[0]) from None
+    try:
+        mon, trace = classify_log(log, tuning, record=args.plot is not None)
+    except ValueError as exc:
+        raise UsageError(f"{args.log}: {str(exc).splitlines()[0]}") from None
+    rep = mon.report()
+    rep.update(
+        log=str(args.log),
+        robot=log.robot,
+        tuning=args.tuning,
+        dt=log.dt,
+        notes=list(log.notes),
+    )
+    if args.plot is not None:
+        _plot(args, log, trace, tuning, rep["verdict"])
+        rep["plot"] = str(args.plot)
+    if args.json:
+        print(json.dumps(rep, allow_nan=False))
+        return 0
+    for note in log.notes:
+        print(f"note: {note}", file=sys.stderr)
+    print(
+        f"log: {args.log}: {rep['n_samples']} samples, dt = {log.dt * 1e3:.4g} ms, "
+        f"{log.t[0]:.4g} .. {log.t[-1]:.4g} s; robot {log.robot} (n = {log.n}); "
+        f"tuning {args.tuning}"
+    )
+    print(f"verdict: {rep['verdict']}")
+    mg = rep["margin"]
+    print(
+        f"  instantaneous (eq. 10-12): {MODE_NAMES[mon.inst]}; "
+        f"time window (eq. 17-18): {MODE_NAMES[mon.post]}; "
+        f"margin of (17): {'n/a' if mg is None else f'{mg:.4g} rad/s'}"
+    )
+    times = rep["impact_times"]
+    print(
+        f"  detected impacts (eq. 9): {len(times)} at [{', '.join(f'{x:.3f}' for x in times)}] s "
+        f"(t_d = {log.t_d:.3f} s)"
+    )
+    for line in rep["why"]:
+        print(f"  why: {line}")
+    if args.plot is not None:
+        print(f"wrote {args.plot}")
+    return 0
+
+
+def _plot(args, log, trace, tuning, verdict: str) -> None:
+    from jaxmon import plots
+    from jaxmon.cli import UsageError
+
+    plt = plots._plt()
+    case = {
+        "t": log.t,
+        "qd": log.dq,
+        "qd_d": log.dq_d,
+        "lb": trace["lb"],
+        "ub": trace["ub"],
+        "detected": trace["detected"],
+        "title": f"{args.log.name}: {verdict} ({args.tuning})",
+    }
+    fig = plots.fig6a(
+        [case], e_m=tuning.e_m, m_c=tuning.m_c, xi=tuning.xi, names=list(log.joint_names)
+    )
+    try:
+        args.plot.parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(args.plot, dpi=150)
+    except OSError as exc:
+        raise UsageError(f"--plot {str(args.plot)!r}: {exc.strerror or exc}") from None
+    finally:
+        plt.close(fig)
