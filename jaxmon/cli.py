@@ -16,6 +16,7 @@ import sys
 COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("jaxmon.demo", "print the Panda's M(q) and an impact-map result"),
     "simulate": ("jaxmon.simulate_cli", "simulate one scenario, print its verdict, write plots / a log"),
+    "monitor": ("jaxmon.monitor_cli", "classify a recorded robot log with Algorithm 1"),
 }
 
 
