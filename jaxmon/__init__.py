@@ -6,6 +6,7 @@ The public API is re-exported here from one-stage-per-module private homes (MJX 
 from jaxmon.classifier import ClassifierState, Mode, classifier_init, classifier_step
 from jaxmon.detector import DetectorState, detector_init, detector_step
 from jaxmon.envelope import EnvelopeState, envelope, envelope_init, envelope_step
+from jaxmon.grids import Grid, get_grid, load_grid
 from jaxmon.impact_map import (
     contact_normal_jacobian,
     corner_gaps,
@@ -24,6 +25,7 @@ from jaxmon.monitor import (
     run_monitor,
 )
 from jaxmon.observer import ObserverState, observer_init, observer_step
+from jaxmon.results import Table, read_csv
 from jaxmon.robot import (
     Robot,
     bias_forces,
@@ -42,6 +44,7 @@ from jaxmon.robot import (
 )
 from jaxmon.scenario import Scenario, SimConfig
 from jaxmon.simulate import STATUS_NAMES, Log, classify, simulate
+from jaxmon.sweep import SweepResult, sweep
 from jaxmon.tuning import (
     TUNING_NAMES,
     Tuning,

@@ -17,6 +17,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("jaxmon.demo", "print the Panda's M(q) and an impact-map result"),
     "simulate": ("jaxmon.simulate_cli", "simulate one scenario, print its verdict, write plots / a log"),
     "monitor": ("jaxmon.monitor_cli", "classify a recorded robot log with Algorithm 1"),
+    "sweep": ("jaxmon.sweep", "Monte Carlo sweep of scenarios x tunings -> results CSV, Fig. 7 PNG"),
 }
 
 
@@ -68,4 +69,8 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # run the importable module's main, so that subcommands raising jaxmon.cli.UsageError are
+    # caught (under `python -m`, this file's own classes live in __main__, a different module)
+    from jaxmon.cli import main as _main  # noqa: PLW0406
+
+    sys.exit(_main())

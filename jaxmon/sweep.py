@@ -1,0 +1,748 @@
+"""Vectorized Monte Carlo sweeps: chunked ``jit(vmap(...))``, device-sharded, resumable on disk.
+
+A sweep runs every (grid point, seed) scenario through the closed loop ONCE and classifies its
+log with EVERY given tuning inside the same jitted function (the tunings are stacked and
+``run_monitor`` is vmapped over them), reducing each scenario to a small summary on the device
+(status, and per tuning: verdict, final inst / post codes, n_impacts, first_impact_t, margin) so
+no log ever travels back to the host.
+
+Scenarios are processed in chunks of a fixed size; the last chunk is padded (with copies of its
+last scenario, dropped afterwards) so exactly ONE program is compiled. A chunk is split into
+blocks of ``block`` scenarios; the block axis is sharded over the devices (``jax.shard_map`` on a
+1-D ``Mesh``, ``NamedSharding`` inputs) and each device runs ``lax.map`` over its blocks, so the
+per-block program, and with it every result bit, is the same for any device count.
+
+Seeds: seed 0 is the noise-free nominal run; seed s > 0 switches on the config's sensor noise
+levels (``SimConfig.noise_q``, ``noise_qd``, ``noise_tau``, see
+:func:`jaxmon.scenario.scenario_with_noise`) with PRNG key s. ``seeds=N`` runs seeds 0 .. N-1.
+
+With ``out_dir``, each finished chunk is written atomically to ``out_dir/chunks/`` next to a
+``manifest.json`` of the run's settings; calling again with the same settings computes only the
+missing chunks (resume after a crash or ``kill -9``), and different settings are refused unless
+``overwrite=True``. Several processes (``jax.distributed``) can share one ``out_dir`` on a shared
+file system: process p computes chunks p, p + P, p + 2P, ... on its local devices.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import functools
+import json
+import math
+import os
+import pathlib
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Mapping, Sequence
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+from jaxmon.classifier import Mode
+from jaxmon.grids import GRID_NAMES, Grid, get_grid
+from jaxmon.results import (
+    RESULT_COLUMNS,
+    Table,
+    expected_vs_beta,
+    plot_expected_vs_beta,
+    write_atomic,
+)
+from jaxmon.scenario import Scenario, SimConfig
+from jaxmon.simulate import STATUS_NAMES, STATUS_OK, _simulate, classify
+from jaxmon.tuning import TUNING_FIELDS, TUNING_NAMES, Tuning, load_tuning, stack_tunings, tuning
+
+#: Default chunk size (scenarios per compiled call): BLOCK x 1, 2, 4 or 8 devices without padding.
+DEFAULT_CHUNK = 64
+#: Scenarios vmapped together on one device (the chunk is a multiple of BLOCK).
+BLOCK = 8
+#: Default persistent compilation cache of the command line (``$JAXMON_CACHE_DIR`` overrides).
+DEFAULT_CACHE_DIR = "~/.cache/jaxmon/jax"
+_FORMAT = 1  # version of the on-disk chunk / manifest layout
+_OUTPUTS = ("results.csv", "expected_vs_beta.csv", "fig7.png", "run.json")
+_TRACES = {"chunk": 0}  # incremented when _sweep_chunk is traced (tests: one compile per sweep)
+
+
+class SweepInputError(ValueError):
+    """Bad input to a sweep (grid, tunings, seeds, chunk, output folder): say what is allowed."""
+
+
+class Summary(NamedTuple):
+    """Per-scenario result of a chunk (leading axis: scenarios; T = number of tunings).
+
+    Attributes:
+        status: [B] int32, 0 ok / 1 diverged / 2 invalid (``jaxmon.STATUS_NAMES``).
+        verdict, inst, post: [B, T] int32 :class:`jaxmon.Mode` codes at the end of the log.
+        n_impacts: [B, T] int32 detected impacts.
+        first_impact_t: [B, T] time of the first detected impact (NaN if none).
+        margin: [B, T] hard margin of condition (17) (+inf if never evaluated).
+    """
+
+    status: Any
+    verdict: Any
+    inst: Any
+    post: Any
+    n_impacts: Any
+    first_impact_t: Any
+    margin: Any
+
+
+def _summarize(scenario: Scenario, tunings: Tuning, config: SimConfig, max_window: int) -> Summary:
+    """One scenario: simulate once, classify with every tuning (vmap), keep the summary only."""
+    log = _simulate(scenario, config)
+    out = jax.vmap(lambda tu: classify(tu, log, max_window=max_window))(tunings)
+    return Summary(
+        status=log.status,
+        verdict=out.verdict,
+        inst=out.inst[:, -1],
+        post=out.post[:, -1],
+        n_impacts=out.n_impacts,
+        first_impact_t=out.first_impact_t,
+        margin=out.margin,
+    )
+
+
+@functools.partial(jax.jit, static_argnames=("config", "max_window", "mesh"))
+def _sweep_chunk(blocks: Scenario, tunings: Tuning, config: SimConfig, max_window: int,
+                 mesh: Mesh) -> Summary:
+    """A chunk of scenarios as blocks [n_blocks, block]: the block axis sharded over ``mesh``,
+    each device runs ``lax.map`` over its blocks of a FIXED size, vmapped inside a block.
+
+    The per-block program is the same whatever the device count, so the results are bit-identical
+    on 1 or N devices (XLA's CPU code for a vmapped batch of 2 and one of 4 differ in the last
+    bits, so sharding a plain vmap over devices would not be).
+    """
+    _TRACES["chunk"] += 1
+    per_block = jax.vmap(_summarize, in_axes=(0, None, None, None))
+
+    def local(blocks: Scenario, tunings: Tuning) -> Summary:
+        return jax.lax.map(lambda b: per_block(b, tunings, config, max_window), blocks)
+
+    spec = PartitionSpec("batch")
+    # check_vma=False: the closed loop's scan carries start as (unvarying) constants
+    return jax.shard_map(local, mesh=mesh, in_specs=(spec, PartitionSpec()), out_specs=spec,
+                         check_vma=False)(
+        blocks, tunings)
+
+
+@dataclasses.dataclass
+class SweepResult:
+    """What :func:`sweep` returns.
+
+    Attributes:
+        table: one row per (scenario, tuning), columns :data:`jaxmon.results.RESULT_COLUMNS`.
+        info: the run's description (what ``run.json`` holds).
+        tunings: the tunings' names, in order.
+    """
+
+    table: Table
+    info: dict[str, Any]
+    tunings: tuple[str, ...]
+
+    def expected_vs_beta(self) -> Table:
+        """Expected percentage per (tuning, beta), diverged / invalid excluded and counted apart."""
+        return expected_vs_beta(self.table, self.tunings)
+
+
+# ---------------------------------------------------------------------------------------------
+# inputs
+
+
+def resolve_tunings(
+    tunings: str | Tuning | Sequence[str | Tuning | os.PathLike] | Mapping[str, Tuning | str],
+) -> list[tuple[str, Tuning]]:
+    """(name, Tuning) pairs from paper names, TOML paths, Tuning objects or a {name: tuning} map.
+
+    Raises:
+        SweepInputError: unknown name, invalid file, a batched tuning or repeated names.
+    """
+    if isinstance(tunings, (str, os.PathLike, Tuning)):
+        items: list[tuple[str | None, Any]] = [(None, tunings)]
+    elif isinstance(tunings, Mapping):
+        items = list(tunings.items())
+    else:
+        items = [(None, t) for t in tunings]
+    if not items:
+        raise SweepInputError("no tuning given; allowed: " + ", ".join(TUNING_NAMES) + " or a TOML file")
+    out = []
+    for i, (name, t) in enumerate(items):
+        if isinstance(t, Tuning):
+            if t.batch_shape != ():
+                raise SweepInputError(f"tuning {name or i}: pass single tunings, not a stacked batch")
+            out.append((name or f"tuning{i}", t))
+            continue
+        s = os.fspath(t)
+        if s in TUNING_NAMES:
+            out.append((name or s, tuning(s)))
+        elif s.endswith(".toml") or pathlib.Path(s).is_file():
+            try:
+                out.append((name or pathlib.Path(s).stem, load_tuning(s)))
+            except FileNotFoundError:
+                raise SweepInputError(f"tuning file {s!r} not found") from None
+            except ValueError as exc:
+                raise SweepInputError(f"invalid tuning file: {exc}") from None
+        else:
+            raise SweepInputError(
+                f"unknown tuning {s!r}; allowed: {', '.join(TUNING_NAMES)} or a tuning TOML file"
+            )
+    names = [n for n, _ in out]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise SweepInputError(f"tuning names must be unique, repeated: {', '.join(dup)}")
+    return out
+
+
+def _check_dtype(config: SimConfig) -> None:
+    if config.dtype not in ("float64", "float32"):
+        raise SweepInputError(f"dtype {config.dtype!r}; allowed: float64, float32")
+    if config.dtype == "float64" and not jax.config.jax_enable_x64:
+        raise SweepInputError(
+            "float64 sweeps need jax_enable_x64: call jax.config.update('jax_enable_x64', True) "
+            "first, or use SimConfig(dtype='float32')"
+        )
+
+
+def _stacked(tunings: list[tuple[str, Tuning]], config: SimConfig) -> Tuning:
+    stacked = stack_tunings([t for _, t in tunings])
+    fdt = config.jdtype
+    return stacked.replace(**{
+        f: jnp.asarray(getattr(stacked, f), fdt) for f in TUNING_FIELDS if f not in ("m_max", "m_c")
+    })
+
+
+def _scenario_arrays(grid_points: dict[str, np.ndarray], seeds: int, idx: np.ndarray,
+                     config: SimConfig) -> dict[str, np.ndarray]:
+    """Host arrays of the scenarios with global indices ``idx`` (seed outermost)."""
+    n_grid = len(grid_points["alpha_deg"])
+    seed, p = np.divmod(idx, n_grid)
+    fdt = np.float32 if config.dtype == "float32" else np.float64
+    noisy = (seed > 0).astype(np.float64)
+    cols = {
+        "alpha_deg": grid_points["alpha_deg"][p],
+        "x_imp": grid_points["x_imp"][p],
+        "beta_deg": grid_points["beta_deg"][p],
+        "noise_q": config.noise_q * noisy,
+        "noise_qd": config.noise_qd * noisy,
+        "noise_tau": config.noise_tau * noisy,
+        "z_offset": np.zeros(len(idx)),
+        "K_scale": np.ones(len(idx)),
+        "k_contact_scale": np.ones(len(idx)),
+    }
+    out = {k: v.astype(fdt) for k, v in cols.items()}
+    out["seed"] = seed.astype(np.uint32)
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# the output folder
+
+
+def _settings(grid: Grid, seeds: int, tunings: list[tuple[str, Tuning]], config: SimConfig,
+              chunk: int, block: int) -> dict[str, Any]:
+    d = {
+        "format": _FORMAT,
+        "grid": grid.as_dict(),
+        "seeds": seeds,
+        "tunings": [{"name": n, **t.as_dict()} for n, t in tunings],
+        "config": dataclasses.asdict(config),
+        "chunk": chunk,
+        "block": block,
+    }
+    return json.loads(json.dumps(d))  # tuples -> lists, as read back
+
+
+def _diff(a: dict, b: dict) -> list[str]:
+    keys = sorted(set(a) | set(b))
+    out = []
+    for k in keys:
+        if a.get(k) != b.get(k):
+            if isinstance(a.get(k), dict) and isinstance(b.get(k), dict):
+                out += [f"{k}.{s}" for s in _diff(a[k], b[k])]
+            else:
+                out.append(k)
+    return out
+
+
+def check_out_dir(out_dir: str | os.PathLike) -> pathlib.Path:
+    """Create ``out_dir`` if needed and check that files can be written there.
+
+    Raises:
+        SweepInputError: naming the folder and the OS's reason.
+    """
+    out_dir = pathlib.Path(out_dir)
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(dir=out_dir, prefix=".probe.")
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise SweepInputError(
+            f"cannot write to output folder {str(out_dir)!r}: {exc.strerror or exc}"
+        ) from None
+    return out_dir
+
+
+def _prepare_dir(out_dir: pathlib.Path, settings: dict, overwrite: bool, clean_tmp: bool) -> pathlib.Path:
+    """Create / check the output folder; return its chunks folder."""
+    check_out_dir(out_dir)
+    chunks = out_dir / "chunks"
+    manifest = out_dir / "manifest.json"
+    # leftovers first, the manifest second: a process sharing the folder writes the manifest
+    # before it creates chunks/
+    leftovers = chunks.exists() or any((out_dir / f).exists() for f in _OUTPUTS)
+    old = None
+    if manifest.exists():
+        try:
+            old = json.loads(manifest.read_text())
+        except (OSError, json.JSONDecodeError):
+            old = {"unreadable": True}
+    elif leftovers:
+        old = {"unknown": True}
+    if old is not None and old != settings:
+        if not overwrite:
+            what = ", ".join(_diff(old, settings)) if "unknown" not in old else "no manifest.json"
+            raise SweepInputError(
+                f"output folder {str(out_dir)!r} holds a sweep with other settings ({what}); "
+                "use another folder or --overwrite (overwrite=True) to replace it"
+            )
+        for f in _OUTPUTS:
+            (out_dir / f).unlink(missing_ok=True)
+        if chunks.exists():
+            for f in chunks.iterdir():
+                if f.name.startswith(("chunk_", ".chunk_")):
+                    f.unlink()
+        old = None
+    if old is None:
+        write_atomic(manifest, (json.dumps(settings, indent=1) + "\n").encode())
+    chunks.mkdir(exist_ok=True)
+    if clean_tmp:  # partial files of a killed run (never another live process's: single process)
+        for f in chunks.glob(".chunk_*.tmp"):
+            f.unlink(missing_ok=True)
+    return chunks
+
+
+def _chunk_path(chunks: pathlib.Path, i: int) -> pathlib.Path:
+    return chunks / f"chunk_{i:05d}.npz"
+
+
+def _save_chunk(path: pathlib.Path, s: Summary) -> None:
+    import io
+
+    buf = io.BytesIO()
+    np.savez(buf, **s._asdict())
+    write_atomic(path, buf.getvalue())
+
+
+def _load_chunk(path: pathlib.Path, n_rows: int, n_tunings: int) -> Summary | None:
+    """A finished chunk's summary, or None if missing / unreadable / of the wrong shape."""
+    try:
+        with np.load(path) as z:
+            s = Summary(**{k: z[k] for k in Summary._fields})
+    except (OSError, ValueError, KeyError, EOFError):
+        return None
+    if s.status.shape != (n_rows,) or s.verdict.shape != (n_rows, n_tunings):
+        return None
+    return s
+
+
+# ---------------------------------------------------------------------------------------------
+# the sweep
+
+
+def _git_commit() -> str | None:
+    try:
+        r = subprocess.run(["git", "rev-parse", "HEAD"], check=False, cwd=pathlib.Path(__file__).parent,
+                           capture_output=True, text=True, timeout=5)
+        return r.stdout.strip() or None if r.returncode == 0 else None
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
+def _mode_names(codes: np.ndarray) -> np.ndarray:
+    names = np.array([m.name for m in sorted(Mode, key=int)])
+    return names[codes]
+
+
+def _table(grid_points: dict[str, np.ndarray], seeds: int, names: Sequence[str], s: Summary) -> Table:
+    n_s, n_t = s.verdict.shape
+    n_grid = len(grid_points["alpha_deg"])
+    idx = np.arange(n_s)
+    seed, p = np.divmod(idx, n_grid)
+    rep = functools.partial(np.repeat, repeats=n_t)
+    ok = rep(s.status == STATUS_OK)
+    blank = np.where(ok, 0, 1).astype(bool)
+
+    def codes(c):
+        return np.where(blank, "", _mode_names(c.reshape(-1)))
+
+    cols = {
+        "scenario": rep(idx),
+        "alpha_deg": rep(grid_points["alpha_deg"][p]),
+        "x_imp": rep(grid_points["x_imp"][p]),
+        "beta_deg": rep(grid_points["beta_deg"][p]),
+        "seed": rep(seed),
+        "tuning": np.tile(np.asarray(names, dtype=str), n_s),
+        "verdict": codes(s.verdict),
+        "inst": codes(s.inst),
+        "post": codes(s.post),
+        "n_impacts": np.where(blank, -1, s.n_impacts.reshape(-1)).astype(np.int64),
+        "first_impact_t": np.where(blank, np.nan, s.first_impact_t.reshape(-1).astype(np.float64)),
+        "margin": np.where(blank, np.nan, s.margin.reshape(-1).astype(np.float64)),
+        "status": rep(np.asarray(STATUS_NAMES)[s.status]),
+    }
+    assert tuple(cols) == RESULT_COLUMNS
+    return Table(cols)
+
+
+def enable_compilation_cache(path: str | os.PathLike = DEFAULT_CACHE_DIR) -> pathlib.Path | None:
+    """Switch on JAX's persistent compilation cache in ``path`` (for entry points, not on import).
+
+    Returns the folder, or None (with a warning on stderr) if it cannot be created.
+    """
+    p = pathlib.Path(path).expanduser()
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        print(f"jaxmon: warning: no compilation cache ({p}: {exc.strerror or exc})", file=sys.stderr)
+        return None
+    jax.config.update("jax_compilation_cache_dir", str(p))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    return p
+
+
+def sweep(
+    tunings: str | Tuning | Sequence[str | Tuning] | Mapping[str, Tuning] = "fig7b",
+    grid: str | os.PathLike | Grid = "small",
+    seeds: int = 1,
+    *,
+    config: SimConfig | None = None,
+    chunk: int = DEFAULT_CHUNK,
+    block: int = BLOCK,
+    out_dir: str | os.PathLike | None = None,
+    overwrite: bool = False,
+    progress: bool = False,
+    devices: Sequence[jax.Device] | None = None,
+    process_index: int | None = None,
+    process_count: int | None = None,
+    write_outputs: bool = True,
+) -> SweepResult:
+    """Simulate every (grid point, seed) scenario once and classify it with every tuning.
+
+    Args:
+        tunings: paper tuning names (``jaxmon.TUNING_NAMES``), tuning TOML paths, ``Tuning``
+            objects, or a ``{name: Tuning}`` mapping.
+        grid: "paper" (7161 points), "small" (99), a grid TOML path (see :mod:`jaxmon.grids`) or
+            a :class:`jaxmon.grids.Grid`.
+        seeds: number of seeds N >= 1: seed 0 noise-free, seeds 1 .. N-1 with the config's
+            sensor noise levels and PRNG key = seed.
+        config: the closed loop's static settings (default ``SimConfig()``); its ``dtype``
+            (float64 needs ``jax_enable_x64``).
+        chunk: scenarios per chunk (the unit of resume); rounded up to a multiple of ``block``.
+            A call computes one chunk, padded to a whole number of blocks per device.
+        block: scenarios vmapped together on one device; each device loops over its blocks.
+            Results are bit-identical across device counts for the same ``block``.
+        out_dir: if given, finished chunks are written there (resumable) and, at the end,
+            ``results.csv``, ``expected_vs_beta.csv``, ``fig7.png`` and ``run.json``.
+        overwrite: replace an ``out_dir`` that holds a sweep with other settings.
+        progress: show a tqdm bar (chunks, scenarios/s, ETA) on stderr.
+        devices: devices to shard the scenario axis over (default: this process's local devices).
+        process_index, process_count: this process's share of the chunks (default
+            ``jax.process_index()`` / ``jax.process_count()``, i.e. from ``jax.distributed``);
+            with several processes ``out_dir`` must be a folder all of them see.
+        write_outputs: write the final CSV / PNG / JSON files (only process 0 does).
+
+    Returns:
+        :class:`SweepResult` with one table row per (scenario, tuning), scenario-major in the
+        order seed, alpha_deg, x_imp, beta_deg (outermost first), tunings in the given order.
+
+    Raises:
+        SweepInputError: bad grid, tunings, seeds, chunk, dtype or output folder.
+    """
+    t_start = time.perf_counter()
+    config = config or SimConfig()
+    _check_dtype(config)
+    try:
+        grid = get_grid(grid)
+    except ValueError as exc:
+        raise SweepInputError(str(exc)) from None
+    named = resolve_tunings(tunings)
+    for name, t in named:
+        try:
+            t.validate(dt=config.dt)
+        except ValueError as exc:
+            raise SweepInputError(f"tuning {name}: {exc}") from None
+    if isinstance(seeds, bool) or not isinstance(seeds, (int, np.integer)) or seeds < 1:
+        raise SweepInputError(
+            f"seeds = {seeds!r}; allowed: an integer >= 1 (seed 0 is the noise-free run, "
+            "seeds 1 .. N-1 add sensor noise)"
+        )
+    for what, v in (("chunk", chunk), ("block", block)):
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+            raise SweepInputError(f"{what} = {v!r}; allowed: an integer >= 1")
+    block = int(block)
+    devices = list(devices) if devices is not None else jax.local_devices()
+    n_dev = len(devices)
+    chunk = int(math.ceil(int(chunk) / block) * block)
+    # blocks per call, padded up to a multiple of the device count (the chunk, and with it the
+    # chunk files, do not depend on the devices: a run can resume on another device count)
+    n_blocks = int(math.ceil(chunk // block / n_dev) * n_dev)
+    p_idx = jax.process_index() if process_index is None else int(process_index)
+    p_cnt = jax.process_count() if process_count is None else int(process_count)
+    if not 0 <= p_idx < p_cnt:
+        raise SweepInputError(f"process_index {p_idx} outside 0 .. {p_cnt - 1}")
+    if p_cnt > 1 and out_dir is None:
+        raise SweepInputError("a sweep over several processes needs a shared out_dir")
+
+    names = tuple(n for n, _ in named)
+    seeds = int(seeds)
+    points = grid.points()
+    n_scen = len(grid) * seeds
+    n_chunks = math.ceil(n_scen / chunk)
+    settings = _settings(grid, seeds, named, config, chunk, block)
+    out_path = pathlib.Path(out_dir) if out_dir is not None else None
+    chunks_dir = _prepare_dir(out_path, settings, overwrite, p_cnt == 1) if out_path is not None else None
+
+    def rows(i: int) -> int:
+        return min(chunk, n_scen - i * chunk)
+
+    results: dict[int, Summary] = {}
+    if chunks_dir is not None:
+        for i in range(n_chunks):
+            s = _load_chunk(_chunk_path(chunks_dir, i), rows(i), len(names))
+            if s is not None:
+                results[i] = s
+    resumed = len(results)
+    todo = [i for i in range(n_chunks) if i not in results and i % p_cnt == p_idx]
+
+    mesh = Mesh(np.asarray(devices), ("batch",))
+    batch_sh = NamedSharding(mesh, PartitionSpec("batch"))
+    tun = jax.device_put(_stacked(named, config), NamedSharding(mesh, PartitionSpec()))
+    max_window = max(int(t.m_max) for _, t in named)
+
+    def put(i: int) -> Scenario:
+        idx = i * chunk + np.arange(n_blocks * block)
+        idx = np.minimum(idx, min(n_scen, (i + 1) * chunk) - 1)  # pad: copies of the last one
+        host = _scenario_arrays(points, seeds, idx, config)
+        return Scenario(**{k: jax.device_put(v.reshape(-1, block), batch_sh) for k, v in host.items()})
+
+    compile_s = 0.0
+    if todo:
+        if progress:
+            print(f"jaxmon sweep: compiling for {n_dev} device(s), chunk {chunk} ...",
+                  file=sys.stderr, flush=True)
+        t0 = time.perf_counter()
+        first = put(todo[0])
+        compiled = _sweep_chunk.lower(first, tun, config=config, max_window=max_window,
+                                       mesh=mesh).compile()
+        compile_s = time.perf_counter() - t0
+
+        from tqdm import tqdm
+
+        bar = tqdm(total=n_scen, initial=sum(rows(i) for i in results), unit="scen",
+                   desc="sweep", disable=not progress, dynamic_ncols=True, file=sys.stderr)
+        done_chunks = len(results)
+
+        def finish(i: int, out: Summary) -> None:
+            nonlocal done_chunks
+            host = Summary(*(np.asarray(x).reshape(-1, *x.shape[2:])[: rows(i)]
+                             for x in jax.device_get(out)))
+            if chunks_dir is not None:
+                _save_chunk(_chunk_path(chunks_dir, i), host)
+            results[i] = host
+            done_chunks += 1
+            bar.set_postfix_str(f"chunk {done_chunks}/{n_chunks}", refresh=False)
+            bar.update(rows(i))
+
+        # One chunk at a time: dispatching a second multi-device CPU program while one runs
+        # deadlocks XLA's CPU client (seen with jax 0.10, 2 host devices).
+        for k, i in enumerate(todo):
+            finish(i, compiled(first if k == 0 else put(i), tun))
+        bar.close()
+
+    if p_cnt > 1:  # wait for the other processes' chunks (shared folder)
+        while len(results) < n_chunks:
+            for i in range(n_chunks):
+                if i not in results:
+                    s = _load_chunk(_chunk_path(chunks_dir, i), rows(i), len(names))
+                    if s is not None:
+                        results[i] = s
+            if len(results) < n_chunks:
+                time.sleep(1.0)
+
+    summary = Summary(*(np.concatenate([getattr(results[i], f) for i in range(n_chunks)])
+                        for f in Summary._fields))
+    table = _table(points, seeds, names, summary)
+    status = summary.status
+    dev0 = devices[0]
+    info = {
+        "scenarios": n_scen,
+        "grid": grid.name,
+        "grid_shape": list(grid.shape),
+        "tunings": list(names),
+        "seeds": seeds,
+        "rows": len(table),
+        "plant_dt": config.plant_dt,
+        "dt": config.dt,
+        "duration_s": config.duration,
+        "dtype": config.dtype,
+        "devices": {"count": n_dev, "platform": dev0.platform, "kind": dev0.device_kind,
+                    "processes": p_cnt},
+        "chunk": chunk,
+        "block": block,
+        "chunks": n_chunks,
+        "chunks_resumed": resumed,
+        "chunks_computed": len(todo),
+        "wall_s": None,
+        "compile_s": compile_s,
+        "scenarios_per_s": None,
+        "jaxmon_version": _version(),
+        "git_commit": _git_commit(),
+        "counts": {name: int((status == code).sum()) for code, name in enumerate(STATUS_NAMES)},
+        "jax_version": jax.__version__,
+    }
+    result = SweepResult(table, info, names)
+    if out_path is not None and write_outputs and p_idx == 0:
+        table.to_csv(out_path / "results.csv")
+        evb = result.expected_vs_beta()
+        evb.to_csv(out_path / "expected_vs_beta.csv")
+        plot_expected_vs_beta(evb, out_path / "fig7.png", title=_title(grid, seeds, config))
+    wall = time.perf_counter() - t_start
+    info["wall_s"] = wall
+    computed = sum(rows(i) for i in todo)
+    run_s = wall - compile_s
+    info["scenarios_per_s"] = computed / run_s if computed and run_s > 0 else None
+    if out_path is not None and write_outputs and p_idx == 0:
+        write_atomic(out_path / "run.json", (json.dumps(info, indent=1) + "\n").encode())
+    return result
+
+
+def _version() -> str:
+    from jaxmon import __version__
+
+    return __version__
+
+
+def _title(grid: Grid, seeds: int, config: SimConfig) -> str:
+    g = grid.name if grid.name in GRID_NAMES else pathlib.Path(grid.name).name
+    return (f"grid {g} ({len(grid)} points) x {seeds} seed(s), {config.dtype}, "
+            f"plant dt {config.plant_dt:g} s")
+
+
+def always_expected_band(evb: Table, name: str) -> tuple[float, float] | None:
+    """The widest contiguous beta range of tuning ``name`` classified Expected 100 % (or None)."""
+    t = evb.where(evb["tuning"] == name)
+    best, run = None, []
+    for b, p in zip(t["beta_deg"].tolist(), t["expected_percent"].tolist(), strict=True):
+        run = run + [b] if p >= 100.0 else []
+        if run and (best is None or len(run) > best[2]):
+            best = (run[0], run[-1], len(run))
+    return None if best is None else (best[0], best[1])
+
+
+# ---------------------------------------------------------------------------------------------
+# command line: `jaxmon sweep`
+
+
+def register(parser: argparse.ArgumentParser) -> None:
+    """Arguments of ``jaxmon sweep``."""
+    parser.add_argument("--grid", default="small",
+                        help="paper (7161 scenarios), small (99, default) or a grid TOML file")
+    parser.add_argument("--tuning", action="append", metavar="NAME|FILE.toml",
+                        help=f"classifier tuning, repeatable: {', '.join(TUNING_NAMES)} or a "
+                             "TOML file (default fig7b)")
+    parser.add_argument("--seeds", type=int, default=1,
+                        help="seeds per grid point: 0 = noise-free, 1.. = sensor noise (default 1)")
+    parser.add_argument("--out", metavar="DIR", help="output folder (default out/sweep-GRID)")
+    parser.add_argument("--chunk", type=int, default=DEFAULT_CHUNK,
+                        help=f"scenarios per chunk (the unit of resume), rounded up to a multiple "
+                             f"of {BLOCK} (default {DEFAULT_CHUNK})")
+    parser.add_argument("--overwrite", action="store_true",
+                        help="replace an output folder holding a sweep with other settings")
+    parser.add_argument("--dtype", choices=("float64", "float32"), default="float64")
+    parser.add_argument("--duration", type=float, metavar="S",
+                        help="simulated time per scenario [s] (default from models/closed_loop.toml)")
+    parser.add_argument("--cpu-devices", type=int, metavar="N",
+                        help="split the CPU into N XLA devices to shard over (default: 1 per core "
+                             "when no accelerator is used; results are the same for any N)")
+    parser.add_argument("--cache-dir", metavar="DIR",
+                        help="JAX persistent compilation cache (default $JAXMON_CACHE_DIR or "
+                             f"{DEFAULT_CACHE_DIR})")
+    parser.add_argument("--no-cache", action="store_true", help="no persistent compilation cache")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _cpu_only() -> bool:
+    """Whether JAX will run on the CPU only (decided without starting a backend)."""
+    plats = os.environ.get("JAX_PLATFORMS", "") or str(jax.config.jax_platforms or "")
+    if plats:
+        return plats.split(",")[0].strip() == "cpu"
+    import importlib.util
+
+    return not any(importlib.util.find_spec(m) for m in ("jax_cuda12_plugin", "jax_cuda13_plugin",
+                                                         "jax_rocm60_plugin", "libtpu"))
+
+
+def run(args: argparse.Namespace) -> int:
+    """``jaxmon sweep``: validate, run, write the outputs, print a summary."""
+    from jaxmon.cli import UsageError
+
+    if args.seeds < 1:
+        raise UsageError(f"--seeds {args.seeds}; allowed: an integer >= 1 (seed 0 is the "
+                         "noise-free run, seeds 1 .. N-1 add sensor noise)")
+    if args.chunk < 1:
+        raise UsageError(f"--chunk {args.chunk}; allowed: an integer >= 1")
+    if args.cpu_devices is not None and args.cpu_devices < 1:
+        raise UsageError(f"--cpu-devices {args.cpu_devices}; allowed: an integer >= 1")
+    try:
+        grid = get_grid(args.grid)
+        named = resolve_tunings(args.tuning or ["fig7b"])
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    config = SimConfig(dtype=args.dtype)
+    if args.duration is not None:
+        if not args.duration > config.t_d:
+            raise UsageError(f"--duration {args.duration}; allowed: > t_d = {config.t_d} s")
+        config = config.replace(duration=args.duration)
+    out = args.out or f"out/sweep-{grid.name if grid.name in GRID_NAMES else pathlib.Path(grid.name).stem}"
+    try:
+        check_out_dir(out)
+    except SweepInputError as exc:
+        raise UsageError(str(exc)) from None
+
+    # entry-point settings (never on import): x64, CPU devices, compilation cache
+    jax.config.update("jax_enable_x64", True)
+    forced = "xla_force_host_platform_device_count" in os.environ.get("XLA_FLAGS", "")
+    n_cpu = args.cpu_devices or (os.cpu_count() or 1 if _cpu_only() and not forced else None)
+    if n_cpu:
+        try:
+            jax.config.update("jax_num_cpu_devices", int(n_cpu))
+        except RuntimeError:  # a backend is already running (e.g. called from Python)
+            pass
+    if not args.no_cache:
+        enable_compilation_cache(args.cache_dir or os.environ.get("JAXMON_CACHE_DIR") or DEFAULT_CACHE_DIR)
+
+    try:
+        res = sweep(dict(named), grid, args.seeds, config=config, chunk=args.chunk, out_dir=out,
+                    overwrite=args.overwrite, progress=not args.no_progress)
+    except SweepInputError as exc:
+        raise UsageError(str(exc)) from None
+    info = res.info
+    c = info["counts"]
+    print(f"{info['scenarios']} scenarios x {len(res.tunings)} tuning(s) on "
+          f"{info['devices']['count']} {info['devices']['platform']} device(s): "
+          f"{info['wall_s']:.1f} s (compile {info['compile_s']:.1f} s; "
+          f"{info['chunks_computed']} chunk(s) computed, {info['chunks_resumed']} resumed); "
+          f"diverged {c['diverged']}, invalid {c['invalid']}")
+    evb = res.expected_vs_beta()
+    for name in res.tunings:
+        band = always_expected_band(evb, name)
+        txt = f"beta {band[0]:g} .. {band[1]:g} deg" if band else "no beta"
+        print(f"  {name}: always expected for {txt}")
+    print(f"wrote {out}/: results.csv, expected_vs_beta.csv, fig7.png, run.json")
+    return 0

@@ -1,0 +1,229 @@
+"""jaxmon.sweep: grids, one compile per sweep, simulate-once / classify-with-every-tuning,
+agreement with the single-scenario path, flagged invalid scenarios, reruns, resume on disk."""
+
+import json
+import math
+import sys
+import threading
+
+import numpy as np
+import pytest
+
+import jaxmon as jm
+from jaxmon.grids import inclusive_range, load_grid, paper_grid, small_grid
+from jaxmon.results import Table, expected_vs_beta, read_csv
+
+sweep_mod = sys.modules["jaxmon.sweep"]  # `jaxmon.sweep` the attribute is the function
+
+CONFIG = jm.SimConfig(duration=0.45)
+TUNINGS = ("fig7a", "fig7c")
+# 2 x 2 x 2 grid points (x_imp = 0.9 m is out of reach: invalid) x 2 seeds = 16 scenarios;
+# chunk 6 (blocks of 2) -> 3 chunks, the last one padded
+GRID = jm.Grid((80.0, 100.0), (0.3, 0.9), (-2.0, 2.0), name="tiny")
+CHUNK = 6
+KW = {"config": CONFIG, "chunk": CHUNK, "block": 2}
+
+
+@pytest.fixture(scope="module")
+def result():
+    before = sweep_mod._TRACES["chunk"]
+    res = jm.sweep(TUNINGS, GRID, seeds=2, **KW)
+    res.info["_traces"] = sweep_mod._TRACES["chunk"] - before
+    return res
+
+
+def test_paper_and_small_grids():
+    g = paper_grid()
+    assert g.shape == (31, 11, 21) and len(g) == 7161
+    assert g.x_imp[0] == 0.2 and g.x_imp[7] == 0.34 and g.x_imp[-1] == 0.4
+    assert g.beta_deg == tuple(float(b) for b in range(-10, 11))
+    s = small_grid()
+    assert len(s) == 99 and set(s.alpha_deg) <= set(g.alpha_deg) and set(s.beta_deg) <= set(g.beta_deg)
+    assert inclusive_range(-10, 10, 2) == tuple(float(b) for b in range(-10, 11, 2))
+
+
+def test_grid_file(tmp_path):
+    p = tmp_path / "g.toml"
+    p.write_text("alpha_deg = [60, 90]\nx_imp = 0.3\nbeta_deg = {start = -1, stop = 1, step = 0.5}\n")
+    g = load_grid(p)
+    assert g.alpha_deg == (60.0, 90.0) and g.x_imp == (0.3,)
+    assert g.beta_deg == (-1.0, -0.5, 0.0, 0.5, 1.0)
+    pts = g.points()
+    assert pts["alpha_deg"].tolist() == [60.0] * 5 + [90.0] * 5
+    assert pts["beta_deg"].tolist() == list(g.beta_deg) * 2
+    assert jm.get_grid(str(p)) == g
+
+
+@pytest.mark.parametrize(
+    ("text", "match"),
+    [
+        ("alpha_deg = [60]\nx_imp = 0.3\n", r"missing keys \['beta_deg'\]"),
+        ("alpha_deg = 1\nx_imp = 1\nbeta_deg = 1\ngamma = 2\n", r"unknown keys \['gamma'\]"),
+        ("alpha_deg = [0, 90]\nx_imp = 0.3\nbeta_deg = 0\n", r"alpha_deg = 0.0; allowed: 0 < alpha_deg < 180"),
+        ("alpha_deg = 90\nx_imp = 0.3\nbeta_deg = {start = 0, stop = 1, step = 0}\n", r"step = 0.0; allowed"),
+        ("alpha_deg = 90\nx_imp = 0.3\nbeta_deg = {start = 2, stop = 1, step = 1}\n", r"stop = 1.0 < start"),
+        ("alpha_deg = 90\nx_imp = 'a'\nbeta_deg = 0\n", r"x_imp = 'a' must be a number"),
+        ("alpha_deg = [90, 90]\nx_imp = 0.3\nbeta_deg = 0\n", r"repeats a value"),
+        ("alpha_deg = = 1", r"not valid TOML"),
+    ],
+)
+def test_grid_file_errors(tmp_path, text, match):
+    p = tmp_path / "bad.toml"
+    p.write_text(text)
+    with pytest.raises(ValueError, match=match):
+        load_grid(p)
+
+
+def test_bad_inputs():
+    with pytest.raises(sweep_mod.SweepInputError, match="unknown grid 'nope'; allowed: paper, small"):
+        jm.sweep("fig7b", "nope")
+    with pytest.raises(sweep_mod.SweepInputError, match="unknown tuning 'fig9'; allowed: fig7a"):
+        jm.sweep("fig9", "small")
+    for seeds in (-1, 0, 1.5):
+        with pytest.raises(sweep_mod.SweepInputError, match="allowed: an integer >= 1"):
+            jm.sweep("fig7b", "small", seeds=seeds)
+    with pytest.raises(sweep_mod.SweepInputError, match="repeated: fig7b"):
+        jm.sweep(["fig7b", "fig7b"], "small")
+
+
+def test_table_columns_and_order(result):
+    t = result.table
+    assert t.columns == (
+        "scenario", "alpha_deg", "x_imp", "beta_deg", "seed", "tuning", "verdict", "inst", "post",
+        "n_impacts", "first_impact_t", "margin", "status",
+    )
+    n_scen = len(GRID) * 2
+    assert len(t) == n_scen * len(TUNINGS) == result.info["rows"]
+    assert t["scenario"].tolist() == [i for i in range(n_scen) for _ in TUNINGS]
+    assert t["tuning"].tolist() == list(TUNINGS) * n_scen
+    assert t["seed"].tolist() == [0] * 16 + [1] * 16  # seed outermost
+    pts = GRID.points()
+    for k in ("alpha_deg", "x_imp", "beta_deg"):
+        assert t[k][::2].tolist() == np.tile(pts[k], 2).tolist()
+    assert result.info["scenarios"] == n_scen and result.info["chunks"] == 3
+    assert result.info["chunk"] == CHUNK and result.info["tunings"] == list(TUNINGS)
+
+
+def test_one_compile_for_all_chunks(result):
+    assert result.info["_traces"] == 1  # 3 chunks, the last one padded: one program
+    before = sweep_mod._TRACES["chunk"]
+    again = jm.sweep(TUNINGS, GRID, seeds=2, **KW)
+    assert sweep_mod._TRACES["chunk"] == before  # same shapes: no retrace
+    assert again.table == result.table  # reruns are bit-identical
+
+
+def test_invalid_scenarios_are_flagged_not_classified(result):
+    t = result.table
+    far = t["x_imp"] == 0.9
+    assert set(t["status"][far]) == {"invalid"}
+    assert set(t["status"][~far]) == {"ok"}
+    assert set(t["verdict"][far]) == {""} and np.all(np.isnan(t["margin"][far]))
+    assert np.all(t["n_impacts"][far] == -1)
+    assert set(t["verdict"][~far]) <= {"Expected", "Unexpected", "YetUnknown"}
+    assert result.info["counts"] == {"ok": 8, "diverged": 0, "invalid": 8}
+    evb = result.expected_vs_beta()
+    assert evb["n_invalid"].tolist() == [4] * 4 and evb["n_ok"].tolist() == [4] * 4
+    assert evb["beta_deg"].tolist() == [-2.0, 2.0, -2.0, 2.0]
+
+
+def test_rows_match_single_scenario_simulate_and_classify(result):
+    t = result.table
+    for seed, alpha, beta in ((0, 100.0, -2.0), (1, 80.0, 2.0)):
+        sc = jm.Scenario(alpha_deg=alpha, x_imp=0.3, beta_deg=beta, seed=seed)
+        if seed:
+            sc = jm.scenario.scenario_with_noise(sc, CONFIG)
+        log = jm.simulate(sc, CONFIG)
+        for name in TUNINGS:
+            out = jm.classify(jm.tuning(name), log)
+            row = (t["seed"] == seed) & (t["alpha_deg"] == alpha) & (t["x_imp"] == 0.3) & (
+                t["beta_deg"] == beta) & (t["tuning"] == name)
+            (i,) = np.flatnonzero(row)
+            assert t["status"][i] == "ok"
+            assert t["verdict"][i] == jm.Mode(int(out.verdict)).name
+            assert t["inst"][i] == jm.Mode(int(out.inst[-1])).name
+            assert t["post"][i] == jm.Mode(int(out.post[-1])).name
+            assert t["n_impacts"][i] == int(out.n_impacts)
+            np.testing.assert_allclose(t["first_impact_t"][i], float(out.first_impact_t), rtol=1e-12)
+            np.testing.assert_allclose(t["margin"][i], float(out.margin), rtol=1e-7, atol=1e-10)
+
+
+def test_noise_seeds_differ(result):
+    t = result.table
+    ok = t["status"] == "ok"
+    m0 = t["margin"][ok & (t["seed"] == 0)]
+    m1 = t["margin"][ok & (t["seed"] == 1)]
+    assert m0.shape == m1.shape and not np.array_equal(m0, m1)
+
+
+def test_out_dir_resume_and_settings_check(tmp_path, result):
+    out = tmp_path / "run"
+    res = jm.sweep(TUNINGS, GRID, seeds=2, **KW, out_dir=out)
+    assert res.table == result.table
+    for f in ("results.csv", "expected_vs_beta.csv", "fig7.png", "run.json", "manifest.json"):
+        assert (out / f).is_file()
+    assert read_csv(out / "results.csv") == result.table  # CSV keeps every bit
+    info = json.loads((out / "run.json").read_text())
+    for k in ("scenarios", "tunings", "seeds", "plant_dt", "duration_s", "dtype", "devices", "chunk",
+              "wall_s", "compile_s", "jaxmon_version", "git_commit", "counts"):
+        assert k in info
+    assert info["counts"]["invalid"] == 8 and info["plant_dt"] == CONFIG.plant_dt
+    chunks = sorted((out / "chunks").glob("chunk_*.npz"))
+    assert len(chunks) == 3
+    # lose a chunk (and leave a partial temp file): only that one is recomputed
+    chunks[1].unlink()
+    (out / "chunks" / ".chunk_00001.npz.x.tmp").write_bytes(b"partial")
+    res2 = jm.sweep(TUNINGS, GRID, seeds=2, **KW, out_dir=out)
+    assert res2.info["chunks_resumed"] == 2 and res2.info["chunks_computed"] == 1
+    assert res2.table == result.table
+    assert not list((out / "chunks").glob(".chunk_*.tmp"))
+    # other settings: refused with the differing setting named, unless overwrite
+    with pytest.raises(sweep_mod.SweepInputError, match=r"other settings \(seeds\).*--overwrite"):
+        jm.sweep(TUNINGS, GRID, seeds=1, **KW, out_dir=out)
+    res3 = jm.sweep(TUNINGS, GRID, seeds=1, **KW, out_dir=out, overwrite=True)
+    assert len(res3.table) == len(result.table) // 2
+    assert len(list((out / "chunks").glob("chunk_*.npz"))) == 2
+
+
+def test_unwritable_out_dir(tmp_path):
+    f = tmp_path / "file"
+    f.write_text("")
+    with pytest.raises(sweep_mod.SweepInputError, match="cannot write to output folder"):
+        jm.sweep("fig7b", GRID, **KW, out_dir=f / "sub")
+
+
+def test_expected_vs_beta_excludes_failed_runs():
+    t = Table({
+        "tuning": np.array(["a"] * 6),
+        "beta_deg": np.array([0.0, 0.0, 0.0, 1.0, 1.0, 1.0]),
+        "verdict": np.array(["Expected", "Unexpected", "", "Expected", "", ""]),
+        "status": np.array(["ok", "ok", "diverged", "ok", "invalid", "diverged"]),
+    })
+    evb = expected_vs_beta(t)
+    assert evb["expected_percent"].tolist() == [50.0, 100.0]
+    assert evb["n_ok"].tolist() == [2, 1]
+    assert evb["n_diverged"].tolist() == [1, 1] and evb["n_invalid"].tolist() == [0, 1]
+    assert sweep_mod.always_expected_band(evb, "a") == (1.0, 1.0)
+    t2 = t.where(t["beta_deg"] == 1.0)
+    t2 = Table({**{k: t2[k] for k in t2.columns}, "status": np.array(["invalid"] * 3)})
+    assert math.isnan(expected_vs_beta(t2)["expected_percent"][0])
+
+
+def test_processes_share_the_chunks(tmp_path, result):
+    """Two processes (process_index 0 and 1 of 2, as jax.distributed would set) fill one folder."""
+    out = tmp_path / "shared"
+    kw = {"seeds": 2, "out_dir": out, **KW}
+
+
+    results = {}
+
+    def run(i):
+        results[i] = jm.sweep(TUNINGS, GRID, process_index=i, process_count=2, **kw)
+
+    threads = [threading.Thread(target=run, args=(i,)) for i in (0, 1)]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join(timeout=120)
+    assert results[0].table == result.table and results[1].table == result.table
+    assert results[0].info["chunks_computed"] + results[1].info["chunks_computed"] == 3
+    assert (out / "results.csv").is_file()
