@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+
 from jaxmon.robot import Robot, _check_q, corner_jacobians, corner_positions, mass_matrix
 
 #: Relative tolerance on the smallest eigenvalue of the normalised G for "independent rows".

@@ -8,7 +8,7 @@ import jaxmon as jm
 from jaxmon import planar, rfj
 from jaxmon.scenario import Scenario, SimConfig
 from jaxmon.simulate import initial_state, plant_params
-from jaxmon.trajectory import planar_chain, planar_fk, planar_ik, plan
+from jaxmon.trajectory import plan, planar_chain, planar_fk, planar_ik
 
 TOL = 1e-12
 
@@ -32,7 +32,7 @@ def test_integrate_matches_array_step(planar):
             if k == 0:
                 F0, _ = rfj.contact(p, s.q, s.qd, planar_mod_kin(p, s.q))
             ref = rfj.step(p, ref, tau, 1e-4)
-        fast, F = jax.jit(lambda s: rfj.integrate(cc, p, s, tau, 1e-4, 30, jnp.asarray(True)))(s)
+        fast, F = jax.jit(lambda s, p: rfj.integrate(cc, p, s, tau, 1e-4, 30, jnp.asarray(True)))(s, p)
         for a, b in zip(fast, ref):
             np.testing.assert_allclose(a, b, rtol=TOL, atol=TOL)
         np.testing.assert_allclose(F, F0, rtol=TOL, atol=1e-9)
@@ -56,7 +56,7 @@ def test_model_terms_match_robot_functions(planar, rng):
         np.testing.assert_allclose(t.CTqd_minus_g, CTg, atol=1e-11)
         np.testing.assert_allclose(t.x, fk(q), atol=TOL)
         np.testing.assert_allclose(t.J, jax.jacfwd(fk)(q), atol=TOL)
-        Jdq = jax.jvp(lambda x: jax.jvp(fk, (x,), (qd,))[1], (q,), (qd,))[1]
+        Jdq = jax.jvp(lambda x, v=qd: jax.jvp(fk, (x,), (v,))[1], (q,), (qd,))[1]
         np.testing.assert_allclose(t.Jdot_qd, Jdq, atol=TOL)
 
 
