@@ -716,7 +716,8 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(str(exc)) from None
 
     # entry-point settings (never on import): x64, CPU devices, compilation cache
-    jax.config.update("jax_enable_x64", True)
+    # float32 runs without x64, so nothing is promoted to float64 behind the config's back
+    jax.config.update("jax_enable_x64", args.dtype == "float64")
     forced = "xla_force_host_platform_device_count" in os.environ.get("XLA_FLAGS", "")
     n_cpu = args.cpu_devices or (os.cpu_count() or 1 if _cpu_only() and not forced else None)
     if n_cpu:
