@@ -14,6 +14,7 @@ from jaxmon.impact_map import (
     kinetic_energy,
     surface_normal,
 )
+from jaxmon.margin import MarginParts, margin, margin_parts, margins
 from jaxmon.monitor import (
     MonitorOutput,
     MonitorParams,
@@ -43,6 +44,7 @@ from jaxmon.robot import (
     planar_pose,
 )
 from jaxmon.scenario import Scenario, SimConfig
+from jaxmon.sensitivity import Boundary, MarginGrad, boundary, margin_and_grad, sensitivity
 from jaxmon.simulate import STATUS_NAMES, Log, classify, simulate
 from jaxmon.sweep import SweepResult, sweep
 from jaxmon.tuning import (

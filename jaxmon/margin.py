@@ -1,0 +1,428 @@
+"""Signed verdict margin of Algorithm 1: hard (exact, sign = verdict) and soft (differentiable).
+
+``mu >= 0`` iff Algorithm 1's final verdict is Expected; ``mu < 0`` iff it is Unexpected or
+YetUnknown. mu combines the slack of every condition Algorithm 1 tests, each divided by its
+threshold so that all are dimensionless ("fractions of the threshold") and comparable:
+
+- (10) ``s10_j = (zeta - |t_j - t_d|) / zeta``
+- (11) ``s11_j = (epsilon - ||q(t_j) - q_d||_2) / epsilon``
+- (12) ``s12_j = (iota - |t_j - t_{j-1}|) / iota``  (impacts j >= 2)
+- (17) ``s17_k = min_i min(ub_k,i + e_m, e_m - lb_k,i) / e_s``, ``e_s = e_m`` (1 rad/s if e_m = 0)
+
+Which impacts and windows count (the classifier's exact reading, :mod:`jaxmon.classifier`):
+every detected impact (eq. 9) resets the envelope and Post; Inst is Expected only if (10)-(12)
+held at ALL impacts so far (sticky); the verdict ``Impact`` is (re)written at every step k with
+``t_k - t_j > xi`` (t_j the last impact), from that impact's Inst and Post. So the final
+verdict is the decision of the LAST DECIDED impact j* (the last impact followed by a step more
+than xi later; impacts after it, too close to the end of the log, never overwrite it):
+
+    inst = min over impacts j <= j* of min(s10_j, s11_j, s12_j)
+    post = min of s17_k over j*'s window: steps k >= k_j* with (18) t_k >= m_c dt + t_j* and
+           t_{k-1} - t_j* <= xi (the steps where Post is still YetUnknown if (17) never failed;
+           a failure stops Algorithm 1's evaluation, the margin keeps the whole window: the
+           sign is the same)
+    mu   = min(inst, post)                 (+inf slacks: an empty window counts as passed)
+
+YetUnknown (no impact decided) gets a strictly negative mu, so a sweep counts it as not
+Expected, with a meaning: with no impact at all, ``mu = max_k,i |dr_k,i| / r_b,i - 1`` (in
+[-1, 0): how far the detector was from firing, eq. 9); with impacts but none decided (the log
+ends less than xi after each), ``mu = min((t_end - t_J - xi) / xi, -1e-12)``. ``decided`` in
+:class:`MarginParts` flags the case. A log with a non-finite sample (or a failed run-time check
+of the tuning, or a non-ok simulation status) gives NaN, as :func:`jaxmon.run_monitor`'s
+``margin`` does; Algorithm 1 says Unexpected there.
+
+Soft version (``temperature = T > 0``), all min / max replaced by smooth ones that tend to the
+exact ones as T -> 0 (``softmin_T(x) = -T log sum exp(-x / T)``, a lower bound of min within
+T log N; temperatures are in the scaled units, i.e. T * threshold in physical units):
+
+- the envelope's window min / max (15) and the (16) min / max, at temperature ``T * e_s``;
+- the joints / sides of (17), the window over k, the impacts and conditions, inst vs post;
+- the detection time: at the detection step k, the crossing of |dr| (eq. 9) is interpolated
+  between t_{k-1} and t_k at fraction f = (r_b - |dr_{k-1}|) / (|dr_k| - |dr_{k-1}|) in (0, 1]
+  (the earliest crossing joint), and t_j = t_{k-1} + dt phi_T(f), q(t_j) likewise, with the
+  smooth staircase ``phi_T(f) = (1 - exp(-f / T)) / (1 - exp(-1 / T))``: phi_T -> 1 (the sample
+  t_k, Algorithm 1's t_j) as T -> 0 and -> f (linear interpolation) for large T.
+
+What stays discrete in both versions (so its derivative is zero): WHICH step detects an impact,
+the windows' membership (xi, m_c, m_max) and ``decided``. The margin is therefore differentiable
+almost everywhere with respect to every float field of the scenario and of the tuning; the
+derivative with respect to xi is 0 (the verdict is piecewise constant in xi).
+"""
+
+from __future__ import annotations
+
+import numbers
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+from jax import lax
+
+from jaxmon.envelope import _rounded
+from jaxmon.scenario import Scenario, SimConfig
+from jaxmon.simulate import STATUS_OK, Log, simulate
+from jaxmon.tuning import Tuning, _concrete
+
+#: The strictly negative cap of the "impacts but none decided" YetUnknown margin.
+YET_UNKNOWN_CAP = -1e-12
+
+
+class MarginParts(NamedTuple):
+    """The margin and its pieces for one log (all scalars; leading axes under ``vmap``).
+
+    Attributes:
+        mu: signed margin (>= 0 iff Expected), see the module docstring.
+        inst: scaled slack of (10)-(12), minimum over the impacts up to the deciding one
+            (+inf if no impact was decided).
+        post: scaled slack of (17) over the deciding impact's window (+inf if none or empty).
+        decided: bool, some impact reached its final decision (the verdict is not YetUnknown).
+        k_decide: int32 step index of the deciding impact (-1 if none).
+        need_zeta, need_epsilon, need_iota: the smallest zeta / epsilon / iota under which
+            (10) / (11) / (12) hold at every impact up to the deciding one (max of
+            |t_j - t_d|, ||q(t_j) - q_d||, |t_j - t_{j-1}|; 0 if none; with the other tuning
+            fields fixed), for threshold tuning.
+        need_e_m: the smallest e_m under which (17) holds over the window: max over the window
+            and joints of max(-ub, lb) (the envelope does not depend on e_m); -inf if empty.
+        bad: bool, non-finite sample, failed run-time check or non-ok status (mu is NaN).
+    """
+
+    mu: jax.Array
+    inst: jax.Array
+    post: jax.Array
+    decided: jax.Array
+    k_decide: jax.Array
+    need_zeta: jax.Array
+    need_epsilon: jax.Array
+    need_iota: jax.Array
+    need_e_m: jax.Array
+    bad: jax.Array
+
+
+# ------------------------------------------------------------------------------------------
+# smooth / exact reductions
+# ------------------------------------------------------------------------------------------
+
+
+def _smin(x: jax.Array, T, axis=None, where: jax.Array | None = None) -> jax.Array:
+    """min of ``x`` over ``axis`` (entries with ``where`` False left out; +inf if none).
+
+    T == 0 (a Python number): the exact min. T > 0: ``-T log sum exp(-x / T)``, stabilised by the
+    exact min, with finite gradients also when every entry is left out or +inf.
+    """
+    if where is None:
+        where = jnp.ones(x.shape, bool)
+    where = jnp.broadcast_to(where, x.shape) & (x < jnp.inf)
+    hard = jnp.min(jnp.where(where, x, jnp.inf), axis=axis)
+    if _is_zero(T):
+        return hard
+    any_ = jnp.any(where, axis=axis)
+    m = lax.stop_gradient(jnp.where(any_, hard, 0.0))
+    mk = jnp.expand_dims(m, axis) if axis is not None else m
+    z = jnp.where(where, (x - mk) / T, 0.0)
+    s = jnp.sum(jnp.where(where, jnp.exp(-z), 0.0), axis=axis)
+    s = jnp.where(any_, s, 1.0)
+    return jnp.where(any_, m - T * jnp.log(s), jnp.inf)
+
+
+def _smax(x: jax.Array, T, axis=None, where: jax.Array | None = None) -> jax.Array:
+    """max, the mirror of :func:`_smin` (-inf if no entry)."""
+    return -_smin(-x, T, axis=axis, where=where)
+
+
+def _smin2(a: jax.Array, b: jax.Array, T) -> jax.Array:
+    """Element-wise (smooth) min of two finite arrays."""
+    if _is_zero(T):
+        return jnp.minimum(a, b)
+    return -T * jnp.logaddexp(-a / T, -b / T)
+
+
+def _is_zero(T) -> bool:
+    return isinstance(T, numbers.Number) and T == 0
+
+
+def _safe_norm(x: jax.Array, axis=-1) -> jax.Array:
+    """2-norm with a finite gradient at 0 (the classifier's formula for eq. 11)."""
+    sq = jnp.sum(x * x, axis=axis)
+    pos = sq > 0
+    return jnp.where(pos, jnp.sqrt(jnp.where(pos, sq, 1.0)), 0.0)
+
+
+def _safe_div(a: jax.Array, b: jax.Array) -> jax.Array:
+    ok = b > 0
+    return jnp.where(ok, a / jnp.where(ok, b, 1.0), a)
+
+
+# ------------------------------------------------------------------------------------------
+# the margin of one log
+# ------------------------------------------------------------------------------------------
+
+
+def _envelope(x, fresh, m, adt, W, T_env):
+    """Envelope (15)-(16) of ``x`` [T, n] with per-step window ``m`` [T], resets ``fresh`` [T].
+
+    Exact (T_env == 0: the same floating-point operations as :func:`jaxmon.envelope_step`) or
+    smooth. The window of step k is samples max(0, k - m_k) .. k.
+    """
+    nT = x.shape[0]
+    k = jnp.arange(nT)
+    age = jnp.arange(W)
+    idx = k[:, None] - age[None, :]  # [T, W]
+    mask = (age[None, :] <= m[:, None]) & (idx >= 0)
+    win = x[jnp.clip(idx, 0, nT - 1)]  # [T, W, n]
+    mask = jnp.broadcast_to(mask[:, :, None], win.shape)
+    x_min = _smin(win, T_env, axis=1, where=mask)  # eq. (15)
+    x_max = _smax(win, T_env, axis=1, where=mask)
+    w = _rounded(1 - adt)
+
+    def step(carry, inp):
+        lb, ub = carry
+        xk, mn, mx, fr, wk, ak = inp
+        lb = _smin2(mn, _rounded(wk * lb) + _rounded(ak * mn), T_env)  # eq. (16)
+        ub = -_smin2(-mx, -(_rounded(wk * ub) + _rounded(ak * mx)), T_env)
+        lb = jnp.where(fr, xk, lb)
+        ub = jnp.where(fr, xk, ub)
+        return (lb, ub), (lb, ub)
+
+    z = jnp.zeros_like(x[0])
+    _, (lb, ub) = lax.scan(step, (z, z), (x, x_min, x_max, fresh, w, adt))
+    return lb, ub
+
+
+def _parts_impl(tuning: Tuning, log: Log, temperature, max_window: int) -> MarginParts:
+    T = temperature
+    t, r, q, qd, qd_d = log.t, log.r, log.q, log.qd, log.qd_d
+    dtype = r.dtype
+    # materialise t: XLA may otherwise recompute it (e.g. k * dt from the simulation's iota)
+    # inside a fusion and contract t_k - t_j into an FMA, which flips the exact ties of a uniform
+    # grid (t_k - t_j == xi) that the classifier, fed t as an array, evaluates as rounded
+    t = _rounded(t.astype(dtype))
+    nT, n = r.shape
+    W = max_window + 1
+    k = jnp.arange(nT)
+    r_b = jnp.broadcast_to(jnp.asarray(log.r_b, dtype), (n,))
+    t_d = jnp.asarray(log.t_d, dtype)
+    q_d = jnp.asarray(log.q_d_impact, dtype)
+
+    # detector, eq. (8)-(9): the same arithmetic as jaxmon.detector
+    t_prev = jnp.concatenate([t[:1], t[:-1]])
+    dt = _rounded(jnp.where(k > 0, t - t_prev, 1.0))
+    r_prev = jnp.concatenate([r[:1], r[:-1]])
+    dr = jnp.where((k > 0)[:, None], (r - r_prev) / dt[:, None], 0.0)  # eq. (8), dr_0 = 0
+    adr = jnp.abs(dr)
+    adr_prev = jnp.concatenate([jnp.zeros_like(adr[:1]), adr[:-1]])
+    cross = (adr >= r_b) & (adr_prev < r_b)  # eq. (9), per joint
+    det = (k > 0) & jnp.any(cross, axis=1)
+
+    # last impact at or before k (-1: none), and the impact before that
+    kj = lax.cummax(jnp.where(det, k, -1))
+    has = kj >= 0
+    kj0 = jnp.maximum(kj, 0)
+    kj_prev = jnp.concatenate([jnp.full((1,), -1, kj.dtype), kj[:-1]])  # previous impact at det
+    tj_hard = t[kj0]
+
+    # detection times t_j and q(t_j): the sample, or the smoothed crossing (soft)
+    if _is_zero(T):
+        tj_at = t
+        qj_at = q
+    else:
+        f = (r_b - adr_prev) / jnp.where(cross, adr - adr_prev, 1.0)
+        f = jnp.min(jnp.where(cross, f, 1.0), axis=1)  # earliest crossing joint, in (0, 1]
+        phi = jnp.expm1(-f / T) / jnp.expm1(-1.0 / T)
+        tj_at = t_prev + dt * phi
+        q_prev = jnp.concatenate([q[:1], q[:-1]])
+        qj_at = q_prev + phi[:, None] * (q - q_prev)
+    tj_prev_at = tj_at[jnp.maximum(kj_prev, 0)]
+
+    # instantaneous slacks at each impact, eq. (10)-(12), scaled by their thresholds
+    dev10 = jnp.abs(tj_at - t_d)
+    dev11 = _safe_norm(qj_at - q_d)
+    dev12 = jnp.abs(tj_at - tj_prev_at)
+    s10 = (tuning.zeta - dev10) / tuning.zeta
+    s11 = (tuning.epsilon - dev11) / tuning.epsilon
+    s12 = (tuning.iota - dev12) / tuning.iota
+    has12 = det & (kj_prev >= 0)
+
+    # windows: (18), and Post still undecided (no timeout at the previous step)
+    c18 = t >= _rounded(tuning.m_c * dt) + tj_hard  # eq. (18) as the classifier evaluates it
+    timeout = has & (t - tj_hard > tuning.xi)
+    timeout_prev = jnp.concatenate([jnp.zeros((1,), bool), timeout[:-1]])
+    same_prev = jnp.concatenate([jnp.zeros((1,), bool), kj[1:] == kj[:-1]])
+    in_window = has & c18 & ~(timeout_prev & same_prev)
+    decided = jnp.any(timeout)
+    k_star = jnp.max(jnp.where(timeout, k, -1))
+    j_star = jnp.where(decided, kj[jnp.maximum(k_star, 0)], -1)
+
+    # envelope of e_vel (eq. 14-16) with Algorithm 1's resets and growing window
+    e_vel = qd - qd_d
+    base = jnp.where(has, kj, 0)
+    m = jnp.clip(jnp.minimum(1 + k - base, tuning.m_max), 0, W - 1)
+    fresh = (k == 0) | det
+    adt = _rounded(tuning.a * dt)
+    e_m = jnp.asarray(tuning.e_m, dtype)
+    e_s = jnp.where(e_m > 0, e_m, 1.0)
+    lb, ub = _envelope(e_vel, fresh, m, adt, W, T * e_s if not _is_zero(T) else 0)
+
+    # time-window slack, eq. (17)
+    sides = jnp.concatenate([ub + e_m, e_m - lb], axis=1) / e_s  # [T, 2n]
+    s17 = _smin(sides, T, axis=1)
+    win = in_window & (kj == j_star) & decided
+    post = _smin(s17, T, where=win)
+    imp = det & (k <= j_star) & decided
+    inst = _smin(
+        jnp.stack([s10, s11, s12], axis=1),
+        T,
+        where=jnp.stack([imp, imp, imp & has12], axis=1),
+    )
+    # +inf post (empty window) or inst (nothing decided): keep the smooth min's inputs finite
+    # so that its (unused) gradient stays finite
+    inst_f = jnp.where(jnp.isinf(inst), 0.0, inst)
+    post_f = jnp.where(jnp.isinf(post), 0.0, post)
+    mu_dec = jnp.where(jnp.isinf(post), inst, _smin2(inst_f, post_f, T))
+
+    # YetUnknown: strictly negative
+    s_det = jnp.max(adr / r_b) - 1.0
+    t_last_imp = t[jnp.max(jnp.where(det, k, 0))]
+    s_time = jnp.minimum((t[-1] - t_last_imp - tuning.xi) / tuning.xi, YET_UNKNOWN_CAP)
+    mu_yet = jnp.where(jnp.any(det), s_time, jnp.minimum(s_det, YET_UNKNOWN_CAP))
+    mu = jnp.where(decided, mu_dec, mu_yet)
+
+    # thresholds that would flip the verdict (exact, for tuning)
+    need_zeta = jnp.max(jnp.where(imp, dev10, 0.0))
+    need_epsilon = jnp.max(jnp.where(imp, dev11, 0.0))
+    need_iota = jnp.max(jnp.where(imp & has12, dev12, 0.0))
+    need_e_m = jnp.max(
+        jnp.where(win[:, None], jnp.maximum(-ub, lb), -jnp.inf), initial=-jnp.inf
+    )
+
+    # what forces Unexpected in jaxmon.run_monitor, plus a non-ok simulation status
+    finite = (
+        jnp.all(jnp.isfinite(t)) & jnp.all(jnp.isfinite(r)) & jnp.all(jnp.isfinite(q))
+        & jnp.all(jnp.isfinite(qd)) & jnp.all(jnp.isfinite(qd_d))
+    )
+    bad_dt = jnp.any((k > 0) & ((dt <= 0) | (adt >= 1)))
+    bad_tuning = (tuning.m_max < 1) | (tuning.m_c < 0) | (tuning.m_max > W - 1)
+    bad = ~finite | bad_dt | bad_tuning | (jnp.asarray(log.status) != STATUS_OK)
+    nan = jnp.asarray(jnp.nan, dtype)
+    return MarginParts(
+        mu=jnp.where(bad, nan, mu),
+        inst=inst,
+        post=post,
+        decided=decided & ~bad,
+        k_decide=jnp.where(decided, j_star, -1).astype(jnp.int32),
+        need_zeta=need_zeta,
+        need_epsilon=need_epsilon,
+        need_iota=need_iota,
+        need_e_m=need_e_m,
+        bad=bad,
+    )
+
+
+_parts = jax.jit(_parts_impl, static_argnames=("temperature", "max_window"))
+_parts_traced_T = jax.jit(_parts_impl, static_argnames=("max_window",))
+
+
+def _max_window(tuning: Tuning, max_window: int | None, where: str) -> int:
+    m_max = _concrete(tuning.m_max)
+    if max_window is None:
+        if m_max is None or m_max.ndim != 0:
+            raise ValueError(
+                f"{where}: tuning.m_max is traced or batched, so the envelope's window capacity "
+                "cannot be derived from it; pass max_window=<int >= every m_max>"
+            )
+        return int(m_max)
+    if m_max is not None and m_max.size and int(m_max.max()) > int(max_window):
+        raise ValueError(f"{where}: max_window = {max_window} < tuning.m_max = {int(m_max.max())}")
+    return int(max_window)
+
+
+def _temperature(temperature) -> float | jax.Array:
+    if isinstance(temperature, numbers.Number):
+        if not temperature >= 0:
+            raise ValueError(f"temperature = {temperature!r}: must be a number >= 0")
+        return float(temperature)
+    return temperature
+
+
+def margin_parts(
+    tuning: Tuning, log: Log, temperature: float = 0.0, *, max_window: int | None = None
+) -> MarginParts:
+    """The margin of ONE simulated log and its pieces (see the module docstring).
+
+    Args:
+        tuning: one :class:`jaxmon.Tuning`.
+        log: one :class:`jaxmon.Log` (from :func:`jaxmon.simulate`).
+        temperature: 0 (exact: ``mu >= 0`` iff Algorithm 1 says Expected) or > 0 (smooth).
+            A Python number (it selects the code path); a traced value means > 0.
+        max_window: static envelope capacity (>= m_max); default the concrete ``tuning.m_max``.
+
+    Returns:
+        :class:`MarginParts`.
+    """
+    T = _temperature(temperature)
+    mw = _max_window(tuning, max_window, "margin_parts")
+    if isinstance(T, float):
+        return _parts(tuning, log, T, mw)
+    return _parts_traced_T(tuning, log, T, mw)
+
+
+
+def margins(
+    tuning: Tuning, logs: Log, temperature: float = 0.0, *, max_window: int | None = None
+) -> jax.Array:
+    """Margin mu of precomputed log(s): one :class:`jaxmon.Log`, or a batch (leading axes).
+
+    Works inside ``jit`` / ``vmap`` (pass ``max_window`` when m_max is traced), so a sweep can
+    fill its ``margin`` column from the logs it already has, without simulating again.
+
+    Returns:
+        mu, shaped like the logs' batch axes (``()`` for one log).
+    """
+    batch = logs.t.ndim - 1
+    mw = _max_window(tuning, max_window, "margins")
+    f = lambda lg: margin_parts(tuning, lg, temperature, max_window=mw).mu
+    for _ in range(batch):
+        f = jax.vmap(f)
+    return f(logs)
+
+
+def default_config() -> SimConfig:
+    """The closed loop :func:`margin` uses by default: ``SimConfig(checkpoint=True)``."""
+    return SimConfig(checkpoint=True)
+
+
+def margin(
+    tuning: Tuning,
+    scenario: Scenario,
+    temperature: float = 0.0,
+    config: SimConfig | None = None,
+    *,
+    max_window: int | None = None,
+) -> jax.Array:
+    """Signed verdict margin of one scenario: simulate its closed loop, then :func:`margin_parts`.
+
+    ``mu >= 0`` iff Expected (temperature 0: exactly Algorithm 1's verdict; YetUnknown < 0).
+    Differentiable (``jax.grad``, ``jax.jacfwd``) with respect to every float field of the
+    scenario and of the tuning, and vmappable. The integer fields (``Scenario.seed``,
+    ``Tuning.m_max``, ``m_c``) are not differentiable: differentiate a function of the float
+    fields (:func:`jaxmon.sensitivity.margin_and_grad` does) or pass ``allow_int=True``.
+
+    Args:
+        tuning: one :class:`jaxmon.Tuning`.
+        scenario: one :class:`jaxmon.Scenario` (traced fields allowed).
+        temperature: 0 for the exact margin, > 0 for the smooth one (see module docstring).
+        config: closed-loop settings; default :func:`default_config` (``checkpoint=True``, so
+            reverse-mode gradients keep one state per 1 kHz step instead of every substep's
+            intermediates). For gradients with respect to the noise levels keep
+            ``sensor_noise=True`` (the default under tracing).
+        max_window: static envelope capacity (>= m_max); default the concrete ``tuning.m_max``.
+
+    Returns:
+        () mu (NaN for an invalid or diverged simulation).
+    """
+    config = default_config() if config is None else config
+    mw = _max_window(tuning, max_window, "margin")
+    log = simulate(scenario, config)
+    return margin_parts(tuning, log, temperature, max_window=mw).mu
+
+
+__all__ = ["YET_UNKNOWN_CAP", "MarginParts", "default_config", "margin", "margin_parts", "margins"]
