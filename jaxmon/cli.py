@@ -18,6 +18,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "simulate": ("jaxmon.simulate_cli", "simulate one scenario, print its verdict, write plots / a log"),
     "monitor": ("jaxmon.monitor_cli", "classify a recorded robot log with Algorithm 1"),
     "sweep": ("jaxmon.sweep", "Monte Carlo sweep of scenarios x tunings -> results CSV, Fig. 7 PNG"),
+    "crosscheck": ("jaxmon.crosscheck", "cross-check the plant and contact dynamics against MuJoCo C and MJX"),
 }
 
 

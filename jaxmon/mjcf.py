@@ -292,13 +292,344 @@ def panda_mjmodel(
     return compile_spec(panda_spec(name, end_effector, meshes), name, end_effector)
 
 
+# --------------------------------------------------------------------------------------------
+# Issue 7: the planar Panda contact scene (flexible or rigid joints, tiltable impact platform)
+# --------------------------------------------------------------------------------------------
+
+#: scene variants: "flexible" (RFJ, eq. 1: a rotor per joint) and "rigid" (M + B / (1 + k_T))
+SCENE_KINDS = ("flexible", "rigid")
+#: the scene files in models/, written by ``write_scene_files`` (``python -m jaxmon.mjcf``)
+SCENE_FILES = {
+    "flexible": MODELS_DIR / "panda_planar_flexible_scene.xml",
+    "rigid": MODELS_DIR / "panda_planar_scene.xml",
+}
+#: plant step of the closed loop (models/closed_loop.toml: dt / substeps)
+PLANT_DT = 1e-4
+#: mass [kg] and inertia [kg m^2] of the rotor bodies (MuJoCo needs > 1e-15; 1e-12 of B)
+ROTOR_MASS = 1e-12
+#: plate-platform contact: soft constraint in MuJoCo's direct form (-stiffness, -damping):
+#: damping 5000 1/s removes the approach velocity in ~2 plant steps, stiffness 1e4 1/s^2 only
+#: slowly pushes the ~0.1 mm penetration out, so the contact is (nearly) inelastic as eq. (4).
+#: The default (0.02, 1) and even (5e-4, 1) rebound at 15-25 % of the impact speed.
+CONTACT_SOLREF = (-1e4, -5000.0)
+CONTACT_SOLIMP = (0.99, 0.99, 0.001, 0.5, 2.0)
+
+
+@dataclasses.dataclass(frozen=True)
+class SceneInfo:
+    """Where jaxmon's quantities live in a compiled contact scene.
+
+    Attributes:
+        kind: "flexible" or "rigid".
+        joint_names: the link joints (panda_joint2, 4, 6), jaxmon's q order.
+        q_qpos, q_dof: [n] qpos / dof address of each link joint. Rigid: q itself. Flexible:
+            the spring deflection phi = q - theta (the link body hangs from its rotor body).
+        theta_qpos, theta_dof: [n] qpos / dof address of each rotor joint (flexible), else empty.
+        actuators: [n] motor ids (torque on the link joint, rigid; on the rotor, flexible).
+        corner_sites: [2] site ids of the plate's contact corners (jaxmon's corner order).
+        plate_geom, platform_geom: geom ids; platform_mocap: mocap index of the platform.
+    """
+
+    kind: str
+    joint_names: tuple[str, ...]
+    q_qpos: np.ndarray
+    q_dof: np.ndarray
+    theta_qpos: np.ndarray
+    theta_dof: np.ndarray
+    actuators: np.ndarray
+    corner_sites: np.ndarray
+    plate_geom: int
+    platform_geom: int
+    platform_mocap: int
+
+    @property
+    def flexible(self) -> bool:
+        """True for the RFJ scene."""
+        return self.kind == "flexible"
+
+    def get(self, data: mujoco.MjData) -> tuple[np.ndarray, ...]:
+        """(q, qd) (rigid) or (q, qd, theta, theta_d) (flexible) in jaxmon's coordinates."""
+        phi, phid = data.qpos[self.q_qpos], data.qvel[self.q_dof]
+        if not self.flexible:
+            return phi.copy(), phid.copy()
+        th, thd = data.qpos[self.theta_qpos], data.qvel[self.theta_dof]
+        return th + phi, thd + phid, th.copy(), thd.copy()
+
+    def set(self, data: mujoco.MjData, q, qd, theta=None, theta_d=None) -> None:
+        """Set the state from jaxmon's coordinates (theta, theta_d needed for the flexible scene)."""
+        q, qd = np.asarray(q, float), np.asarray(qd, float)
+        if self.flexible:
+            theta, theta_d = np.asarray(theta, float), np.asarray(theta_d, float)
+            data.qpos[self.theta_qpos], data.qvel[self.theta_dof] = theta, theta_d
+            q, qd = q - theta, qd - theta_d
+        data.qpos[self.q_qpos], data.qvel[self.q_dof] = q, qd
+
+
+def _fmt(x) -> str:
+    return " ".join(repr(float(v)) for v in np.ravel(x))
+
+
+def _joint_params(name: str) -> dict[str, float]:
+    return _read_toml("panda_flexible.toml")["joints"][name]
+
+
+def scene_xml(kind: str = "rigid", k_T: float | None = None) -> str:
+    """MJCF text of the planar Panda contact scene, generated from the URDF model.
+
+    Every number is written at full precision from the compiled ``panda_mjmodel("panda_planar",
+    meshes=False)`` (``MjSpec.to_xml`` writes 6 digits), so the inertias are those of the URDF
+    to round-off (MuJoCo's principal axes). The scene adds:
+
+    - ``kind="flexible"``: a (nearly: ``ROTOR_MASS``) massless rotor body per link joint, placed where the link body was,
+      with a hinge ``rotor_jointX`` of the same axis and ``armature = B``; the link body hangs
+      from it by the original hinge, now a spring of ``stiffness = K``, ``damping = D`` (its
+      angle is phi = q - theta, so its spring torque is K (theta - q) = tau_J and the armature
+      is exactly the motor's 1/2 B thd^2 of eq. (1)). Motors act on the rotor joints.
+    - ``kind="rigid"``: link joints with ``armature = B / (1 + k_T)`` (M_r of the planned impact
+      map under the joint torque controller); motors act on the link joints.
+    - the plate as a box geom (frictionless, ``condim=1``, ``CONTACT_SOLREF`` / ``_SOLIMP``),
+      sites ``corner0``, ``corner1`` (jaxmon's contact corners) and ``ee``;
+    - a mocap body ``platform`` with a plane geom: set its pose per scenario (``set_platform``);
+      only the plate and the platform collide.
+    - options: step 1e-4 s, Euler (semi-implicit, as ``rfj.step``) with ``eulerdamp`` disabled
+      (joint damping explicit, as jaxmon), Newton solver, no joint limits (jaxmon has none).
+
+    Args:
+        kind: "flexible" or "rigid".
+        k_T: joint torque controller gain for the rigid armature; default models/closed_loop.toml.
+    """
+    if kind not in SCENE_KINDS:
+        raise ValueError(f"unknown scene kind {kind!r}; allowed: {', '.join(SCENE_KINDS)}")
+    if k_T is None:
+        k_T = float(_read_toml("closed_loop.toml")["control"]["k_T"])
+    m, info = panda_mjmodel("panda_planar", "flat", meshes=False)
+    root = ET.Element("mujoco", model=f"panda_planar_{kind}_scene")
+    ET.SubElement(
+        root,
+        "compiler",
+        angle="radian",
+        inertiafromgeom="false",
+        balanceinertia="false",
+        autolimits="true",
+    )
+    opt = ET.SubElement(
+        root,
+        "option",
+        timestep=repr(PLANT_DT),
+        integrator="Euler",
+        solver="Newton",
+        iterations="100",
+        ls_iterations="50",
+        tolerance="1e-12",
+        gravity="0 0 -9.81",
+    )
+    ET.SubElement(opt, "flag", eulerdamp="disable")
+    world = ET.SubElement(root, "worldbody")
+    solref, solimp = _fmt(CONTACT_SOLREF), _fmt(CONTACT_SOLIMP)
+    contact = {
+        "condim": "1",
+        "solref": solref,
+        "solimp": solimp,
+        "contype": "1",
+        "conaffinity": "1",
+    }
+
+    def inertial(el: ET.Element, b: int) -> None:
+        if m.body_mass[b] > 0 or np.any(m.body_inertia[b] > 0):
+            ET.SubElement(
+                el,
+                "inertial",
+                pos=_fmt(m.body_ipos[b]),
+                quat=_fmt(m.body_iquat[b]),
+                mass=repr(float(m.body_mass[b])),
+                diaginertia=_fmt(m.body_inertia[b]),
+            )
+
+    def add(parent_el: ET.Element, b: int) -> None:
+        name = m.body(b).name
+        pos, quat = _fmt(m.body_pos[b]), _fmt(m.body_quat[b])
+        joints = [j for j in range(m.njnt) if m.jnt_bodyid[j] == b]
+        if kind == "flexible" and joints:
+            (j,) = joints
+            jname = m.joint(j).name
+            rotor = ET.SubElement(parent_el, "body", name=f"rotor_{jname}", pos=pos, quat=quat)
+            # MuJoCo refuses massless moving bodies: a negligible point inertia on the axis
+            ET.SubElement(
+                rotor,
+                "inertial",
+                pos=_fmt(m.jnt_pos[j]),
+                mass=repr(ROTOR_MASS),
+                diaginertia=_fmt([ROTOR_MASS] * 3),
+            )
+            ET.SubElement(
+                rotor,
+                "joint",
+                name=f"rotor_{jname}",
+                type="hinge",
+                pos=_fmt(m.jnt_pos[j]),
+                axis=_fmt(m.jnt_axis[j]),
+                armature=repr(float(_joint_params(jname)["B"])),
+            )
+            el = ET.SubElement(rotor, "body", name=name)
+        else:
+            el = ET.SubElement(parent_el, "body", name=name, pos=pos, quat=quat)
+        inertial(el, b)
+        for j in joints:
+            jname, jp = m.joint(j).name, _joint_params(m.joint(j).name)
+            attrs = {
+                "name": jname,
+                "type": "hinge",
+                "pos": _fmt(m.jnt_pos[j]),
+                "axis": _fmt(m.jnt_axis[j]),
+            }
+            if kind == "flexible":
+                attrs.update(stiffness=repr(float(jp["K"])), damping=repr(float(jp["D"])))
+            else:
+                attrs.update(armature=repr(float(jp["B"]) / (1.0 + k_T)))
+            ET.SubElement(el, "joint", attrs)
+        for g in range(m.ngeom):
+            if m.geom_bodyid[g] == b and m.geom(g).name == "plate":
+                ET.SubElement(
+                    el,
+                    "geom",
+                    name="plate",
+                    type="box",
+                    size=_fmt(m.geom_size[g]),
+                    pos=_fmt(m.geom_pos[g]),
+                    quat=_fmt(m.geom_quat[g]),
+                    mass="0",
+                    rgba="0.2 0.6 0.9 1",
+                    **contact,
+                )
+        for s in range(m.nsite):
+            if m.site_bodyid[s] == b:
+                ET.SubElement(
+                    el, "site", name=m.site(s).name, pos=_fmt(m.site_pos[s]), size="0.005"
+                )
+        for c in range(1, m.nbody):
+            if m.body_parentid[c] == b:
+                add(el, c)
+
+    for c in range(1, m.nbody):
+        if m.body_parentid[c] == 0:
+            add(world, c)
+    plat = ET.SubElement(world, "body", name="platform", mocap="true", pos="0 0 -1")
+    ET.SubElement(
+        plat,
+        "geom",
+        name="platform",
+        type="plane",
+        size="0.3 0.3 0.01",
+        rgba="0.8 0.8 0.8 1",
+        **contact,
+    )
+    act = ET.SubElement(root, "actuator")
+    for jname in info.joint_names:
+        target = f"rotor_{jname}" if kind == "flexible" else jname
+        ET.SubElement(act, "motor", name=f"motor_{jname}", joint=target, gear="1")
+    ET.indent(root)
+    head = (
+        f"<!-- Generated by jaxmon.mjcf.write_scene_files (python -m jaxmon.mjcf) from "
+        f"example-robot-data's panda.urdf: do not edit. kind={kind}"
+        + (f", rigid armature B / (1 + k_T), k_T = {k_T!r}" if kind == "rigid" else "")
+        + ". -->\n"
+    )
+    return head + ET.tostring(root, encoding="unicode") + "\n"
+
+
+def scene_info(model: mujoco.MjModel, kind: str) -> SceneInfo:
+    """Locate jaxmon's quantities in a compiled scene of ``kind``."""
+    active, _ = active_and_locked("panda_planar")
+    jid = lambda n: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, n)
+    links = [jid(j) for j in active]
+    rotors = [jid(f"rotor_{j}") for j in active] if kind == "flexible" else []
+    if min(links + rotors + [0]) < 0:
+        raise ValueError(f"model is not a {kind!r} jaxmon scene (joints missing)")
+    name2id = lambda t, n: mujoco.mj_name2id(model, t, n)
+    platform_body = name2id(mujoco.mjtObj.mjOBJ_BODY, "platform")
+    return SceneInfo(
+        kind=kind,
+        joint_names=active,
+        q_qpos=np.array([model.jnt_qposadr[j] for j in links]),
+        q_dof=np.array([model.jnt_dofadr[j] for j in links]),
+        theta_qpos=np.array([model.jnt_qposadr[j] for j in rotors], dtype=int),
+        theta_dof=np.array([model.jnt_dofadr[j] for j in rotors], dtype=int),
+        actuators=np.array([name2id(mujoco.mjtObj.mjOBJ_ACTUATOR, f"motor_{j}") for j in active]),
+        corner_sites=np.array([name2id(mujoco.mjtObj.mjOBJ_SITE, f"corner{i}") for i in range(2)]),
+        plate_geom=name2id(mujoco.mjtObj.mjOBJ_GEOM, "plate"),
+        platform_geom=name2id(mujoco.mjtObj.mjOBJ_GEOM, "platform"),
+        platform_mocap=int(model.body_mocapid[platform_body]),
+    )
+
+
+def scene_mjmodel(kind: str = "rigid", from_file: bool = False) -> tuple[mujoco.MjModel, SceneInfo]:
+    """The compiled contact scene of ``kind`` ("flexible" or "rigid").
+
+    Args:
+        kind: see ``scene_xml``.
+        from_file: load ``SCENE_FILES[kind]`` from models/ instead of generating it (the same
+            text when the file is up to date; ``tests/test_crosscheck.py`` checks that).
+    """
+    if kind not in SCENE_KINDS:
+        raise ValueError(f"unknown scene kind {kind!r}; allowed: {', '.join(SCENE_KINDS)}")
+    model = (
+        mujoco.MjModel.from_xml_path(str(SCENE_FILES[kind]))
+        if from_file
+        else mujoco.MjModel.from_xml_string(scene_xml(kind))
+    )
+    return model, scene_info(model, kind)
+
+
+def platform_pose(point_xz, beta: float) -> tuple[np.ndarray, np.ndarray]:
+    """Mocap (pos [3], quat [4]) of the platform: plane through (x, 0, z), inclination beta (rad).
+
+    The plane's normal is its z axis rotated by -beta about y: (-sin beta, 0, cos beta), as
+    ``jaxmon.contact.surface_normal_xz``.
+    """
+    x, z = (float(v) for v in point_xz)
+    return np.array([x, 0.0, z]), np.array([np.cos(-beta / 2), 0.0, np.sin(-beta / 2), 0.0])
+
+
+def set_platform(data: mujoco.MjData, info: SceneInfo, point_xz, beta: float) -> None:
+    """Place the platform for a scenario (before stepping; call ``mj_forward`` after)."""
+    pos, quat = platform_pose(point_xz, beta)
+    data.mocap_pos[info.platform_mocap] = pos
+    data.mocap_quat[info.platform_mocap] = quat
+
+
+def write_scene_files() -> list[str]:
+    """Write ``SCENE_FILES`` (both kinds) into models/; returns their paths."""
+    out = []
+    for kind, path in SCENE_FILES.items():
+        path.write_text(scene_xml(kind))
+        out.append(str(path))
+    return out
+
+
 __all__ = [
     "COMPILER_OPTIONS",
+    "CONTACT_SOLIMP",
+    "CONTACT_SOLREF",
+    "PLANT_DT",
+    "SCENE_FILES",
+    "SCENE_KINDS",
     "MjInfo",
+    "SceneInfo",
     "active_and_locked",
     "add_plate",
     "compile_spec",
     "panda_mjmodel",
     "panda_spec",
+    "platform_pose",
+    "scene_info",
+    "scene_mjmodel",
+    "scene_xml",
+    "set_platform",
     "urdf_for_mujoco",
+    "write_scene_files",
 ]
+
+
+if __name__ == "__main__":
+    for p in write_scene_files():
+        print(p)

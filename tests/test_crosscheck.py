@@ -1,0 +1,89 @@
+"""Cross-check against MuJoCo C (fast) and MJX (slow): the scene, the plant, the contact."""
+
+import math
+
+import mujoco
+import numpy as np
+import pytest
+
+from jaxmon import crosscheck as cc
+from jaxmon.cli import main
+from jaxmon.mjcf import SCENE_FILES, SCENE_KINDS, scene_mjmodel, scene_xml
+
+
+@pytest.mark.parametrize("kind", SCENE_KINDS)
+def test_scene_files_up_to_date(kind):
+    """models/*.xml are exactly what the generator writes (regenerate: python -m jaxmon.mjcf)."""
+    assert SCENE_FILES[kind].read_text() == scene_xml(kind)
+
+
+def test_scene_mass_matrix_matches_jaxmon(planar):
+    from jaxmon import planar as pl
+
+    q = np.array([0.3, -2.0, 2.0])
+    Mj = np.asarray(pl.mass_matrix(planar.pp, q))
+    B = np.asarray(planar.B)
+    m, info = scene_mjmodel("rigid", from_file=True)
+    d = mujoco.MjData(m)
+    info.set(d, q, np.zeros(3))
+    mujoco.mj_forward(m, d)
+    M = np.zeros((m.nv, m.nv))
+    mujoco.mj_fullM(m, d, M)
+    np.testing.assert_allclose(M, Mj + np.diag(B / 4.0), atol=1e-12)  # k_T = 3
+    m, info = scene_mjmodel("flexible", from_file=True)
+    d = mujoco.MjData(m)
+    info.set(d, q, np.zeros(3), q, np.zeros(3))
+    mujoco.mj_forward(m, d)
+    M = np.zeros((m.nv, m.nv))
+    mujoco.mj_fullM(m, d, M)
+    # (theta, phi = q - theta) coordinates: M_x = T^T blockdiag(B, M) T; rotor masses 1e-12
+    T = np.zeros((6, 6))
+    T[:3, info.theta_dof] = np.eye(3)
+    T[3:, info.theta_dof] = np.eye(3)
+    T[3:, info.q_dof] = np.eye(3)
+    Mb = np.zeros((6, 6))
+    Mb[:3, :3], Mb[3:, 3:] = np.diag(B), Mj
+    np.testing.assert_allclose(M, T.T @ Mb @ T, atol=1e-10)
+
+
+@pytest.fixture(scope="module")
+def tilted():
+    return cc.check_scenario(90.0, 0.3, 5.0, use_mjx=False)
+
+
+def test_mujoco_c_quantities_inside_tolerance(tilted):
+    bad = [(r.quantity, r.abs_err, r.tol) for r in tilted.rows if not r.passed]
+    assert not bad, bad
+    by = {r.quantity: r for r in tilted.rows}
+    # measured: free motion and Hunt-Crossley runs agree to ~1e-13 (same ODE and integrator)
+    assert by["free q_j6(t=0.2s)"].abs_err < 1e-10
+    assert by["rfj qd_j6 after oscillations (t = 0.233 s), Hunt-Crossley"].abs_err < 1e-9
+    # beta = +5 deg: the front corner touches first, at the same plant step in both
+    assert by["first_corner"].jaxmon == by["first_corner"].mujoco == 1.0
+    assert by["t_first_contact"].abs_err == 0.0
+
+
+def test_rollout_rate_runs():
+    out = cc.mujoco_rollout_rate(n_scenarios=4, duration=0.002, nthread=2)
+    assert out["rate"] > 0 and out["nstep"] == 20 and out["final_state_finite"]
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [["--scenario", "90,0.3"], ["--scenario", "200,0.3,0"], ["--scenario", "a,b,c"]],
+)
+def test_cli_bad_input_exit_2(argv, capsys):
+    assert main(["crosscheck", *argv]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "crosscheck" in err[0]
+
+
+@pytest.mark.slow
+def test_cli_with_mjx(tmp_path, capsys):
+    """Full command incl. MJX (compiles for ~1 min on 2 CPUs)."""
+    rc = main(["crosscheck", "--out", str(tmp_path), "--scenario", "90,0.3,0"])
+    out = capsys.readouterr().out
+    assert rc == 0, out
+    assert (tmp_path / "crosscheck.csv").exists() and list(tmp_path.glob("*.png"))
+    rows = (tmp_path / "crosscheck.csv").read_text().splitlines()
+    assert any("mjx vs C" in r for r in rows) and not math.isnan(len(rows))
