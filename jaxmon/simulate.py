@@ -145,6 +145,7 @@ def _simulate(scenario: Scenario, config: SimConfig) -> Log:
     K_O = jnp.asarray(config.K_O, dtype)
     r_b = jnp.full((n,), config.r_b, dtype)
     h = config.plant_dt
+    B_theta = robot.B / (1.0 + config.k_T)  # the motors as the torque loop shows them
     cc = rfj.chain_consts(load_robot(config.robot).pp)
 
     def step(c: _Carry, xs):
@@ -172,7 +173,7 @@ def _simulate(scenario: Scenario, config: SimConfig) -> Log:
         x_ref = jnp.where(post, px, ax)
         v_ref = jnp.where(post, pv, av)
         a_ref = jnp.where(post, pa, aa)
-        tau_cmd = impedance(terms, post, x_ref, v_ref, a_ref, K_x, D_x, config.f_press)
+        tau_cmd = impedance(terms, post, x_ref, v_ref, a_ref, K_x, D_x, config.f_press, B_theta)
         tau_act = torque_control(tau_cmd, tau_J, config.k_T)
         # 5. plant (and the contact forces at t_k)
         s_next, F_now = rfj.integrate(cc, pparams, s, tau_act, h, config.substeps, barrier)

@@ -57,10 +57,23 @@ from jaxmon.scenario import Scenario, SimConfig
 from jaxmon.simulate import STATUS_NAMES, STATUS_OK, _simulate, classify
 from jaxmon.tuning import TUNING_FIELDS, TUNING_NAMES, Tuning, load_tuning, stack_tunings, tuning
 
-#: Default chunk size (scenarios per compiled call): BLOCK x 1, 2, 4 or 8 devices without padding.
-DEFAULT_CHUNK = 64
-#: Scenarios vmapped together on one device (the chunk is a multiple of BLOCK).
-BLOCK = 8
+#: Largest default block: scenarios vmapped together on one device. Small blocks leave XLA's
+#: vectorised loops short and its per-operation overhead dominant (blocks of 8 ran the paper
+#: grid ~3x slower than blocks of 256); the default block is sized from the sweep instead.
+BLOCK = 256
+#: Smallest default block.
+MIN_BLOCK = 8
+#: Default chunk (the unit of resume) = CHUNK_BLOCKS blocks.
+CHUNK_BLOCKS = 4
+DEFAULT_CHUNK = CHUNK_BLOCKS * BLOCK
+
+
+def default_block(n_scenarios: int) -> int:
+    """The default block of a sweep of ``n_scenarios``: a power of two, MIN_BLOCK .. BLOCK, so
+    that the sweep fills about CHUNK_BLOCKS blocks. It depends on the sweep alone (not on the
+    device count), so results stay bit-identical on any number of devices."""
+    b = 1 << max(0, math.ceil(math.log2(max(1, math.ceil(n_scenarios / CHUNK_BLOCKS)))))
+    return int(min(BLOCK, max(MIN_BLOCK, b)))
 #: Default persistent compilation cache of the command line (``$JAXMON_CACHE_DIR`` overrides).
 DEFAULT_CACHE_DIR = "~/.cache/jaxmon/jax"
 _FORMAT = 1  # version of the on-disk chunk / manifest layout
@@ -422,8 +435,8 @@ def sweep(
     seeds: int = 1,
     *,
     config: SimConfig | None = None,
-    chunk: int = DEFAULT_CHUNK,
-    block: int = BLOCK,
+    chunk: int | None = None,
+    block: int | None = None,
     out_dir: str | os.PathLike | None = None,
     overwrite: bool = False,
     progress: bool = False,
@@ -444,9 +457,11 @@ def sweep(
         config: the closed loop's static settings (default ``SimConfig()``); its ``dtype``
             (float64 needs ``jax_enable_x64``).
         chunk: scenarios per chunk (the unit of resume); rounded up to a multiple of ``block``.
-            A call computes one chunk, padded to a whole number of blocks per device.
+            A call computes one chunk, padded to a whole number of blocks per device. Default
+            ``CHUNK_BLOCKS * block``.
         block: scenarios vmapped together on one device; each device loops over its blocks.
-            Results are bit-identical across device counts for the same ``block``.
+            Results are bit-identical across device counts for the same ``block``. Default
+            ``default_block(number of scenarios)`` (8 .. 256).
         out_dir: if given, finished chunks are written there (resumable) and, at the end,
             ``results.csv``, ``expected_vs_beta.csv``, ``fig7.png`` and ``run.json``.
         overwrite: replace an ``out_dir`` that holds a sweep with other settings.
@@ -482,6 +497,10 @@ def sweep(
             f"seeds = {seeds!r}; allowed: an integer >= 1 (seed 0 is the noise-free run, "
             "seeds 1 .. N-1 add sensor noise)"
         )
+    if block is None:
+        block = default_block(len(grid) * int(seeds))
+    if chunk is None:
+        chunk = CHUNK_BLOCKS * block
     for what, v in (("chunk", chunk), ("block", block)):
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
             raise SweepInputError(f"{what} = {v!r}; allowed: an integer >= 1")
@@ -653,15 +672,19 @@ def register(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``jaxmon sweep``."""
     parser.add_argument("--grid", default="small",
                         help="paper (7161 scenarios), small (99, default) or a grid TOML file")
-    parser.add_argument("--tuning", action="append", metavar="NAME|FILE.toml",
-                        help=f"classifier tuning, repeatable: {', '.join(TUNING_NAMES)} or a "
-                             "TOML file (default fig7b)")
+    parser.add_argument("--tuning", action="extend", nargs="+", metavar="NAME|FILE.toml",
+                        help=f"classifier tuning(s), several per flag or the flag repeated: "
+                             f"{', '.join(TUNING_NAMES)} or a TOML file (default fig7b)")
     parser.add_argument("--seeds", type=int, default=1,
                         help="seeds per grid point: 0 = noise-free, 1.. = sensor noise (default 1)")
     parser.add_argument("--out", metavar="DIR", help="output folder (default out/sweep-GRID)")
-    parser.add_argument("--chunk", type=int, default=DEFAULT_CHUNK,
+    parser.add_argument("--chunk", type=int, default=None,
                         help=f"scenarios per chunk (the unit of resume), rounded up to a multiple "
-                             f"of {BLOCK} (default {DEFAULT_CHUNK})")
+                             f"of the block (default {CHUNK_BLOCKS} blocks)")
+    parser.add_argument("--block", type=int, default=None,
+                        help=f"scenarios vmapped together per device ({MIN_BLOCK} .. {BLOCK} "
+                             "by default, from the sweep's size); results are bit-identical "
+                             "across device counts for the same block")
     parser.add_argument("--overwrite", action="store_true",
                         help="replace an output folder holding a sweep with other settings")
     parser.add_argument("--dtype", choices=("float64", "float32"), default="float64")
@@ -695,8 +718,10 @@ def run(args: argparse.Namespace) -> int:
     if args.seeds < 1:
         raise UsageError(f"--seeds {args.seeds}; allowed: an integer >= 1 (seed 0 is the "
                          "noise-free run, seeds 1 .. N-1 add sensor noise)")
-    if args.chunk < 1:
-        raise UsageError(f"--chunk {args.chunk}; allowed: an integer >= 1")
+    for what in ("chunk", "block"):
+        v = getattr(args, what)
+        if v is not None and v < 1:
+            raise UsageError(f"--{what} {v}; allowed: an integer >= 1")
     if args.cpu_devices is not None and args.cpu_devices < 1:
         raise UsageError(f"--cpu-devices {args.cpu_devices}; allowed: an integer >= 1")
     try:
@@ -729,7 +754,7 @@ def run(args: argparse.Namespace) -> int:
         enable_compilation_cache(args.cache_dir or os.environ.get("JAXMON_CACHE_DIR") or DEFAULT_CACHE_DIR)
 
     try:
-        res = sweep(dict(named), grid, args.seeds, config=config, chunk=args.chunk, out_dir=out,
+        res = sweep(dict(named), grid, args.seeds, config=config, chunk=args.chunk, block=args.block, out_dir=out,
                     overwrite=args.overwrite, progress=not args.no_progress)
     except SweepInputError as exc:
         raise UsageError(str(exc)) from None

@@ -117,15 +117,16 @@ def test_observer_reproduces_logged_r(sims, name):
 
 
 def test_text_json_and_plot(sims, tmp_path):
-    path = sims["b8"][0]
+    path, log = sims["b8"]
     png = tmp_path / "sub" / "fig6a.png"
     rc, out, err = _run(["monitor", str(path), "--plot", str(png)])
     assert rc == 0, err
     lines = out.splitlines()
     assert lines[0].startswith(f"log: {path}: 601 samples, dt = 1 ms")
     assert lines[1] == "verdict: Unexpected"
-    assert "detected impacts (eq. 9): 2 at [0.209, 0.225] s (t_d = 0.250 s)" in out
-    assert "superseded by impact 2" in out
+    det = np.asarray(log.t)[np.asarray(log.detected)]
+    times = ", ".join(f"{x:.3f}" for x in det)
+    assert f"detected impacts (eq. 9): {det.size} at [{times}] s (t_d = 0.250 s)" in out
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     rc, out, _ = _run(["monitor", str(path), "--json"])
     rep = json.loads(out)  # one JSON object, nothing else on stdout

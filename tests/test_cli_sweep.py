@@ -22,7 +22,7 @@ N_CHUNKS = 12
 
 def _cmd(grid, out, cache, *extra):
     return [sys.executable, "-m", "jaxmon.cli", "sweep", "--grid", str(grid), "--tuning", "fig7a",
-            "--tuning", "fig7b", "--chunk", "8", "--duration", "0.45", "--out", str(out),
+            "--tuning", "fig7b", "--chunk", "8", "--block", "8", "--duration", "0.45", "--out", str(out),
             "--cache-dir", str(cache), "--no-progress", *extra]
 
 

@@ -11,7 +11,8 @@ plant steps with the motor torque held. At step k, t_k = k dt (k = 0 .. n_steps 
 3. phase: post-impact from the first detected impact on (reference spreading);
 4. impact-aware impedance control on the phase's task reference at the measured (q, qd):
    F = K_x (x_ref - x) + D_x (v_ref - xd), in the post phase F_z = -f_press - D_z zd;
-   tau_cmd = J^T F + M J^-1 (a_ref - Jdot qd) + C qd + g; joint torque control
+   tau_cmd = J^T F + M_r J^-1 (a_ref - Jdot qd) + C qd + g with M_r = M + B / (1 + k_T);
+   joint torque control
    tau_act = tau_cmd + k_T (tau_cmd - tau_J) (measured tau_J);
 5. the contact forces at the true state of t_k are logged; then ``substeps`` semi-implicit
    Euler steps of eq. (1) with Hunt-Crossley contact (:mod:`jaxmon.reference.plant`) from t_k
@@ -452,6 +453,7 @@ def _run(robot, ch, sc, cfg, pl, refs, t, q0, z) -> Log:
     r_b = [float(cfg.r_b)] * n
     K_x, D_x = cfg.K_x, cfg.D_x
     k_T, f_press, h, subs = cfg.k_T, cfg.f_press, cfg.plant_dt, cfg.substeps
+    B_theta = [float(robot.B[i]) / (1.0 + k_T) for i in rn]  # motors as the torque loop shows them
     ante = [
         (a.tolist(), b.tolist(), c.tolist())
         for a, b, c in zip(refs.ante_x, refs.ante_v, refs.ante_a)
@@ -510,6 +512,7 @@ def _run(robot, ch, sc, cfg, pl, refs, t, q0, z) -> Log:
             tau_cmd = [
                 sum(J[a][j] * F[a] for a in range(3))
                 + sum(M[j][m] * qdd_ref[m] for m in rn)
+                + B_theta[j] * qdd_ref[j]
                 + hb[j]
                 for j in rn
             ]
