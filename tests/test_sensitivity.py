@@ -26,7 +26,7 @@ def test_sensitivity_batch_matches_single():
     assert out.mu.shape == (n,)
     assert set(out.d_scenario) == set(SCENARIO_FLOAT_FIELDS)
     one = jm.margin(tu, jm.Scenario(alpha_deg=90.0, x_imp=0.3, beta_deg=2.0), 0.02, cfg)
-    np.testing.assert_allclose(out.mu[2], float(one), rtol=1e-12)
+    np.testing.assert_allclose(out.mu[2], float(one), rtol=1e-9)  # vmap + grad fuse differently
     assert all(np.all(np.isfinite(v)) for v in out.d_scenario.values())
 
 
