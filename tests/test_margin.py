@@ -63,18 +63,28 @@ def test_soft_tends_to_hard(small_logs):
 
 
 def test_margin_parts_and_thresholds(small_logs):
-    """need_* are the thresholds at which the verdict flips (others fixed)."""
+    """need_e_m is the threshold at which the verdict flips (others fixed), on every decided
+    scenario of the small grid whose instantaneous conditions hold."""
     tu = jm.tuning("fig7b")
-    lg = jax.tree_util.tree_map(lambda x: x[3], small_logs)  # alpha 60, x 0.2, beta 0
-    p = margin_parts(tu, lg)
-    assert bool(p.decided) and int(p.k_decide) > 0
-    np.testing.assert_allclose(float(p.mu), min(float(p.inst), float(p.post)))
-    e = float(p.need_e_m)
-    for e_m, want in ((e * 1.001, Mode.Expected), (e * 0.999, Mode.Unexpected)):
-        t2 = tu.replace(e_m=e_m)
-        if float(p.inst) >= 0:
-            assert int(jm.classify(t2, lg).verdict) == want
-            assert (float(margin_parts(t2, lg).mu) >= 0) == (want == Mode.Expected)
+    flips = 0
+    for i in range(int(small_logs.t.shape[0])):
+        lg = jax.tree_util.tree_map(lambda x, i=i: x[i], small_logs)
+        p = margin_parts(tu, lg)
+        if not bool(p.decided) or float(p.inst) < 0:
+            continue
+        np.testing.assert_allclose(float(p.mu), min(float(p.inst), float(p.post)))
+        e = float(p.need_e_m)
+        if e <= 0:
+            # the envelope holds 0 strictly: Expected for every allowed e_m >= 0 (no flip)
+            cases = ((0.0, Mode.Expected),)
+        else:
+            flips += 1
+            cases = ((e * 1.001, Mode.Expected), (e * 0.999, Mode.Unexpected))
+        for e_m, want in cases:
+            t2 = tu.replace(e_m=e_m)
+            assert int(jm.classify(t2, lg).verdict) == want, (i, e_m)
+            assert (float(margin_parts(t2, lg).mu) >= 0) == (want == Mode.Expected), (i, e_m)
+    assert flips >= 3
 
 
 def test_yet_unknown_and_bad(small_logs):
