@@ -1,0 +1,457 @@
+"""``jaxmon sensitivity``: gradients of the verdict margin mu over a grid, and the beta boundary.
+
+For every (grid point, tuning) one reverse pass through the closed loop gives mu
+(:func:`jaxmon.margin`, ``mu >= 0`` iff Algorithm 1 says Expected) and its derivatives with
+respect to the scenario's beta, alpha, x_imp, K (``Scenario.K_scale``) and contact stiffness
+(``Scenario.k_contact_scale``) and the tuning's e_m, epsilon and a. Scenarios are batched as in
+:func:`jaxmon.sensitivity.sensitivity` (``jit(vmap(value_and_grad))`` over fixed-size chunks, the
+last one padded, so one program is compiled per tuning window size); the simulation status and
+whether an impact was decided ride along as auxiliary outputs, so each row carries a status.
+
+Outputs in ``DIR``:
+
+- ``sensitivity.csv``: one row per scenario x tuning (:data:`CSV_COLUMNS`);
+- ``dmu_dbeta.png``: heat map over (alpha, x_imp) of d mu / d beta at the grid's beta nearest
+  to 0 (one panel per tuning; cells whose row is not ``ok`` are blanked and marked, never
+  averaged);
+- ``mu_vs_beta.png``: mu against beta for a few (alpha, x_imp), each point with its tangent
+  (slope d mu / d beta);
+- with ``--boundary``: ``boundary.csv`` (:data:`BOUNDARY_COLUMNS`) and ``boundary.png``: for each
+  (alpha, x_imp) the beta on each side of an Expected start where mu = 0
+  (:func:`jaxmon.boundary`: safeguarded Newton / bisection on the sign of the exact margin).
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import io
+import math
+import os
+import pathlib
+import time
+
+import jax
+import numpy as np
+
+from jaxmon.grids import GRID_NAMES, Grid, get_grid
+from jaxmon.margin import _max_window, margin_parts
+from jaxmon.results import Table, write_atomic
+from jaxmon.scenario import Scenario, SimConfig
+from jaxmon.sensitivity import _split, boundary
+from jaxmon.simulate import STATUS_NAMES, simulate
+from jaxmon.sweep import (
+    DEFAULT_CACHE_DIR,
+    SweepInputError,
+    check_out_dir,
+    enable_compilation_cache,
+    resolve_tunings,
+)
+from jaxmon.tuning import TUNING_NAMES, Tuning
+
+#: (CSV column, "scenario" | "tuning", field) of every derivative written, in CSV order.
+DERIVATIVES = (
+    ("dmu_dbeta_deg", "scenario", "beta_deg"),
+    ("dmu_dalpha_deg", "scenario", "alpha_deg"),
+    ("dmu_dx_imp", "scenario", "x_imp"),
+    ("dmu_de_m", "tuning", "e_m"),
+    ("dmu_depsilon", "tuning", "epsilon"),
+    ("dmu_da", "tuning", "a"),
+    ("dmu_dK_scale", "scenario", "K_scale"),
+    ("dmu_dk_contact_scale", "scenario", "k_contact_scale"),
+)
+#: Columns of ``sensitivity.csv``. Units: per deg (beta, alpha), per m (x_imp), per rad/s (e_m),
+#: per rad (epsilon), per 1/s (a), per unit of the stiffness scales.
+CSV_COLUMNS = ("alpha_deg", "x_imp", "beta_deg", "tuning", "mu", "verdict",
+               *(c for c, _, _ in DERIVATIVES), "status")
+#: Columns of ``boundary.csv``: the flips below / above ``beta_start`` and their final brackets
+#: (inner side Expected, outer side not), margin evaluations used, and a status.
+BOUNDARY_COLUMNS = ("alpha_deg", "x_imp", "tuning", "beta_start", "beta_lo", "beta_hi",
+                    "lo_inner", "lo_outer", "hi_inner", "hi_outer", "iterations", "status")
+#: Status of a row (besides the simulation's ``diverged`` / ``invalid``).
+STATUS_HELP = {
+    "ok": "an impact was decided, mu and every derivative finite",
+    "undecided": "YetUnknown: no impact decided; mu < 0 is a surrogate (how far from deciding)",
+    "diverged": "the closed-loop simulation diverged (mu NaN)",
+    "invalid": "the scenario is infeasible (mu NaN)",
+    "nan_margin": "the simulation is ok but mu is NaN (non-finite log or failed tuning check)",
+    "nan_grad": "mu is finite but a derivative is not",
+}
+#: Default chunk size (scenarios vmapped together).
+CHUNK = 64
+#: Boundary search: step of the bracketing walk and the half-width around 0 it covers [deg].
+BOUNDARY_STEP = 1.0
+BOUNDARY_RANGE = 10.0
+BOUNDARY_TOL = 1e-3
+
+
+# ---------------------------------------------------------------------------------------------
+# computation
+
+
+def _value_grad_aux(tuning: Tuning, scenario: Scenario, temperature: float, config: SimConfig,
+                    max_window: int):
+    """mu, d mu / d(float fields), (status, decided) of one scenario (cf. ``margin_and_grad``)."""
+    sf, tf = _split(scenario, tuning, config.jdtype)
+
+    def f(sf, tf):
+        s = Scenario(seed=scenario.seed, **sf)
+        tu = Tuning(m_max=tuning.m_max, m_c=tuning.m_c, **tf)
+        log = simulate(s, config)
+        p = margin_parts(tu, log, temperature, max_window=max_window)
+        return p.mu, (log.status, p.decided)
+
+    (mu, (status, decided)), (ds, dt) = jax.value_and_grad(f, argnums=(0, 1), has_aux=True)(sf, tf)
+    return mu, ds, dt, status, decided
+
+
+@functools.partial(jax.jit, static_argnames=("temperature", "config", "max_window"))
+def _chunk(tuning, scenarios, temperature, config, max_window):
+    return jax.vmap(lambda s: _value_grad_aux(tuning, s, temperature, config, max_window))(scenarios)
+
+
+def _scenarios(points: dict[str, np.ndarray], idx: np.ndarray, dtype) -> Scenario:
+    n = len(idx)
+    zeros, ones = np.zeros(n, dtype), np.ones(n, dtype)
+    return Scenario(
+        alpha_deg=points["alpha_deg"][idx].astype(dtype), x_imp=points["x_imp"][idx].astype(dtype),
+        beta_deg=points["beta_deg"][idx].astype(dtype), seed=np.zeros(n, np.uint32),
+        noise_q=zeros, noise_qd=zeros, noise_tau=zeros, z_offset=zeros, K_scale=ones,
+        k_contact_scale=ones,
+    )
+
+
+def _status(mu: np.ndarray, grads: np.ndarray, sim: np.ndarray, decided: np.ndarray) -> np.ndarray:
+    out = np.where(decided, "ok", "undecided").astype(object)
+    out[~np.all(np.isfinite(grads), axis=1)] = "nan_grad"
+    out[~np.isfinite(mu)] = "nan_margin"
+    bad_sim = sim != 0
+    out[bad_sim] = np.asarray(STATUS_NAMES, dtype=object)[sim[bad_sim]]
+    return out.astype(str)
+
+
+def grid_sensitivity(tunings: list[tuple[str, Tuning]], grid: Grid, temperature: float,
+                     config: SimConfig, chunk: int = CHUNK) -> Table:
+    """The rows of ``sensitivity.csv``: every grid point (alpha outermost) for each tuning.
+
+    Args:
+        tunings: (name, tuning) pairs.
+        grid: the scenario grid (noise-free scenarios; other fields nominal).
+        temperature: 0 (exact margin) or > 0 (smooth margin, see :mod:`jaxmon.margin`).
+        config: closed-loop settings (``checkpoint=True`` keeps reverse-mode memory small).
+        chunk: most scenarios vmapped together (the sweep is split into equal chunks <= chunk).
+
+    Returns:
+        A :class:`jaxmon.results.Table` with :data:`CSV_COLUMNS`.
+    """
+    pts = grid.points()
+    B = len(grid)
+    n_chunks = math.ceil(B / chunk)
+    size = math.ceil(B / n_chunks)
+    fdt = np.float32 if config.dtype == "float32" else np.float64
+    parts = []
+    for name, tu in tunings:
+        mw = _max_window(tu, None, "jaxmon sensitivity")
+        res = []
+        for start in range(0, B, size):
+            idx = np.minimum(np.arange(start, start + size), B - 1)
+            out = _chunk(tu, _scenarios(pts, idx, fdt), temperature, config, mw)
+            n = min(size, B - start)
+            res.append(jax.tree_util.tree_map(lambda x: np.asarray(x)[:n], out))  # noqa: B023
+        mu, ds, dt, sim, decided = jax.tree_util.tree_map(lambda *xs: np.concatenate(xs), *res)
+        grads = np.stack([(ds if kind == "scenario" else dt)[f].astype(np.float64)
+                          for _, kind, f in DERIVATIVES], axis=1)
+        mu = mu.astype(np.float64)
+        status = _status(mu, grads, sim.astype(int), decided.astype(bool))
+        verdict = np.where(np.isfinite(mu), np.where(mu >= 0, "Expected", "not Expected"), "")
+        cols = {"alpha_deg": pts["alpha_deg"], "x_imp": pts["x_imp"], "beta_deg": pts["beta_deg"],
+                "tuning": np.full(B, name), "mu": mu, "verdict": verdict}
+        cols.update({c: grads[:, i] for i, (c, _, _) in enumerate(DERIVATIVES)})
+        cols["status"] = status
+        parts.append(cols)
+    return Table({k: np.concatenate([p[k] for p in parts]) for k in CSV_COLUMNS})
+
+
+def grid_boundary(tunings: list[tuple[str, Tuning]], grid: Grid, table: Table, temperature: float,
+                  config: SimConfig) -> Table:
+    """The rows of ``boundary.csv``: :func:`jaxmon.boundary` at every (alpha, x_imp, tuning).
+
+    The start is the grid beta nearest 0 whose row is ``ok`` and Expected (from ``table``); the
+    search walks in steps of :data:`BOUNDARY_STEP` deg over [-10, 10] deg (widened to the grid's
+    beta range). Points with no Expected grid beta get status ``no_expected_beta``; a side with
+    no flip inside the range has NaN and status ``no_flip_lo`` / ``no_flip_hi``.
+    """
+    lo_r = max(-59.0, min(-BOUNDARY_RANGE, min(grid.beta_deg)))
+    hi_r = min(59.0, max(BOUNDARY_RANGE, max(grid.beta_deg)))
+    rows = []
+    for name, tu in tunings:
+        for a in grid.alpha_deg:
+            for x in grid.x_imp:
+                m = (table["tuning"] == name) & (table["alpha_deg"] == a) & (table["x_imp"] == x)
+                sel = m & (table["status"] == "ok") & (table["mu"] >= 0)
+                row = {"alpha_deg": a, "x_imp": x, "tuning": name}
+                nan = float("nan")
+                row.update({k: nan for k in BOUNDARY_COLUMNS[3:10]})
+                row["iterations"] = 0
+                if not np.any(sel):
+                    row["status"] = "no_expected_beta"
+                    rows.append(row)
+                    continue
+                betas = table["beta_deg"][sel]
+                b0 = float(betas[np.argmin(np.abs(betas))])
+                try:
+                    b = boundary(tu, a, x, beta_start=b0, beta_range=(lo_r, hi_r), step=BOUNDARY_STEP,
+                                 temperature=temperature, tol=BOUNDARY_TOL, config=config)
+                except ValueError as exc:  # the start no longer Expected (should not happen)
+                    row.update(beta_start=b0, status=f"error: {exc}")
+                    rows.append(row)
+                    continue
+                row.update(beta_start=b0, beta_lo=b.beta_lo, beta_hi=b.beta_hi,
+                           lo_inner=b.bracket_lo[0], lo_outer=b.bracket_lo[1],
+                           hi_inner=b.bracket_hi[0], hi_outer=b.bracket_hi[1],
+                           iterations=b.iterations)
+                flags = [f"no_flip_{s}" for s, v in (("lo", b.beta_lo), ("hi", b.beta_hi))
+                         if not np.isfinite(v)]
+                row["status"] = ",".join(flags) or "ok"
+                rows.append(row)
+    return Table({k: np.asarray([r[k] for r in rows]) for k in BOUNDARY_COLUMNS})
+
+
+# ---------------------------------------------------------------------------------------------
+# plots
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(fig, path: pathlib.Path) -> None:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=150)
+    _plt().close(fig)
+    write_atomic(path, buf.getvalue())
+
+
+def heat_beta(grid: Grid) -> float:
+    """The beta of the heat map: the grid's beta nearest 0 (the smaller one on a tie)."""
+    b = np.asarray(grid.beta_deg)
+    return float(b[np.lexsort((b, np.abs(b)))[0]])
+
+
+def plot_heatmap(table: Table, grid: Grid, path: pathlib.Path, title: str = "") -> None:
+    """d mu / d beta over (alpha, x_imp) at :func:`heat_beta`, one panel per tuning; cells whose
+    row is not ``ok`` are left blank and marked with their status."""
+    plt = _plt()
+    from matplotlib.colors import TwoSlopeNorm
+
+    names = list(dict.fromkeys(table["tuning"].tolist()))
+    beta0 = heat_beta(grid)
+    A, X = np.asarray(grid.alpha_deg), np.asarray(grid.x_imp)
+    fig, axes = plt.subplots(1, len(names), figsize=(max(5.0, 4.4 * len(names)), 3.8), squeeze=False)
+    for ax, name in zip(axes[0], names, strict=True):
+        t = table.where((table["tuning"] == name) & (table["beta_deg"] == beta0))
+        val = np.full((len(X), len(A)), np.nan)
+        stat = np.full((len(X), len(A)), "", dtype=object)
+        for r in t.rows():
+            i, j = int(np.searchsorted(X, r["x_imp"])), int(np.searchsorted(A, r["alpha_deg"]))
+            stat[i, j] = r["status"]
+            if r["status"] == "ok":
+                val[i, j] = r["dmu_dbeta_deg"]
+        finite = val[np.isfinite(val)]
+        vmax = float(np.max(np.abs(finite))) if finite.size and np.max(np.abs(finite)) > 0 else 1.0
+        ext = [*_edges(A), *_edges(X)]
+        im = ax.imshow(np.ma.masked_invalid(val), origin="lower", aspect="auto", cmap="RdBu_r",
+                       norm=TwoSlopeNorm(0.0, -vmax, vmax), extent=ext, interpolation="nearest")
+        ax.set_facecolor("#d9d9d9")
+        if len(A) * len(X) <= 150:
+            for i in range(len(X)):
+                for j in range(len(A)):
+                    txt = f"{val[i, j] + 0.0:.2g}" if np.isfinite(val[i, j]) else f"×\n{stat[i, j]}"
+                    ax.text(A[j], X[i], txt, ha="center", va="center", fontsize=6)
+        ax.set_xlabel(r"$\alpha$ [deg]")
+        ax.set_ylabel(r"$x_{imp}$ [m]")
+        ax.set_title(f"{name}: $\\partial\\mu/\\partial\\beta$ [1/deg] at $\\beta$ = {beta0:g} deg",
+                     fontsize=9)
+        fig.colorbar(im, ax=ax, shrink=0.85)
+    if title:
+        fig.suptitle(title, fontsize=8)
+    fig.tight_layout()
+    _save(fig, path)
+
+
+def _edges(v: np.ndarray) -> list[float]:
+    if len(v) == 1:
+        return [float(v[0]) - 0.5 * max(abs(float(v[0])) * 0.05, 1e-3),
+                float(v[0]) + 0.5 * max(abs(float(v[0])) * 0.05, 1e-3)]
+    d0, d1 = v[1] - v[0], v[-1] - v[-2]
+    return [float(v[0] - d0 / 2), float(v[-1] + d1 / 2)]
+
+
+def curve_points(grid: Grid, n: int = 4) -> list[tuple[float, float]]:
+    """A few (alpha, x_imp) of the grid for the mu-vs-beta plot: along the diagonal, both ends."""
+    A, X = grid.alpha_deg, grid.x_imp
+    k = min(n, max(len(A), len(X)))
+    fr = np.linspace(0.0, 1.0, k) if k > 1 else np.array([0.5])
+    pts = [(A[round(f * (len(A) - 1))], X[round(f * (len(X) - 1))]) for f in fr]
+    return list(dict.fromkeys(pts))
+
+
+def plot_mu_vs_beta(table: Table, grid: Grid, path: pathlib.Path, title: str = "") -> None:
+    """mu against beta for :func:`curve_points`, one panel per tuning; each ``ok`` point carries a
+    short tangent of slope d mu / d beta; non-ok points are marked x on the zero line."""
+    plt = _plt()
+    names = list(dict.fromkeys(table["tuning"].tolist()))
+    pts = curve_points(grid)
+    b = np.asarray(grid.beta_deg)
+    half = 0.3 * (float(np.min(np.diff(b))) if len(b) > 1 else 1.0)
+    fig, axes = plt.subplots(1, len(names), figsize=(max(5.0, 4.4 * len(names)), 3.6), sharey=True,
+                             squeeze=False)
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for ax, name in zip(axes[0], names, strict=True):
+        for c, (a, x) in zip(colours, pts, strict=False):
+            t = table.where((table["tuning"] == name) & (table["alpha_deg"] == a) & (table["x_imp"] == x))
+            ok = t["status"] == "ok"
+            fin = np.isfinite(t["mu"])
+            ax.plot(t["beta_deg"][fin], t["mu"][fin], "o-", ms=3, lw=1, color=c,
+                    label=f"α {a:g}°, x {x:g} m")
+            for bb, mm, g in zip(t["beta_deg"][ok], t["mu"][ok], t["dmu_dbeta_deg"][ok], strict=True):
+                ax.plot([bb - half, bb + half], [mm - g * half, mm + g * half], "-", lw=2, alpha=0.5,
+                        color=c)
+            bad = ~ok
+            if np.any(bad):
+                ax.plot(t["beta_deg"][bad], np.zeros(int(bad.sum())), "x", color=c, ms=6)
+        ax.axhline(0.0, color="k", lw=0.6)
+        ax.set_xlabel(r"$\beta$ [deg]")
+        ax.set_title(f"{name} (tangent: $\\partial\\mu/\\partial\\beta$; ×: not ok)", fontsize=9)
+        ax.grid(True, lw=0.3, alpha=0.6)
+    axes[0][0].set_ylabel(r"margin $\mu$ ($\geq 0$: Expected)")
+    axes[0][-1].legend(fontsize=7, frameon=False)
+    if title:
+        fig.suptitle(title, fontsize=8)
+    fig.tight_layout()
+    _save(fig, path)
+
+
+def plot_boundary(btab: Table, path: pathlib.Path, title: str = "") -> None:
+    """beta_lo and beta_hi against alpha, one line pair per x_imp, the Expected band shaded."""
+    plt = _plt()
+    names = list(dict.fromkeys(btab["tuning"].tolist()))
+    fig, axes = plt.subplots(1, len(names), figsize=(max(5.0, 4.4 * len(names)), 3.6), sharey=True,
+                             squeeze=False)
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for ax, name in zip(axes[0], names, strict=True):
+        t = btab.where(btab["tuning"] == name)
+        for c, x in zip(colours * 10, sorted(set(t["x_imp"].tolist())), strict=False):
+            u = t.where(t["x_imp"] == x)
+            o = np.argsort(u["alpha_deg"])
+            a, lo, hi = u["alpha_deg"][o], u["beta_lo"][o], u["beta_hi"][o]
+            ax.fill_between(a, lo, hi, color=c, alpha=0.12, lw=0)
+            ax.plot(a, lo, "v-", color=c, ms=4, lw=1, label=f"x {x:g} m")
+            ax.plot(a, hi, "^-", color=c, ms=4, lw=1)
+        ax.axhline(0.0, color="k", lw=0.6)
+        ax.set_xlabel(r"$\alpha$ [deg]")
+        ax.set_title(f"{name}: $\\mu = 0$ below (▼) / above (▲) the start", fontsize=9)
+        ax.grid(True, lw=0.3, alpha=0.6)
+    axes[0][0].set_ylabel(r"boundary $\beta$ [deg]")
+    axes[0][-1].legend(fontsize=7, frameon=False)
+    if title:
+        fig.suptitle(title, fontsize=8)
+    fig.tight_layout()
+    _save(fig, path)
+
+
+# ---------------------------------------------------------------------------------------------
+# command line
+
+
+def register(parser: argparse.ArgumentParser) -> None:
+    """Arguments of ``jaxmon sensitivity``."""
+    parser.add_argument("--tuning", action="extend", nargs="+", metavar="NAME|FILE.toml",
+                        help=f"classifier tuning(s): {', '.join(TUNING_NAMES)} or a TOML file "
+                             "(default fig7b)")
+    parser.add_argument("--grid", default="small",
+                        help="small (99 scenarios, default), paper (7161) or a grid TOML file")
+    parser.add_argument("--temperature", type=float, default=0.0, metavar="T",
+                        help="0: exact margin (default); > 0: the smooth margin")
+    parser.add_argument("--out", metavar="DIR", help="output folder (default out/sensitivity-GRID)")
+    parser.add_argument("--boundary", action="store_true",
+                        help="also find, per (alpha, x_imp), the beta where mu = 0 on each side "
+                             "(boundary.csv, boundary.png; about 25 s per point, mostly compile)")
+    parser.add_argument("--duration", type=float, metavar="S",
+                        help="simulated time per scenario [s] (default from models/closed_loop.toml)")
+    parser.add_argument("--chunk", type=int, default=CHUNK,
+                        help=f"most scenarios vmapped together (default {CHUNK})")
+    parser.add_argument("--cache-dir", metavar="DIR",
+                        help="JAX persistent compilation cache (default $JAXMON_CACHE_DIR or "
+                             f"{DEFAULT_CACHE_DIR})")
+    parser.add_argument("--no-cache", action="store_true", help="no persistent compilation cache")
+
+
+def run(args: argparse.Namespace) -> int:
+    """``jaxmon sensitivity``: validate, compute, write the CSV(s) and plots, print a summary."""
+    from jaxmon.cli import UsageError
+
+    if not (math.isfinite(args.temperature) and args.temperature >= 0):
+        raise UsageError(f"--temperature {args.temperature}; allowed: a number >= 0")
+    if args.chunk < 1:
+        raise UsageError(f"--chunk {args.chunk}; allowed: an integer >= 1")
+    try:
+        grid = get_grid(args.grid)
+        named = resolve_tunings(args.tuning or ["fig7b"])
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    config = SimConfig(checkpoint=True, sensor_noise=False)  # noise-free scenarios
+    if args.duration is not None:
+        if not args.duration > config.t_d:
+            raise UsageError(f"--duration {args.duration}; allowed: > t_d = {config.t_d} s")
+        config = config.replace(duration=args.duration)
+    gname = grid.name if grid.name in GRID_NAMES else pathlib.Path(grid.name).stem
+    out = pathlib.Path(args.out or f"out/sensitivity-{gname}")
+    try:
+        check_out_dir(out)
+    except SweepInputError as exc:
+        raise UsageError(str(exc)) from None
+
+    # entry-point settings, as `jaxmon sweep`: x64 and the persistent compilation cache (one
+    # device: the run is dominated by compilation, sharding would not shorten it)
+    jax.config.update("jax_enable_x64", True)
+    if not args.no_cache:
+        enable_compilation_cache(args.cache_dir or os.environ.get("JAXMON_CACHE_DIR") or DEFAULT_CACHE_DIR)
+
+    t0 = time.perf_counter()
+    table = grid_sensitivity(named, grid, float(args.temperature), config, chunk=args.chunk)
+    t_grad = time.perf_counter() - t0
+    table.to_csv(out / "sensitivity.csv")
+    title = (f"grid {gname} ({len(grid)} points), T = {args.temperature:g}, "
+             f"duration {config.duration:g} s")
+    plot_heatmap(table, grid, out / "dmu_dbeta.png", title)
+    plot_mu_vs_beta(table, grid, out / "mu_vs_beta.png", title)
+    wrote = ["sensitivity.csv", "dmu_dbeta.png", "mu_vs_beta.png"]
+
+    counts = {s: int(np.sum(table["status"] == s)) for s in dict.fromkeys(table["status"].tolist())}
+    print(f"{len(grid)} scenarios x {len(named)} tuning(s): gradients in {t_grad:.1f} s; status "
+          + ", ".join(f"{k} {v}" for k, v in counts.items()))
+    beta0 = heat_beta(grid)
+    for name, _ in named:
+        t = table.where((table["tuning"] == name) & (table["beta_deg"] == beta0)
+                        & (table["status"] == "ok"))
+        if len(t):
+            med = {c: float(np.median(t[c])) for c in ("dmu_dbeta_deg", "dmu_de_m", "dmu_dK_scale")}
+            print(f"  {name}: at beta {beta0:g} deg, median over {len(t)} ok point(s): "
+                  + ", ".join(f"{k} {v:.3g}" for k, v in med.items()))
+    if args.boundary:
+        t1 = time.perf_counter()
+        btab = grid_boundary(named, grid, table, float(args.temperature), config)
+        btab.to_csv(out / "boundary.csv")
+        plot_boundary(btab, out / "boundary.png", title)
+        wrote += ["boundary.csv", "boundary.png"]
+        nok = int(np.sum(btab["status"] == "ok"))
+        print(f"boundary: {len(btab)} (alpha, x_imp, tuning) in {time.perf_counter() - t1:.1f} s, "
+              f"{nok} ok")
+    print(f"wrote {out}/: {', '.join(wrote)}")
+    return 0

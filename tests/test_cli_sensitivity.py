@@ -1,0 +1,108 @@
+"""`jaxmon sensitivity`: CSV gradients vs a central finite difference, files, --boundary, bad input."""
+
+import csv
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxmon as jm
+from jaxmon.classifier import Mode
+from jaxmon.cli import main
+from jaxmon.sensitivity_cli import BOUNDARY_COLUMNS, CSV_COLUMNS
+from jaxmon.simulate import _simulate
+
+H = 1e-3  # deg, finite-difference step
+# one (alpha, x_imp), beta = -H, 0, +H: the CSV's own mu at +-H gives the central difference
+GRID_TOML = f"alpha_deg = 90.0\nx_imp = 0.3\nbeta_deg = [{-H}, 0.0, {H}]\n"
+DURATION = "0.5"
+
+
+def _rows(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    d = tmp_path_factory.mktemp("cli_sensitivity")
+    (d / "grid.toml").write_text(GRID_TOML)
+    out = d / "out"
+    rc = main(["sensitivity", "--grid", str(d / "grid.toml"), "--duration", DURATION, "--out",
+               str(out), "--cache-dir", str(d / "cache"), "--boundary"])
+    assert rc == 0
+    return out
+
+
+def test_files_written(run_dir):
+    for f in ("sensitivity.csv", "dmu_dbeta.png", "mu_vs_beta.png", "boundary.csv", "boundary.png"):
+        assert (run_dir / f).stat().st_size > 0, f
+    rows = _rows(run_dir / "sensitivity.csv")
+    assert tuple(rows[0]) == CSV_COLUMNS
+    assert len(rows) == 3 and {r["tuning"] for r in rows} == {"fig7b"}
+    assert all(r["status"] == "ok" for r in rows)
+    assert tuple(_rows(run_dir / "boundary.csv")[0]) == BOUNDARY_COLUMNS
+
+
+def test_dmu_dbeta_matches_central_difference(run_dir):
+    """d mu / d beta at beta = 0 equals (mu(+H) - mu(-H)) / 2H from the same CSV.
+
+    The margin is smooth there (the same impact decides, the same slack is active); the central
+    difference's truncation error is O(H^2 mu''') ~ 1e-6 relative, round-off ~1e-12 / H: rtol 1e-4.
+    """
+    rows = {float(r["beta_deg"]): r for r in _rows(run_dir / "sensitivity.csv")}
+    fd = (float(rows[H]["mu"]) - float(rows[-H]["mu"])) / (2 * H)
+    g = float(rows[0.0]["dmu_dbeta_deg"])
+    assert abs(g) > 1e-3  # a non-trivial derivative
+    np.testing.assert_allclose(g, fd, rtol=1e-4)
+    # the other derivative columns are finite numbers
+    for c in CSV_COLUMNS[6:-1]:
+        assert np.isfinite(float(rows[0.0][c])), c
+
+
+def test_boundary_flips_the_verdict(run_dir):
+    """At beta_lo / beta_hi +- 0.05 deg Algorithm 1's verdict is Expected inside, not outside."""
+    (row,) = _rows(run_dir / "boundary.csv")
+    assert row["status"] == "ok"
+    lo, hi = float(row["beta_lo"]), float(row["beta_hi"])
+    assert lo < float(row["beta_start"]) < hi
+    cfg = jm.SimConfig(checkpoint=True, sensor_noise=False, duration=float(DURATION))
+    tu = jm.tuning("fig7b")
+
+    def verdict(beta):
+        s = jm.Scenario(alpha_deg=90.0, x_imp=0.3, beta_deg=jnp.asarray(beta)).as_arrays()
+        return int(jm.classify(tu, _simulate(s, cfg)).verdict)
+
+    assert verdict(lo + 0.05) == Mode.Expected and verdict(lo - 0.05) != Mode.Expected
+    assert verdict(hi - 0.05) == Mode.Expected and verdict(hi + 0.05) != Mode.Expected
+
+
+@pytest.mark.parametrize(
+    ("argv", "match"),
+    [
+        (["--tuning", "fig9"], "unknown tuning 'fig9'; allowed: fig7a"),
+        (["--grid", "nope"], "unknown grid 'nope'; allowed: paper, small or a grid TOML file"),
+        (["--grid", "missing.toml"], "grid file 'missing.toml' not found"),
+        (["--temperature", "-0.1"], "--temperature -0.1; allowed: a number >= 0"),
+        (["--temperature", "nan"], "--temperature nan; allowed: a number >= 0"),
+        (["--duration", "0.1"], "--duration 0.1; allowed: > t_d"),
+        (["--temperature", "hot"], "invalid float value: 'hot'"),
+    ],
+)
+def test_bad_input_one_line_exit_2(argv, match, capsys, tmp_path):
+    try:
+        rc = main(["sensitivity", "--out", str(tmp_path / "o"), *argv])
+    except SystemExit as exc:  # argparse's own errors
+        rc = exc.code
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert len(err.strip().splitlines()) == 1 and match in err, err
+
+
+def test_unwritable_out_dir_exit_2(capsys, tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("not a folder")
+    rc = main(["sensitivity", "--out", str(blocker / "sub")])
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert len(err.strip().splitlines()) == 1 and "cannot write to output folder" in err, err
