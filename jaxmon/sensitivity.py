@@ -145,6 +145,22 @@ class Boundary(NamedTuple):
     iterations: int
 
 
+@functools.partial(jax.jit, static_argnames=("temperature", "config", "max_window"))
+def _boundary_val_grad(tuning, base, alpha_deg, x_imp, beta, temperature, config, max_window):
+    """(hard mu, soft mu, d soft mu / d beta) at one scenario: ONE compile for all grid points
+    (alpha, x_imp, beta and the tuning are traced)."""
+
+    def f(b):
+        s = base.replace(alpha_deg=alpha_deg, x_imp=x_imp, beta_deg=b)
+        hard = margin(tuning, s, 0.0, config, max_window=max_window)
+        soft = hard if temperature == 0 else margin(tuning, s, temperature, config,
+                                                   max_window=max_window)
+        return soft, hard
+
+    (soft, hard), g = jax.value_and_grad(f, has_aux=True)(beta)
+    return hard, soft, g
+
+
 def boundary(
     tuning: Tuning,
     alpha_deg: float,
@@ -179,21 +195,12 @@ def boundary(
     mw = _max_window(tuning, None, "boundary")
     count = [0]
 
-    @jax.jit
-    def val_grad(beta):
-        def f(b):
-            s = base.replace(alpha_deg=alpha_deg, x_imp=x_imp, beta_deg=b)
-            hard = margin(tuning, s, 0.0, config, max_window=mw)
-            soft = hard if temperature == 0 else margin(tuning, s, temperature, config,
-                                                       max_window=mw)
-            return soft, hard
-
-        (soft, hard), g = jax.value_and_grad(f, has_aux=True)(beta)
-        return hard, soft, g
-
     def ev(beta):
         count[0] += 1
-        h, s, g = val_grad(jnp.asarray(beta, config.jdtype))
+        h, s, g = _boundary_val_grad(
+            tuning, base, jnp.asarray(alpha_deg, config.jdtype), jnp.asarray(x_imp, config.jdtype),
+            jnp.asarray(beta, config.jdtype), float(temperature), config, mw,
+        )
         return float(h), float(s), float(g)
 
     h0, _, _ = ev(beta_start)

@@ -35,8 +35,9 @@ def test_boundary_brackets_the_verdict_flip():
     """The boundary found by Newton / bisection agrees with a fine vmapped beta grid."""
     tu = jm.tuning("fig7b")
     cfg = jm.SimConfig(checkpoint=True)
-    b = boundary(tu, 90.0, 0.3, beta_start=-1.0, tol=1e-3, config=cfg)
-    assert np.isfinite(b.beta_lo) and np.isfinite(b.beta_hi) and b.beta_lo < -1.0 < b.beta_hi
+    b0 = 0.0  # Expected at (90 deg, 0.3 m) under fig7b
+    b = boundary(tu, 90.0, 0.3, beta_start=b0, tol=1e-3, config=cfg)
+    assert np.isfinite(b.beta_lo) and np.isfinite(b.beta_hi) and b.beta_lo < b0 < b.beta_hi
 
     def verdicts(betas):
         out = []
@@ -52,6 +53,6 @@ def test_boundary_brackets_the_verdict_flip():
         assert v[0] == Mode.Expected and v[1] != Mode.Expected
     # the 1 deg grid walked from the start (what a sweep shows) flips in the same cells
     for br, d in ((b.bracket_lo, -1.0), (b.bracket_hi, 1.0)):
-        k = np.ceil((br[1] + 1.0) * d) - 1  # the walked cell (-1 + d k, -1 + d (k + 1)]
-        cells = verdicts([-1.0 + d * k, -1.0 + d * (k + 1)])
+        k = np.ceil((br[1] - b0) * d) - 1  # the walked cell (b0 + d k, b0 + d (k + 1)]
+        cells = verdicts([b0 + d * k, b0 + d * (k + 1)])
         assert cells[0] == Mode.Expected and cells[1] != Mode.Expected
