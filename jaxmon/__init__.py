@@ -47,6 +47,7 @@ from jaxmon.scenario import Scenario, SimConfig
 from jaxmon.sensitivity import Boundary, MarginGrad, boundary, margin_and_grad, sensitivity
 from jaxmon.simulate import STATUS_NAMES, Log, classify, simulate
 from jaxmon.sweep import SweepResult, sweep
+from jaxmon.tune import TuneResult, tune
 from jaxmon.tuning import (
     TUNING_NAMES,
     Tuning,

@@ -3,8 +3,9 @@
 A sweep runs every (grid point, seed) scenario through the closed loop ONCE and classifies its
 log with EVERY given tuning inside the same jitted function (the tunings are stacked and
 ``run_monitor`` is vmapped over them), reducing each scenario to a small summary on the device
-(status, and per tuning: verdict, final inst / post codes, n_impacts, first_impact_t, margin) so
-no log ever travels back to the host.
+(status, and per tuning: verdict, final inst / post codes, n_impacts, first_impact_t, the hard
+verdict margin of :mod:`jaxmon.margin` and the margin of (17)) so no log ever travels back to
+the host.
 
 Scenarios are processed in chunks of a fixed size; the last chunk is padded (with copies of its
 last scenario, dropped afterwards) so exactly ONE program is compiled. A chunk is split into
@@ -46,6 +47,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from jaxmon.classifier import Mode
 from jaxmon.grids import GRID_NAMES, Grid, get_grid
+from jaxmon.margin import margin_parts
 from jaxmon.results import (
     RESULT_COLUMNS,
     Table,
@@ -93,7 +95,9 @@ class Summary(NamedTuple):
         verdict, inst, post: [B, T] int32 :class:`jaxmon.Mode` codes at the end of the log.
         n_impacts: [B, T] int32 detected impacts.
         first_impact_t: [B, T] time of the first detected impact (NaN if none).
-        margin: [B, T] hard margin of condition (17) (+inf if never evaluated).
+        margin: [B, T] hard verdict margin mu of :func:`jaxmon.margin_parts` (temperature 0):
+            >= 0 iff the verdict is Expected, computed from the same log.
+        margin17: [B, T] hard margin of condition (17) alone, in rad/s (+inf if never evaluated).
     """
 
     status: Any
@@ -103,12 +107,14 @@ class Summary(NamedTuple):
     n_impacts: Any
     first_impact_t: Any
     margin: Any
+    margin17: Any
 
 
 def _summarize(scenario: Scenario, tunings: Tuning, config: SimConfig, max_window: int) -> Summary:
     """One scenario: simulate once, classify with every tuning (vmap), keep the summary only."""
     log = _simulate(scenario, config)
     out = jax.vmap(lambda tu: classify(tu, log, max_window=max_window))(tunings)
+    mu = jax.vmap(lambda tu: margin_parts(tu, log, 0.0, max_window=max_window).mu)(tunings)
     return Summary(
         status=log.status,
         verdict=out.verdict,
@@ -116,7 +122,8 @@ def _summarize(scenario: Scenario, tunings: Tuning, config: SimConfig, max_windo
         post=out.post[:, -1],
         n_impacts=out.n_impacts,
         first_impact_t=out.first_impact_t,
-        margin=out.margin,
+        margin=mu,
+        margin17=out.margin,
     )
 
 
@@ -406,6 +413,7 @@ def _table(grid_points: dict[str, np.ndarray], seeds: int, names: Sequence[str],
         "n_impacts": np.where(blank, -1, s.n_impacts.reshape(-1)).astype(np.int64),
         "first_impact_t": np.where(blank, np.nan, s.first_impact_t.reshape(-1).astype(np.float64)),
         "margin": np.where(blank, np.nan, s.margin.reshape(-1).astype(np.float64)),
+        "margin17": np.where(blank, np.nan, s.margin17.reshape(-1).astype(np.float64)),
         "status": rep(np.asarray(STATUS_NAMES)[s.status]),
     }
     assert tuple(cols) == RESULT_COLUMNS

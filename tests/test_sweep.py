@@ -90,7 +90,7 @@ def test_table_columns_and_order(result):
     t = result.table
     assert t.columns == (
         "scenario", "alpha_deg", "x_imp", "beta_deg", "seed", "tuning", "verdict", "inst", "post",
-        "n_impacts", "first_impact_t", "margin", "status",
+        "n_impacts", "first_impact_t", "margin", "margin17", "status",
     )
     n_scen = len(GRID) * 2
     assert len(t) == n_scen * len(TUNINGS) == result.info["rows"]
@@ -118,6 +118,7 @@ def test_invalid_scenarios_are_flagged_not_classified(result):
     assert set(t["status"][far]) == {"invalid"}
     assert set(t["status"][~far]) == {"ok"}
     assert set(t["verdict"][far]) == {""} and np.all(np.isnan(t["margin"][far]))
+    assert np.all(np.isnan(t["margin17"][far]))
     assert np.all(t["n_impacts"][far] == -1)
     assert set(t["verdict"][~far]) <= {"Expected", "Unexpected", "YetUnknown"}
     assert result.info["counts"] == {"ok": 8, "diverged": 0, "invalid": 8}
@@ -144,7 +145,10 @@ def test_rows_match_single_scenario_simulate_and_classify(result):
             assert t["post"][i] == jm.Mode(int(out.post[-1])).name
             assert t["n_impacts"][i] == int(out.n_impacts)
             np.testing.assert_allclose(t["first_impact_t"][i], float(out.first_impact_t), rtol=1e-12)
-            np.testing.assert_allclose(t["margin"][i], float(out.margin), rtol=1e-7, atol=1e-10)
+            np.testing.assert_allclose(t["margin17"][i], float(out.margin), rtol=1e-7, atol=1e-10)
+            mu = float(jm.margins(jm.tuning(name), log))  # the verdict margin, same log
+            np.testing.assert_allclose(t["margin"][i], mu, rtol=1e-7, atol=1e-10)
+            assert (mu >= 0) == (t["verdict"][i] == "Expected")
 
 
 def test_noise_seeds_differ(result):

@@ -1,0 +1,866 @@
+"""Batch tuning of the classifier's thresholds to a wanted sensitivity band (issue 6).
+
+The paper tunes Algorithm 1 by hand ("there is no systematic approach to tune the classifier").
+:func:`tune` finds a tuning under which a scenario grid is 100 % Expected for |beta| <= band and
+0 % Expected as close beyond it as the simulator allows, by simulating every scenario ONCE and
+classifying the stored logs many times.
+
+Why this is exact for e_m, epsilon, zeta and iota. Fix the "structural" fields
+(a, m_max, m_c, xi). The detected impacts (eq. 9) do not depend on the tuning, the envelope
+(15)-(16) depends on (a, m_max) only, the deciding impact j* and its window (18) on (m_c, xi)
+only. Algorithm 1 then says Expected iff the last decided impact j* exists and
+
+- (10) ``zeta >= need_zeta = max_{j <= j*} |t_j - t_d|``,
+- (11) ``epsilon >= need_epsilon = max_{j <= j*} ||q(t_j) - q_d||``,
+- (12) ``iota >= need_iota = max_{2 <= j <= j*} |t_j - t_{j-1}|``,
+- (17) ``e_m >= need_e_m = max_{k in j*'s window} max_i max(lb_k,i, -ub_k,i)``
+
+(``lb - e_m <= 0`` iff ``lb <= e_m`` exactly in IEEE arithmetic, likewise ``0 <= ub + e_m``),
+the per-scenario thresholds of :class:`jaxmon.margin.MarginParts` (``need_*``), here computed for
+many structural fields at once. Each verdict is monotone in the four thresholds, so for a band
+the SMALLEST thresholds that make every in-band scenario Expected (the maxima of ``need_*`` over
+the band) give the smallest set of Expected scenarios outside the band that any choice of those
+four can give (set inclusion): nothing else can be sharper for that (a, m_max, m_c, xi). The
+structural fields are grid-searched over a small set of values (one envelope pass per
+(a, m_max) covers every m_c and xi), and the best candidate is the one whose curve reaches 0 %
+Expected soonest beyond the band on both sides (fewest grid betas beyond the band before the
+first 0 % one, summed over the two sides; then fewest Expected scenarios outside the band).
+The result is verified by classifying every stored log with the found tuning
+(:func:`jaxmon.run_monitor`), which must give exactly the predicted verdicts.
+
+Thresholds are set a hair above the in-band maxima (relative 1e-9, absolute 1e-12; zeta,
+epsilon, iota at least 1e-9 as Tuning requires them > 0), so that last-bit differences between
+the feature pass and the classifier, or between two compilations of the simulation, cannot
+flip an in-band scenario.
+
+Memory: only the classification inputs are kept per scenario (r, q, e_vel = qd - qd_d at 1 kHz,
+q_d(t_d), status): 9 floats per sample, ~0.3 GB in float64 for the paper grid.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import functools
+import itertools
+import json
+import math
+import os
+import pathlib
+import sys
+import time
+from collections.abc import Sequence
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import lax
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+from jaxmon.envelope import _rounded
+from jaxmon.grids import GRID_NAMES, Grid, get_grid
+from jaxmon.results import Table, expected_vs_beta, plot_expected_vs_beta, write_atomic
+from jaxmon.scenario import Scenario, SimConfig
+from jaxmon.simulate import STATUS_NAMES, STATUS_OK, _simulate
+from jaxmon.tuning import TUNING_NAMES, Tuning
+
+#: Default search values of the structural fields (the base tuning's own values are added).
+DEFAULT_A = (1.0, 5.0, 10.0, 18.0, 30.0, 50.0, 100.0, 200.0, 400.0, 800.0)
+DEFAULT_M_MAX = (1, 3, 5, 10, 15, 20, 30)
+DEFAULT_M_C = (0, 2, 5, 10, 15, 20, 30, 40, 60, 80)
+#: Default xi values (the base's xi is added); xi and m_c cost almost nothing (masks over one
+#: envelope pass per (a, m_max)).
+DEFAULT_XI = (0.05, 0.075, 0.1, 0.15, 0.2)
+#: Relative / absolute pad of the thresholds above the in-band maxima, and the floor of zeta,
+#: epsilon, iota (which must be > 0).
+PAD_REL, PAD_ABS, FLOOR = 1e-9, 1e-12, 1e-9
+#: Scenarios per block of the simulation / feature passes (vmapped together on one device).
+BLOCK = 128
+_YET, _EXP = 0, 1
+_NEEDS_CACHE: dict[str, Any] = {}  # the last threshold pass (tune() over the same logs)
+
+
+class TuneError(ValueError):
+    """Bad input to :func:`tune`, or a band that no tuning of the search reaches."""
+
+
+class Logs(NamedTuple):
+    """The classification inputs of every simulated scenario of a grid (host NumPy arrays).
+
+    Attributes:
+        t: [T] sample times (the same for every scenario).
+        r, q, e_vel: [N, T, n] residual, joint positions, e_vel = qd - qd_d (eq. 14).
+        q_d: [N, n] desired impact configuration q_d(t_d).
+        t_d: () desired impact time; r_b: [n] detection threshold (eq. 9).
+        status: [N] simulation status (0 ok, 1 diverged, 2 invalid).
+        alpha_deg, x_imp, beta_deg: [N] scenario coordinates; seed: [N].
+        grid: the :class:`jaxmon.Grid`; seeds: seeds per grid point; config: the closed loop.
+        simulate_s: wall time of the simulation [s].
+    """
+
+    t: np.ndarray
+    r: np.ndarray
+    q: np.ndarray
+    e_vel: np.ndarray
+    q_d: np.ndarray
+    t_d: np.ndarray
+    r_b: np.ndarray
+    status: np.ndarray
+    alpha_deg: np.ndarray
+    x_imp: np.ndarray
+    beta_deg: np.ndarray
+    seed: np.ndarray
+    grid: Grid
+    seeds: int
+    config: SimConfig
+    simulate_s: float
+
+
+# ---------------------------------------------------------------------------------------------
+# block-mapped, device-sharded passes (the sweep's pattern: fixed blocks, lax.map per device)
+
+
+def _mesh() -> Mesh:
+    return Mesh(np.asarray(jax.local_devices()), ("batch",))
+
+
+def _run_blocks(fn, arrays: dict[str, np.ndarray], n: int, block: int, static: tuple = ()) -> Any:
+    """Apply ``fn(static, **block_arrays)`` (one block, vmapped inside) to ``n`` rows in blocks.
+
+    Rows are padded (copies of the last) to whole blocks per device; returns host arrays with
+    the padding dropped.
+    """
+    mesh = _mesh()
+    n_dev = mesh.devices.size
+    n_blocks = int(math.ceil(n / block / n_dev) * n_dev)
+    idx = np.minimum(np.arange(n_blocks * block), n - 1)
+    sh = NamedSharding(mesh, PartitionSpec("batch"))
+    put = {k: jax.device_put(np.asarray(v)[idx].reshape(n_blocks, block, *np.shape(v)[1:]), sh)
+           for k, v in arrays.items()}
+    out = _sharded(fn, mesh, static)(put)
+    return jax.tree_util.tree_map(lambda x: np.asarray(x).reshape(-1, *x.shape[2:])[:n], out)
+
+
+@functools.lru_cache(maxsize=16)
+def _sharded(fn, mesh: Mesh, static: tuple):
+    spec = PartitionSpec("batch")
+
+    def local(blocks):
+        return lax.map(lambda b: fn(static, **b), blocks)
+
+    return jax.jit(jax.shard_map(local, mesh=mesh, in_specs=(spec,), out_specs=spec,
+                                 check_vma=False))
+
+
+# ---------------------------------------------------------------------------------------------
+# simulate once
+
+
+def _sim_block(static: tuple, **cols) -> dict[str, jax.Array]:
+    (config,) = static
+
+    def one(cols):
+        sc = Scenario(**cols)
+        log = _simulate(sc, config)
+        return {"t": log.t, "r": log.r, "q": log.q, "e_vel": log.qd - log.qd_d,
+                "q_d": log.q_d_impact, "t_d": log.t_d, "r_b": log.r_b, "status": log.status}
+
+    return jax.vmap(one)(cols)
+
+
+def simulate_logs(grid: str | os.PathLike | Grid = "small", seeds: int = 1, *,
+                  config: SimConfig | None = None, block: int = BLOCK,
+                  progress: bool = False) -> Logs:
+    """Simulate every (grid point, seed) scenario once; keep what classification needs.
+
+    Scenarios are built as in :func:`jaxmon.sweep` (seed 0 noise-free, seeds > 0 with the
+    config's sensor noise), so the logs are those a sweep classifies.
+
+    Raises:
+        TuneError: bad grid, seeds or dtype.
+    """
+    from jaxmon.sweep import _scenario_arrays
+
+    config = config or SimConfig()
+    if config.dtype != "float64" or not jax.config.jax_enable_x64:
+        raise TuneError("tuning needs float64: jax_enable_x64 on and SimConfig(dtype='float64')")
+    try:
+        grid = get_grid(grid)
+    except ValueError as exc:
+        raise TuneError(str(exc)) from None
+    if isinstance(seeds, bool) or not isinstance(seeds, (int, np.integer)) or seeds < 1:
+        raise TuneError(f"seeds = {seeds!r}; allowed: an integer >= 1")
+    seeds = int(seeds)
+    n = len(grid) * seeds
+    t0 = time.perf_counter()
+    if progress:
+        print(f"jaxmon tune: simulating {n} scenarios once ...", file=sys.stderr, flush=True)
+    host = _scenario_arrays(grid.points(), seeds, np.arange(n), config)
+    out = _run_blocks(_sim_block, host, n, block, (config,))
+    return Logs(
+        t=out["t"][0], r=out["r"], q=out["q"], e_vel=out["e_vel"], q_d=out["q_d"],
+        t_d=out["t_d"][0], r_b=out["r_b"][0], status=out["status"].astype(np.int32),
+        alpha_deg=host["alpha_deg"].astype(np.float64), x_imp=host["x_imp"].astype(np.float64),
+        beta_deg=host["beta_deg"].astype(np.float64), seed=host["seed"].astype(np.int64),
+        grid=grid, seeds=seeds, config=config, simulate_s=time.perf_counter() - t0,
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# classify many times: per-scenario thresholds for many structural fields at once
+
+
+class Needs(NamedTuple):
+    """Per-scenario verdict thresholds (leading axis: scenarios; see the module docstring).
+
+    Attributes:
+        need_e_m: [N, Cx, Ca, Cm, Cc] smallest e_m passing (17) (-inf: empty window).
+        need_zeta, need_epsilon, need_iota: [N, Cx] smallest zeta / epsilon / iota.
+        decided: [N, Cx] bool, some impact reached its decision (else YetUnknown).
+        bad: [N] bool, non-finite sample or non-ok status: never Expected.
+    """
+
+    need_e_m: Any
+    need_zeta: Any
+    need_epsilon: Any
+    need_iota: Any
+    decided: Any
+    bad: Any
+
+
+def _needs_one(t, t_d, r_b, r, q, e_vel, q_d, status, A, M, MC, XI, W):
+    """:class:`Needs` of one scenario for every (xi, a, m_max, m_c) (the classifier's exact
+    arithmetic: detector eq. 8-9, envelope eq. 15-16 with Algorithm 1's resets and window,
+    (18) and xi as :mod:`jaxmon.margin` reads them)."""
+    nT, n = r.shape
+    k = jnp.arange(nT)
+    t_prev = jnp.concatenate([t[:1], t[:-1]])
+    dt = _rounded(jnp.where(k > 0, t - t_prev, 1.0))
+    r_prev = jnp.concatenate([r[:1], r[:-1]])
+    dr = jnp.where((k > 0)[:, None], (r - r_prev) / dt[:, None], 0.0)  # eq. (8)
+    adr = jnp.abs(dr)
+    adr_prev = jnp.concatenate([jnp.zeros_like(adr[:1]), adr[:-1]])
+    det = (k > 0) & jnp.any((adr >= r_b) & (adr_prev < r_b), axis=1)  # eq. (9)
+    kj = lax.cummax(jnp.where(det, k, -1))
+    has = kj >= 0
+    kj0 = jnp.maximum(kj, 0)
+    tj = t[kj0]
+    kj_prev = jnp.concatenate([jnp.full((1,), -1, kj.dtype), kj[:-1]])
+
+    # eq. (15): running min / max over ages 0..L of e_vel, for every L < W, as shifted slices
+    mins, maxs = [e_vel], [e_vel]
+    for age in range(1, W):
+        sh = jnp.concatenate([jnp.full((age, n), jnp.inf, e_vel.dtype), e_vel[:-age]])
+        shm = jnp.concatenate([jnp.full((age, n), -jnp.inf, e_vel.dtype), e_vel[:-age]])
+        mins.append(jnp.minimum(mins[-1], sh))
+        maxs.append(jnp.maximum(maxs[-1], shm))
+    mins, maxs = jnp.stack(mins), jnp.stack(maxs)  # [W, T, n]
+    base = jnp.where(has, kj, 0)
+
+    def window_minmax(m_max):
+        m = jnp.minimum(1 + k - base, m_max)  # Algorithm 1: m = 1 at an impact, grows to m_max
+        L = jnp.clip(jnp.minimum(m, k), 0, W - 1)  # samples max(0, k - m) .. k
+        return mins[L, k], maxs[L, k]
+
+    xmin, xmax = jax.vmap(window_minmax)(M)  # [Cm, T, n]
+    fresh = (k == 0) | det
+
+    def env(a, xmn, xmx):  # eq. (16), the same operations as jaxmon.envelope_step
+        adt = _rounded(a * dt)
+        w = _rounded(1 - adt)
+
+        def step(c, inp):
+            lb, ub = c
+            x, mn, mx, fr, wk, ak = inp
+            lb = jnp.minimum(mn, _rounded(wk * lb) + _rounded(ak * mn))
+            ub = jnp.maximum(mx, _rounded(wk * ub) + _rounded(ak * mx))
+            lb = jnp.where(fr, x, lb)
+            ub = jnp.where(fr, x, ub)
+            return (lb, ub), jnp.max(jnp.maximum(lb, -ub))
+
+        z = jnp.zeros((n,), e_vel.dtype)
+        _, g = lax.scan(step, (z, z), (e_vel, xmn, xmx, fresh, w, adt))
+        return g
+
+    g = jax.vmap(lambda a: jax.vmap(lambda mn, mx: env(a, mn, mx))(xmin, xmax))(A)
+    # g: [Ca, Cm, T] = max_i max(lb, -ub): (17) holds at k iff e_m >= g_k
+
+    dev10 = jnp.abs(t - t_d)
+    dev11 = _safe_norm(q - q_d)
+    dev12 = jnp.abs(t - t[jnp.maximum(kj_prev, 0)])
+    has12 = det & (kj_prev >= 0)
+
+    def per_xi(xi):
+        timeout = has & (t - tj > xi)
+        timeout_prev = jnp.concatenate([jnp.zeros((1,), bool), timeout[:-1]])
+        same_prev = jnp.concatenate([jnp.zeros((1,), bool), kj[1:] == kj[:-1]])
+        decided = jnp.any(timeout)
+        k_star = jnp.max(jnp.where(timeout, k, -1))
+        j_star = jnp.where(decided, kj[jnp.maximum(k_star, 0)], -1)
+        imp = det & (k <= j_star) & decided
+        win0 = has & ~(timeout_prev & same_prev) & (kj == j_star) & decided
+
+        def per_mc(m_c):
+            c18 = t >= _rounded(m_c * dt) + tj  # eq. (18) as the classifier evaluates it
+            win = win0 & c18
+            return jnp.max(jnp.where(win, g, -jnp.inf), axis=-1)  # [Ca, Cm]
+
+        ne = jnp.moveaxis(lax.map(per_mc, MC), 0, -1)  # [Ca, Cm, Cc]; lax.map: small memory
+        return (ne, jnp.max(jnp.where(imp, dev10, 0.0)), jnp.max(jnp.where(imp, dev11, 0.0)),
+                jnp.max(jnp.where(imp & has12, dev12, 0.0)), decided)
+
+    ne, nz, neps, nio, dec = lax.map(per_xi, XI)
+    finite = (jnp.all(jnp.isfinite(r)) & jnp.all(jnp.isfinite(q)) & jnp.all(jnp.isfinite(e_vel))
+              & jnp.all(jnp.isfinite(t)))
+    bad = ~finite | (status != STATUS_OK)  # a dt < 1 is checked before (tune's _values)
+    return Needs(ne, nz, neps, nio, dec, bad)
+
+
+def _safe_norm(x: jax.Array) -> jax.Array:
+    """Row 2-norm (the classifier's formula for eq. 11)."""
+    sq = jnp.sum(x * x, axis=-1)
+    pos = sq > 0
+    return jnp.where(pos, jnp.sqrt(jnp.where(pos, sq, 1.0)), 0.0)
+
+
+def _needs_block(static: tuple, **b) -> Needs:
+    W, t, t_d, r_b, A, M, MC, XI = static
+    t, t_d, r_b = jnp.asarray(np.asarray(t)), jnp.asarray(t_d), jnp.asarray(np.asarray(r_b))
+    A, XI = jnp.asarray(np.asarray(A, float)), jnp.asarray(np.asarray(XI, float))
+    M, MC = jnp.asarray(np.asarray(M, np.int32)), jnp.asarray(np.asarray(MC, np.int32))
+    f = functools.partial(_needs_one, t, t_d, r_b, A=A, M=M, MC=MC, XI=XI, W=W)
+    return jax.vmap(lambda r, q, e, qd, s: f(r, q, e, qd, s))(
+        b["r"], b["q"], b["e_vel"], b["q_d"], b["status"])
+
+
+def _freeze(x: np.ndarray) -> tuple:
+    return tuple(np.asarray(x).tolist())
+
+
+def compute_needs(logs: Logs, a: Sequence[float], m_max: Sequence[int], m_c: Sequence[int],
+                  xi: Sequence[float], *, block: int = BLOCK) -> Needs:
+    """Per-scenario thresholds for every combination of the structural fields (one pass).
+
+    Args:
+        logs: from :func:`simulate_logs`.
+        a, m_max, m_c, xi: the values to combine (axes Ca, Cm, Cc, Cx of :class:`Needs`).
+
+    Returns:
+        :class:`Needs` as host arrays.
+    """
+    W = int(max(m_max)) + 1
+    static = (W, _freeze(logs.t), float(logs.t_d), _freeze(logs.r_b),
+              tuple(float(v) for v in a), tuple(int(v) for v in m_max),
+              tuple(int(v) for v in m_c), tuple(float(v) for v in xi))
+    arrays = {"r": logs.r, "q": logs.q, "e_vel": logs.e_vel, "q_d": logs.q_d,
+              "status": logs.status}
+    out = _run_blocks(_needs_block, arrays, len(logs.status), block, static)
+    return Needs(*out)
+
+
+def _cls_block(static: tuple, **b) -> dict[str, jax.Array]:
+    from jaxmon.monitor import run_monitor
+
+    tunings, t, t_d, r_b, mw = static
+    tu = Tuning(**{f: jnp.asarray(np.asarray(v)) for f, v in zip(
+        ("m_max", "m_c", "a", "epsilon", "zeta", "xi", "e_m", "iota"), tunings, strict=True)})
+    t = jnp.asarray(np.asarray(t))
+
+    def one(tu1, r, q, e, qd):
+        o = run_monitor(tu1, t, r, q, e, jnp.zeros_like(e), jnp.asarray(t_d), qd,
+                        jnp.asarray(np.asarray(r_b)), max_window=mw)
+        return o.verdict
+
+    return {"verdict": jax.vmap(lambda r, q, e, qd: jax.vmap(
+        lambda tu1: one(tu1, r, q, e, qd))(tu))(b["r"], b["q"], b["e_vel"], b["q_d"])}
+
+
+def classify_logs(tunings: Tuning | Sequence[Tuning], logs: Logs, *, block: int = BLOCK) -> np.ndarray:
+    """Algorithm 1 (:func:`jaxmon.run_monitor`) over every stored log with each tuning.
+
+    Returns:
+        [N, len(tunings)] int32 :class:`jaxmon.Mode` verdict codes (non-ok scenarios included;
+        mask them with ``logs.status``).
+    """
+    single = isinstance(tunings, Tuning)
+    ts = [tunings] if single else list(tunings)
+    for t in ts:
+        t.validate(dt=np.diff(logs.t))
+    cols = tuple(tuple(d[f] for d in (t.as_dict() for t in ts))
+                 for f in ("m_max", "m_c", "a", "epsilon", "zeta", "xi", "e_m", "iota"))
+    mw = max(int(t.m_max) for t in ts)
+    static = (cols, _freeze(logs.t), float(logs.t_d), _freeze(logs.r_b), mw)
+    arrays = {"r": logs.r, "q": logs.q, "e_vel": logs.e_vel, "q_d": logs.q_d}
+    out = _run_blocks(_cls_block, arrays, len(logs.status), block, static)
+    return out["verdict"].astype(np.int32)
+
+
+# ---------------------------------------------------------------------------------------------
+# curves and their figures of merit
+
+
+def curve(expected: np.ndarray, logs: Logs) -> Table:
+    """Expected percentage per beta (ok scenarios only), as :func:`jaxmon.results.expected_vs_beta`."""
+    ok = logs.status == STATUS_OK
+    table = Table({
+        "tuning": np.full(len(ok), "t"),
+        "beta_deg": logs.beta_deg,
+        "status": np.asarray(STATUS_NAMES)[logs.status],
+        "verdict": np.where(ok, np.where(expected, "Expected", "Unexpected"), ""),
+    })
+    return expected_vs_beta(table, ["t"])
+
+
+def band_stats(beta: np.ndarray, pct: np.ndarray, band: float | tuple[float, float]) -> dict[str, Any]:
+    """Figures of merit of an expected-vs-beta curve for a band.
+
+    Args:
+        beta, pct: the curve (expected percentage per beta; NaN where no scenario is ok).
+        band: B (the band |beta| <= B) or an interval (lo, hi) of beta [deg].
+
+    Returns:
+        dict with ``in_band_ok`` (100 % at every beta of the band), ``always_expected``
+        ([lo, hi], the contiguous 100 % run around the band, or None), and per side ``neg`` /
+        ``pos`` (betas below / above the band): ``first_zero_beta`` (the first beta beyond the
+        band at 0 %, None if never), ``ambiguous_betas`` (betas beyond the always-expected
+        range, before the first 0 %), ``strip_width_deg`` (their number x the beta step; 0 = a
+        sharp edge), ``spill`` (grid betas beyond the band before the first 0 % one; their
+        number + 1 if never 0 %).
+    """
+    beta = np.asarray(beta, float)
+    pct = np.asarray(pct, float)
+    lo_b, hi_b = (-float(band), float(band)) if np.ndim(band) == 0 else map(float, band)
+    tol = 1e-9 * max(1.0, abs(lo_b), abs(hi_b))
+    inside = (beta >= lo_b - tol) & (beta <= hi_b + tol)
+    valid = ~np.isnan(pct)
+    in_ok = bool(np.all(pct[inside & valid] >= 100.0)) and bool(np.any(inside & valid))
+    ub = np.unique(beta)
+    step = float(np.min(np.diff(ub))) if len(ub) > 1 else 1.0
+    out: dict[str, Any] = {"in_band_ok": in_ok}
+    lo = hi = None
+    if in_ok:
+        order = np.argsort(beta)
+        b, p = beta[order], pct[order]
+        full = (p >= 100.0) | np.isnan(p)
+        ins = np.flatnonzero((b >= lo_b - tol) & (b <= hi_b + tol))
+        i0, i1 = int(ins[0]), int(ins[-1])
+        while i0 > 0 and full[i0 - 1]:
+            i0 -= 1
+        while i1 < len(b) - 1 and full[i1 + 1]:
+            i1 += 1
+        lo, hi = float(b[i0]), float(b[i1])
+    out["always_expected"] = None if lo is None else [lo, hi]
+    for side, sel in (("neg", beta < lo_b - tol), ("pos", beta > hi_b + tol)):
+        order = np.argsort(np.abs(beta[sel] - (lo_b if side == "neg" else hi_b)))
+        b, p = beta[sel][order], pct[sel][order]
+        zero = np.flatnonzero(p == 0.0)
+        first = int(zero[0]) if len(zero) else None
+        lim = lo if side == "neg" else hi
+        if lim is None:
+            amb = []
+        else:
+            before = b[: first if first is not None else len(b)]
+            amb = [float(x) for x in before if (x < lim if side == "neg" else x > lim)]
+        out[side] = {
+            "first_zero_beta": None if first is None else float(b[first]),
+            "ambiguous_betas": amb,
+            "strip_width_deg": len(amb) * step,
+            "spill": first if first is not None else len(b) + 1,
+            "betas_beyond_band": len(b),
+        }
+    return out
+
+
+def widest_full_run(beta: np.ndarray, pct: np.ndarray) -> tuple[float, float] | None:
+    """The widest contiguous beta range at 100 % Expected (None if there is none)."""
+    order = np.argsort(beta)
+    b, p = np.asarray(beta, float)[order], np.asarray(pct, float)[order]
+    best, start = None, None
+    for i in range(len(b) + 1):
+        if i < len(b) and p[i] >= 100.0:
+            start = i if start is None else start
+        elif start is not None:
+            if best is None or i - start > best[1] - best[0] + 1:
+                best = (start, i - 1)
+            start = None
+    return None if best is None else (float(b[best[0]]), float(b[best[1]]))
+
+
+# ---------------------------------------------------------------------------------------------
+# the search
+
+
+@dataclasses.dataclass
+class TuneResult:
+    """What :func:`tune` returns.
+
+    Attributes:
+        tuning: the found :class:`jaxmon.Tuning`.
+        band: the requested band [deg].
+        evb: its expected-vs-beta table (columns of :data:`jaxmon.results.EVB_COLUMNS`),
+            from re-classifying every stored log with ``tuning``.
+        stats: :func:`band_stats` of that curve.
+        report: everything ``tune.json`` holds (band, tuning, stats, search record, timings).
+    """
+
+    tuning: Tuning
+    band: float
+    evb: Table
+    stats: dict[str, Any]
+    report: dict[str, Any]
+
+
+def _pad(x: float, floor: float = 0.0) -> float:
+    if not math.isfinite(x):
+        return floor
+    return max(floor, x + max(PAD_REL * abs(x), PAD_ABS))
+
+
+def check_band(band: Any, grid: Grid) -> float:
+    """``band`` as a float after checking it against the grid.
+
+    Raises:
+        TuneError: non-numeric, NaN, negative, beyond the grid's |beta| range, or no grid beta
+            inside it.
+    """
+    try:
+        if isinstance(band, bool):
+            raise TypeError
+        b = float(band)
+    except (TypeError, ValueError):
+        raise TuneError(f"band {band!r}: must be a number of degrees >= 0") from None
+    if not math.isfinite(b) or b < 0:
+        raise TuneError(f"band {band!r}: must be a finite number of degrees >= 0")
+    betas = np.asarray(grid.beta_deg)
+    top = float(np.max(np.abs(betas)))
+    if b > top:
+        raise TuneError(
+            f"band {b:g} deg cannot be reached on grid {_gname(grid)}: its |beta| goes up to "
+            f"{top:g} deg only (allowed: 0 .. {top:g})"
+        )
+    if not np.any(np.abs(betas) <= b * (1 + 1e-9)):
+        raise TuneError(f"band {b:g} deg holds no beta of grid {_gname(grid)} "
+                        f"(betas {', '.join(f'{x:g}' for x in betas)})")
+    return b
+
+
+def _gname(grid: Grid) -> str:
+    return grid.name if grid.name in GRID_NAMES else pathlib.Path(grid.name).name
+
+
+def _resolve_base(base: str | os.PathLike | Tuning) -> tuple[str, Tuning]:
+    from jaxmon.sweep import SweepInputError, resolve_tunings
+
+    try:
+        ((name, t),) = resolve_tunings([base] if not isinstance(base, Tuning) else {"base": base})
+    except SweepInputError as exc:
+        raise TuneError(str(exc)) from None
+    return name, t
+
+
+def tune(
+    band: float,
+    grid: str | os.PathLike | Grid = "paper",
+    seeds: int = 1,
+    *,
+    config: SimConfig | None = None,
+    base: str | os.PathLike | Tuning = "fig7b",
+    a: Sequence[float] | None = None,
+    m_max: Sequence[int] | None = None,
+    m_c: Sequence[int] | None = None,
+    xi: Sequence[float] | None = None,
+    logs: Logs | None = None,
+    progress: bool = False,
+) -> TuneResult:
+    """Find a tuning that is 100 % Expected for |beta| <= ``band`` and 0 % as soon as possible beyond.
+
+    Simulates the grid once (or uses ``logs``), computes every scenario's exact thresholds of
+    e_m, epsilon, zeta, iota for each combination of the structural fields (a, m_max, m_c, xi),
+    sets the four thresholds to their in-band maxima and keeps the best combination (see the
+    module docstring); then re-classifies every log with the found tuning.
+
+    Args:
+        band: B [deg] >= 0; the band is |beta| <= B.
+        grid: "paper", "small", a grid TOML path or a :class:`jaxmon.Grid`.
+        seeds: seeds per grid point (as :func:`jaxmon.sweep`).
+        config: closed-loop settings (float64).
+        base: a paper tuning name, a TOML path or a Tuning: its a, m_max, m_c, xi join the
+            search values.
+        a, m_max, m_c, xi: search values (defaults :data:`DEFAULT_A`, :data:`DEFAULT_M_MAX`,
+            :data:`DEFAULT_M_C`, :data:`DEFAULT_XI`; the base's values are always added).
+        logs: stored logs from :func:`simulate_logs` (the grid / seeds / config arguments are
+            then taken from them), e.g. to tune several bands with one simulation.
+        progress: print progress to stderr.
+
+    Returns:
+        :class:`TuneResult`.
+
+    Raises:
+        TuneError: bad band / grid / search values, or no candidate of the search reaches 100 %
+            Expected over the band (e.g. an in-band scenario that never reaches a verdict).
+    """
+    base_name, base_t = _resolve_base(base)
+    if logs is None:
+        config = config or SimConfig()
+        try:
+            g = get_grid(grid)
+        except ValueError as exc:
+            raise TuneError(str(exc)) from None
+        band = check_band(band, g)
+        logs = simulate_logs(g, seeds, config=config, progress=progress)
+    else:
+        band = check_band(band, logs.grid)
+    dtmax = float(np.max(np.diff(logs.t)))
+    A = _values("a", a if a is not None else DEFAULT_A, float, base_t.a,
+                lambda v: 0 < v and v * dtmax < 1, f"0 < a < {1 / dtmax:g} (a dt < 1)")
+    M = _values("m_max", m_max if m_max is not None else DEFAULT_M_MAX, int, base_t.m_max,
+                lambda v: 1 <= v <= 200, "integers 1 .. 200")
+    MC = _values("m_c", m_c if m_c is not None else DEFAULT_M_C, int, base_t.m_c,
+                 lambda v: 0 <= v, "integers >= 0")
+    XI = _values("xi", xi if xi is not None else DEFAULT_XI, float, base_t.xi,
+                 lambda v: v > 0, "numbers > 0 [s]")
+
+    t0 = time.perf_counter()
+    if progress:
+        n_c = len(A) * len(M) * len(MC) * len(XI)
+        print(f"jaxmon tune: thresholds of {len(logs.status)} scenarios x {n_c} candidates ...",
+              file=sys.stderr, flush=True)
+    key = (id(logs), tuple(A), tuple(M), tuple(MC), tuple(XI))
+    if _NEEDS_CACHE.get("key") == key:  # several bands over the same logs: one pass
+        needs = _NEEDS_CACHE["needs"]
+    else:
+        needs = compute_needs(logs, A, M, MC, XI)
+        _NEEDS_CACHE.update(key=key, needs=needs, logs=logs)  # logs held: id stays unique
+    needs_s = time.perf_counter() - t0
+
+    ok = logs.status == STATUS_OK
+    beta = logs.beta_deg
+    tol = 1e-9 * max(1.0, band)
+    inb = ok & (np.abs(beta) <= band + tol)
+    if not np.any(inb):
+        raise TuneError(f"band {band:g} deg: no scenario inside it simulated cleanly")
+    betas = np.unique(beta)
+    record = []
+    best = None
+    for ix, ia, im, ic in itertools.product(range(len(XI)), range(len(A)), range(len(M)),
+                                           range(len(MC))):
+        ne = needs.need_e_m[:, ix, ia, im, ic]
+        nz, neps, nio = (x[:, ix] for x in (needs.need_zeta, needs.need_epsilon, needs.need_iota))
+        can = needs.decided[:, ix] & ~needs.bad
+        cand = {"a": A[ia], "m_max": M[im], "m_c": MC[ic], "xi": XI[ix]}
+        n_never = int(np.sum(inb & ~can))
+        if n_never:
+            record.append({**cand, "feasible": False, "in_band_never_decided": n_never})
+            continue
+        thr = {
+            "e_m": _pad(float(np.max(ne[inb])), 0.0),
+            "epsilon": _pad(float(np.max(neps[inb])), FLOOR),
+            "zeta": _pad(float(np.max(nz[inb])), FLOOR),
+            "iota": _pad(float(np.max(nio[inb])), FLOOR),
+        }
+        exp = (can & ok & (ne <= thr["e_m"]) & (neps <= thr["epsilon"]) & (nz <= thr["zeta"])
+               & (nio <= thr["iota"]))
+        pct = _pct(exp, ok, beta, betas)
+        st = band_stats(betas, pct, band)
+        n_out = int(np.sum(exp & ok & ~inb))
+        score = (st["neg"]["spill"] + st["pos"]["spill"],
+                 max(st["neg"]["spill"], st["pos"]["spill"]), n_out)
+        record.append({**cand, **thr, "feasible": True, "spill_neg": st["neg"]["spill"],
+                       "spill_pos": st["pos"]["spill"], "n_expected_outside_band": n_out,
+                       "always_expected": st["always_expected"]})
+        if best is None or score < best[0]:
+            best = (score, cand, thr, exp)
+    if best is None:
+        worst = min(r["in_band_never_decided"] for r in record)
+        raise TuneError(
+            f"no tuning of the search reaches 100 % Expected for |beta| <= {band:g} deg on grid "
+            f"{_gname(logs.grid)}: at least {worst} in-band scenario(s) never reach a verdict "
+            "(no impact detected, or the log ends less than xi after it)"
+        )
+    _, cand, thr, exp_pred = best
+    found = Tuning(m_max=int(cand["m_max"]), m_c=int(cand["m_c"]), a=float(cand["a"]),
+                   epsilon=thr["epsilon"], zeta=thr["zeta"], xi=float(cand["xi"]),
+                   e_m=thr["e_m"], iota=thr["iota"])
+
+    # verify: Algorithm 1 over every stored log with the found tuning
+    t1 = time.perf_counter()
+    verdict = classify_logs(found, logs)[:, 0]
+    exp = (verdict == _EXP) & ok
+    mismatch = int(np.sum(exp != (exp_pred & ok)))
+    verify_s = time.perf_counter() - t1
+    evb = curve(exp, logs)
+    stats = band_stats(evb["beta_deg"], evb["expected_percent"], band)
+    evb_named = Table({k: (np.full(len(evb), f"tuned |beta| <= {band:g}") if k == "tuning"
+                           else evb[k]) for k in evb.columns})
+    report = {
+        "band_deg": band,
+        "grid": logs.grid.name,
+        "grid_shape": list(logs.grid.shape),
+        "seeds": logs.seeds,
+        "scenarios": int(len(ok)),
+        "scenarios_ok": int(ok.sum()),
+        "base": base_name,
+        "tuning": found.as_dict(),
+        "in_band_ok": stats["in_band_ok"],
+        "always_expected_deg": stats["always_expected"],
+        "strip": {s: stats[s] for s in ("neg", "pos")},
+        "expected_vs_beta": [{"beta_deg": float(b), "expected_percent": float(p)}
+                             for b, p in zip(evb["beta_deg"], evb["expected_percent"], strict=True)],
+        "verify_mismatches": mismatch,
+        "search": {"a": A, "m_max": M, "m_c": MC, "xi": XI, "candidates": len(record),
+                   "feasible": sum(r["feasible"] for r in record),
+                   "score": "spill_neg + spill_pos, then max, then n_expected_outside_band",
+                   "record": record},
+        "timing_s": {"simulate": logs.simulate_s, "thresholds": needs_s, "verify": verify_s},
+        "jax_version": jax.__version__,
+    }
+    if mismatch:
+        print(f"jaxmon tune: warning: {mismatch} verdict(s) differ from the threshold prediction",
+              file=sys.stderr)
+    return TuneResult(found, band, evb_named, stats, report)
+
+
+def _pct(exp: np.ndarray, ok: np.ndarray, beta: np.ndarray, betas: np.ndarray) -> np.ndarray:
+    idx = np.searchsorted(betas, beta)
+    n_ok = np.bincount(idx[ok], minlength=len(betas))
+    n_exp = np.bincount(idx[ok & exp], minlength=len(betas))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(n_ok > 0, 100.0 * n_exp / np.maximum(n_ok, 1), np.nan)
+
+
+def _values(name, values, kind, extra, pred, allowed) -> list:
+    try:
+        vals = [kind(v) for v in values]
+        if kind is int and any(float(v) != int(float(v)) for v in values):
+            raise ValueError
+    except (TypeError, ValueError):
+        raise TuneError(f"{name} search values {list(values)!r}; allowed: {allowed}") from None
+    if extra is not None:
+        vals.append(kind(np.asarray(extra).item()))
+    if not vals or not all(pred(v) for v in vals):
+        raise TuneError(f"{name} search values {vals}; allowed: {allowed}")
+    return sorted(set(vals))
+
+
+# ---------------------------------------------------------------------------------------------
+# output files
+
+
+def write_outputs(result: TuneResult, out_dir: str | os.PathLike) -> pathlib.Path:
+    """Write ``tuning.toml``, ``fig7.png``, ``expected_vs_beta.csv`` and ``tune.json`` into ``out_dir``."""
+    import tomli_w
+
+    out = pathlib.Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    r = result.report
+    ae = r["always_expected_deg"]
+    head = (f"# jaxmon tune --band {result.band:g} on grid {pathlib.Path(r['grid']).name}: "
+            f"always Expected for beta {ae[0]:g} .. {ae[1]:g} deg\n" if ae else "")
+    write_atomic(out / "tuning.toml", (head + tomli_w.dumps(result.tuning.as_dict())).encode())
+    result.evb.to_csv(out / "expected_vs_beta.csv")
+    plot_expected_vs_beta(result.evb, out / "fig7.png",
+                          title=f"jaxmon tune --band {result.band:g}: grid {pathlib.Path(r['grid']).name}, "
+                                f"strip {r['strip']['neg']['strip_width_deg']:g} / "
+                                f"{r['strip']['pos']['strip_width_deg']:g} deg")
+    write_atomic(out / "tune.json", (json.dumps(r, indent=1) + "\n").encode())
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# command line: `jaxmon tune`
+
+
+def register(parser: argparse.ArgumentParser) -> None:
+    """Arguments of ``jaxmon tune``."""
+    parser.add_argument("--band", required=True, metavar="B",
+                        help="wanted band [deg]: 100 %% Expected for |beta| <= B, 0 %% beyond")
+    parser.add_argument("--grid", default="paper", help="paper (default), small or a grid TOML file")
+    parser.add_argument("--seeds", type=int, default=1, help="seeds per grid point (default 1)")
+    parser.add_argument("--out", metavar="DIR", help="output folder (default out/tune-B)")
+    parser.add_argument("--base", default="fig7b",
+                        help=f"starting tuning ({', '.join(TUNING_NAMES)} or a TOML file): its "
+                             "a, m_max, m_c, xi join the search values (default fig7b)")
+    parser.add_argument("--a", type=_floats, metavar="LIST", help="search values of a [1/s], comma-separated")
+    parser.add_argument("--m-max", type=_ints, metavar="LIST", help="search values of m_max")
+    parser.add_argument("--m-c", type=_ints, metavar="LIST", help="search values of m_c")
+    parser.add_argument("--xi", type=_floats, metavar="LIST", help="search values of xi [s]")
+    parser.add_argument("--duration", type=float, metavar="S", help="simulated time per scenario [s]")
+    parser.add_argument("--cpu-devices", type=int, metavar="N",
+                        help="split the CPU into N XLA devices (default: one per core)")
+    parser.add_argument("--no-cache", action="store_true", help="no persistent compilation cache")
+    parser.add_argument("--no-progress", action="store_true", help="no progress messages")
+
+
+def _floats(s: str) -> list[float]:
+    try:
+        return [float(x) for x in s.split(",") if x.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{s!r}: comma-separated numbers expected") from None
+
+
+def _ints(s: str) -> list[int]:
+    try:
+        return [int(x) for x in s.split(",") if x.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{s!r}: comma-separated integers expected") from None
+
+
+def run(args: argparse.Namespace) -> int:
+    """``jaxmon tune``: validate, simulate once, search, verify, write the outputs."""
+    from jaxmon.cli import UsageError
+    from jaxmon.sweep import DEFAULT_CACHE_DIR, _cpu_only, check_out_dir, enable_compilation_cache
+
+    try:
+        grid = get_grid(args.grid)
+        band = check_band(args.band, grid)
+        _resolve_base(args.base)
+    except (ValueError, TuneError) as exc:
+        raise UsageError(str(exc)) from None
+    if args.seeds < 1:
+        raise UsageError(f"--seeds {args.seeds}; allowed: an integer >= 1")
+    config = SimConfig()
+    if args.duration is not None:
+        if not args.duration > config.t_d:
+            raise UsageError(f"--duration {args.duration}; allowed: > t_d = {config.t_d} s")
+        config = config.replace(duration=args.duration)
+    out = args.out or f"out/tune-{band:g}"
+    try:
+        check_out_dir(out)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    if args.cpu_devices is not None and args.cpu_devices < 1:
+        raise UsageError(f"--cpu-devices {args.cpu_devices}; allowed: an integer >= 1")
+
+    jax.config.update("jax_enable_x64", True)
+    forced = "xla_force_host_platform_device_count" in os.environ.get("XLA_FLAGS", "")
+    n_cpu = args.cpu_devices or (os.cpu_count() or 1 if _cpu_only() and not forced else None)
+    if n_cpu:
+        try:
+            jax.config.update("jax_num_cpu_devices", int(n_cpu))
+        except RuntimeError:
+            pass
+    if not args.no_cache:
+        enable_compilation_cache(os.environ.get("JAXMON_CACHE_DIR") or DEFAULT_CACHE_DIR)
+    try:
+        res = tune(band, grid, args.seeds, config=config, base=args.base, a=args.a,
+                   m_max=args.m_max, m_c=args.m_c, xi=args.xi, progress=not args.no_progress)
+    except TuneError as exc:
+        raise UsageError(str(exc)) from None
+    write_outputs(res, out)
+    r = res.report
+    ae = r["always_expected_deg"]
+    neg, pos = r["strip"]["neg"], r["strip"]["pos"]
+
+    def side(s):
+        fz = s["first_zero_beta"]
+        return (f"strip {s['strip_width_deg']:g} deg"
+                + (f", 0 % from beta {fz:g}" if fz is not None else ", never 0 %"))
+
+    print(f"band |beta| <= {band:g} deg on grid {_gname(grid)} ({r['scenarios']} scenarios; "
+          f"{r['search']['feasible']} of {r['search']['candidates']} candidates feasible): "
+          f"always Expected for beta {ae[0]:g} .. {ae[1]:g} deg; negative side: {side(neg)}; "
+          f"positive side: {side(pos)}; verified ({r['verify_mismatches']} mismatches)")
+    print("tuning: " + ", ".join(f"{k} = {v:.6g}" for k, v in r["tuning"].items()))
+    print(f"wrote {out}/: tuning.toml, fig7.png, expected_vs_beta.csv, tune.json")
+    return 0
