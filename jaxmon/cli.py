@@ -19,6 +19,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "monitor": ("jaxmon.monitor_cli", "classify a recorded robot log with Algorithm 1"),
     "sweep": ("jaxmon.sweep", "Monte Carlo sweep of scenarios x tunings -> results CSV, Fig. 7 PNG"),
     "crosscheck": ("jaxmon.crosscheck", "cross-check the plant and contact dynamics against MuJoCo C and MJX"),
+    "bench": ("jaxmon.bench", "benchmark the paper sweep against MuJoCo C, the NumPy reference and MJX"),
     "tune": ("jaxmon.tune", "batch-tune the classifier's thresholds to a wanted band of beta -> TOML, Fig. 7 PNG"),
     "sensitivity": ("jaxmon.sensitivity_cli", "d margin / d(scenario, tuning) over a grid -> CSV, heat map; --boundary: the beta where mu = 0"),
 }

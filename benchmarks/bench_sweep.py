@@ -1,0 +1,13 @@
+"""The paper sweep's speed against MuJoCo C, the NumPy reference and MJX (see ``jaxmon.bench``).
+
+    python benchmarks/bench_sweep.py [--quick] [--grid paper|small] [--out FILE.json]
+
+is ``jaxmon bench`` with the same arguments. Not a test.
+"""
+
+import sys
+
+from jaxmon.bench import _main
+
+if __name__ == "__main__":
+    sys.exit(_main(sys.argv[1:]))

@@ -1,0 +1,66 @@
+"""`jaxmon bench`: a smoke test of --quick (no timing is asserted) and the HLO flop counter."""
+
+import json
+import os
+import subprocess
+import sys
+
+import jax
+import jax.numpy as jnp
+
+from jaxmon.bench import hlo_flops
+from jaxmon.cli import main
+
+
+def _f(x):
+    def body(c, t):
+        c = jax.lax.cond(t >= 0, lambda c: c, lambda c: c * 0.0, c)
+        return jnp.sin(c) * 2.0 + c @ jnp.ones((4, 4)), None
+
+    c, _ = jax.lax.scan(body, x, jnp.arange(7.0))
+    return jax.lax.fori_loop(0, 5, lambda i, c: c * 1.5 + 1.0, c).sum()
+
+
+def test_hlo_flops_matches_xla_once_and_scales_with_trip_counts():
+    compiled = jax.jit(_f).lower(jnp.ones((3, 4))).compile()
+    cost = compiled.cost_analysis()
+    cost = cost[0] if isinstance(cost, (list, tuple)) else cost
+    text = compiled.as_text()
+    once = hlo_flops(text, trip_counts=False)
+    assert once["flops"] == cost["flops"]
+    assert once["transcendentals"] == cost["transcendentals"]
+    full = hlo_flops(text)
+    # scan body: dot 3x4x4 x 2, sin-chain mul + add 24, cond branch 12, counter/compare;
+    # fori body: mul + add 24, counter/compare
+    assert full["transcendentals"] == 7 * 12
+    assert full["flops"] > 6 * once["flops"]
+    assert full["unknown_trips"] == 0
+    assert sorted(v[0] for v in full["loops"].values()) == [5, 7]
+
+
+def test_bench_bad_input_one_line(capsys):
+    assert main(["bench", "--cpu-devices", "0"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--cpu-devices" in err[0]
+
+
+def test_bench_quick_smoke(tmp_path):
+    out = tmp_path / "bench.json"
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    r = subprocess.run([sys.executable, "-m", "jaxmon.cli", "bench", "--quick", "--out", str(out)],
+                       capture_output=True, text=True, env=env, timeout=600, check=False)
+    assert r.returncode == 0, r.stderr[-2000:]
+    for what in ("jaxmon float64", "MuJoCo C", "NumPy reference", "MJX", "ratios", "FLOPs"):
+        assert what in r.stdout
+    res = json.loads(out.read_text())
+    cold, warm = res["jaxmon"]["float64_cold"], res["jaxmon"]["float64_warm"]
+    assert cold["grid"] == "small" and cold["devices"] == os.cpu_count()
+    assert cold["counts"]["ok"] == cold["scenarios"]
+    for x in (cold["rate"], warm["rate"], res["mujoco"]["rate"], res["reference"]["rate"],
+              res["mjx"]["rate"], cold["flops_total"], cold["maxrss_mb"]):
+        assert x > 0
+    # the walk reproduces XLA's once-per-loop count up to the ops it does not model
+    assert abs(cold["flops_once"] / cold["flops_xla"] - 1) < 0.05
+    assert cold["flops_total"] > cold["flops_xla"]
+    assert res["mujoco"]["final_state_finite"] and res["mjx"]["finite"]
+    assert set(res["ratios"]) == {"mujoco", "reference_1core", "reference_all_cores", "mjx"}
