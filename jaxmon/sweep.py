@@ -269,7 +269,8 @@ def _settings(grid: Grid, seeds: int, tunings: list[tuple[str, Tuning]], config:
         "grid": grid.as_dict(),
         "seeds": seeds,
         "tunings": [{"name": n, **t.as_dict()} for n, t in tunings],
-        "config": dataclasses.asdict(config),
+        # sensor_noise follows from seeds (seeds == 1: noise-free, no draws): not a setting
+        "config": {k: v for k, v in dataclasses.asdict(config).items() if k != "sensor_noise"},
         "chunk": chunk,
         "block": block,
     }
@@ -490,6 +491,9 @@ def sweep(
     t_start = time.perf_counter()
     config = config or SimConfig()
     _check_dtype(config)
+    if isinstance(seeds, (int, np.integer)) and not isinstance(seeds, bool) and seeds == 1:
+        # seed 0 alone is noise-free: skip the (zero-scaled) noise draws, ~10 % of the sweep
+        config = config.replace(sensor_noise=False)
     try:
         grid = get_grid(grid)
     except ValueError as exc:
