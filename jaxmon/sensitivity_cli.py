@@ -27,7 +27,6 @@ import argparse
 import functools
 import io
 import math
-import os
 import pathlib
 import time
 
@@ -44,8 +43,8 @@ from jaxmon.sweep import (
     DEFAULT_CACHE_DIR,
     SweepInputError,
     check_out_dir,
-    enable_compilation_cache,
     resolve_tunings,
+    setup_runtime,
 )
 from jaxmon.tuning import TUNING_NAMES, Tuning
 
@@ -419,9 +418,7 @@ def run(args: argparse.Namespace) -> int:
 
     # entry-point settings, as `jaxmon sweep`: x64 and the persistent compilation cache (one
     # device: the run is dominated by compilation, sharding would not shorten it)
-    jax.config.update("jax_enable_x64", True)
-    if not args.no_cache:
-        enable_compilation_cache(args.cache_dir or os.environ.get("JAXMON_CACHE_DIR") or DEFAULT_CACHE_DIR)
+    setup_runtime(x64=True, split_cpu=False, cache=not args.no_cache, cache_dir=args.cache_dir)
 
     t0 = time.perf_counter()
     table = grid_sensitivity(named, grid, float(args.temperature), config, chunk=args.chunk)

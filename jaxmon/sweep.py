@@ -421,6 +421,29 @@ def _table(grid_points: dict[str, np.ndarray], seeds: int, names: Sequence[str],
     return Table(cols)
 
 
+def setup_runtime(
+    *, x64: bool = True, cpu_devices: int | None = None, split_cpu: bool = True,
+    cache: bool = True, cache_dir: str | os.PathLike | None = None,
+) -> None:
+    """Entry-point settings of the command line (never on import).
+
+    x64 on or off; on a CPU-only machine, one XLA device per core (or ``cpu_devices``) unless
+    ``XLA_FLAGS`` already forces a count or ``split_cpu`` is False; and the persistent
+    compilation cache in ``cache_dir`` (default ``$JAXMON_CACHE_DIR`` or DEFAULT_CACHE_DIR).
+    """
+    jax.config.update("jax_enable_x64", bool(x64))
+    if split_cpu or cpu_devices:
+        forced = "xla_force_host_platform_device_count" in os.environ.get("XLA_FLAGS", "")
+        n_cpu = cpu_devices or (os.cpu_count() or 1 if _cpu_only() and not forced else None)
+        if n_cpu:
+            try:
+                jax.config.update("jax_num_cpu_devices", int(n_cpu))
+            except RuntimeError:  # a backend is already running (e.g. called from Python)
+                pass
+    if cache:
+        enable_compilation_cache(cache_dir or os.environ.get("JAXMON_CACHE_DIR") or DEFAULT_CACHE_DIR)
+
+
 def enable_compilation_cache(path: str | os.PathLike = DEFAULT_CACHE_DIR) -> pathlib.Path | None:
     """Switch on JAX's persistent compilation cache in ``path`` (for entry points, not on import).
 
@@ -754,16 +777,8 @@ def run(args: argparse.Namespace) -> int:
 
     # entry-point settings (never on import): x64, CPU devices, compilation cache
     # float32 runs without x64, so nothing is promoted to float64 behind the config's back
-    jax.config.update("jax_enable_x64", args.dtype == "float64")
-    forced = "xla_force_host_platform_device_count" in os.environ.get("XLA_FLAGS", "")
-    n_cpu = args.cpu_devices or (os.cpu_count() or 1 if _cpu_only() and not forced else None)
-    if n_cpu:
-        try:
-            jax.config.update("jax_num_cpu_devices", int(n_cpu))
-        except RuntimeError:  # a backend is already running (e.g. called from Python)
-            pass
-    if not args.no_cache:
-        enable_compilation_cache(args.cache_dir or os.environ.get("JAXMON_CACHE_DIR") or DEFAULT_CACHE_DIR)
+    setup_runtime(x64=args.dtype == "float64", cpu_devices=args.cpu_devices,
+                  cache=not args.no_cache, cache_dir=args.cache_dir)
 
     try:
         res = sweep(dict(named), grid, args.seeds, config=config, chunk=args.chunk, block=args.block, out_dir=out,

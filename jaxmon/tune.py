@@ -809,7 +809,7 @@ def _ints(s: str) -> list[int]:
 def run(args: argparse.Namespace) -> int:
     """``jaxmon tune``: validate, simulate once, search, verify, write the outputs."""
     from jaxmon.cli import UsageError
-    from jaxmon.sweep import DEFAULT_CACHE_DIR, _cpu_only, check_out_dir, enable_compilation_cache
+    from jaxmon.sweep import check_out_dir, setup_runtime
 
     try:
         grid = get_grid(args.grid)
@@ -832,16 +832,7 @@ def run(args: argparse.Namespace) -> int:
     if args.cpu_devices is not None and args.cpu_devices < 1:
         raise UsageError(f"--cpu-devices {args.cpu_devices}; allowed: an integer >= 1")
 
-    jax.config.update("jax_enable_x64", True)
-    forced = "xla_force_host_platform_device_count" in os.environ.get("XLA_FLAGS", "")
-    n_cpu = args.cpu_devices or (os.cpu_count() or 1 if _cpu_only() and not forced else None)
-    if n_cpu:
-        try:
-            jax.config.update("jax_num_cpu_devices", int(n_cpu))
-        except RuntimeError:
-            pass
-    if not args.no_cache:
-        enable_compilation_cache(os.environ.get("JAXMON_CACHE_DIR") or DEFAULT_CACHE_DIR)
+    setup_runtime(x64=True, cpu_devices=args.cpu_devices, cache=not args.no_cache)
     try:
         res = tune(band, grid, args.seeds, config=config, base=args.base, a=args.a,
                    m_max=args.m_max, m_c=args.m_c, xi=args.xi, progress=not args.no_progress)
