@@ -305,6 +305,8 @@ def read_robot_log(
         The :class:`RobotLog`.
     """
     path = pathlib.Path(path)
+    if not path.is_file():
+        raise LogError(f"{path}: no such file (the log CSV; see the README's log format)")
     meta = read_sidecar(sidecar_path(path) if sidecar is None else sidecar)
     n, robot = meta["n"], meta["robot"]
     header, lines, rows = _read_csv(path)
