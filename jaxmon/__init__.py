@@ -1,62 +1,76 @@
 """jaxmon: aim-aware collision monitoring (JAX differentiable simulator + NumPy reference).
 
-The public API is re-exported here from one-stage-per-module private homes (MJX style).
+The public API is re-exported here from one-stage-per-module private homes (MJX style). The
+exports are resolved lazily (PEP 562): ``import jaxmon.reference`` (the NumPy reference a
+robot's 1 kHz loop runs) does not import JAX, while ``jm.simulate`` & co. import their module on
+first use. Some functions share their module's name (``jm.simulate`` lives in
+``jaxmon/simulate.py``); the package keeps the function under that name, also after the
+submodule has been imported.
 """
 
-from jaxmon.classifier import ClassifierState, Mode, classifier_init, classifier_step
-from jaxmon.detector import DetectorState, detector_init, detector_step
-from jaxmon.envelope import EnvelopeState, envelope, envelope_init, envelope_step
-from jaxmon.grids import Grid, get_grid, load_grid
-from jaxmon.impact_map import (
-    contact_normal_jacobian,
-    corner_gaps,
-    impact_map,
-    kinetic_energy,
-    surface_normal,
-)
-from jaxmon.margin import MarginParts, margin, margin_parts, margins
-from jaxmon.monitor import (
-    MonitorOutput,
-    MonitorParams,
-    MonitorSample,
-    MonitorState,
-    MonitorStepOutput,
-    monitor_init,
-    monitor_step,
-    run_monitor,
-)
-from jaxmon.observer import ObserverState, observer_init, observer_step
-from jaxmon.results import Table, read_csv
-from jaxmon.robot import (
-    Robot,
-    bias_forces,
-    body_frames,
-    coriolis_matrix,
-    coriolis_transpose_qd,
-    corner_jacobians,
-    corner_positions,
-    ee_jacobian,
-    ee_pose,
-    gravity,
-    inverse_dynamics,
-    load_robot,
-    mass_matrix,
-    planar_pose,
-)
-from jaxmon.scenario import Scenario, SimConfig
-from jaxmon.sensitivity import Boundary, MarginGrad, boundary, margin_and_grad, sensitivity
-from jaxmon.simulate import STATUS_NAMES, Log, classify, simulate
-from jaxmon.sweep import SweepResult, sweep
-from jaxmon.tune import TuneResult, tune
-from jaxmon.tuning import (
-    TUNING_NAMES,
-    Tuning,
-    load_tuning,
-    save_tuning,
-    stack_tunings,
-    tuning,
-)
+from __future__ import annotations
+
+import importlib
+import sys
+import types
 
 __version__ = "0.1.0"
 
-__all__ = [name for name in dir() if not name.startswith("_")]
+_MODULE_EXPORTS: dict[str, tuple[str, ...]] = {
+    "classifier": ("ClassifierState", "Mode", "classifier_init", "classifier_step"),
+    "detector": ("DetectorState", "detector_init", "detector_step"),
+    "envelope": ("EnvelopeState", "envelope", "envelope_init", "envelope_step"),
+    "grids": ("Grid", "get_grid", "load_grid"),
+    "impact_map": (
+        "contact_normal_jacobian", "corner_gaps", "impact_map", "kinetic_energy", "surface_normal",
+    ),
+    "margin": ("MarginParts", "margin", "margin_parts", "margins"),
+    "monitor": (
+        "MonitorOutput", "MonitorParams", "MonitorSample", "MonitorState", "MonitorStepOutput",
+        "monitor_init", "monitor_step", "run_monitor",
+    ),
+    "observer": ("ObserverState", "observer_init", "observer_step"),
+    "results": ("Table", "read_csv"),
+    "robot": (
+        "Robot", "bias_forces", "body_frames", "coriolis_matrix", "coriolis_transpose_qd",
+        "corner_jacobians", "corner_positions", "ee_jacobian", "ee_pose", "gravity",
+        "inverse_dynamics", "load_robot", "mass_matrix", "planar_pose",
+    ),
+    "scenario": ("Scenario", "SimConfig"),
+    "sensitivity": ("Boundary", "MarginGrad", "boundary", "margin_and_grad", "sensitivity"),
+    "simulate": ("STATUS_NAMES", "Log", "classify", "simulate"),
+    "sweep": ("SweepResult", "sweep"),
+    "tune": ("TuneResult", "tune"),
+    "tuning": (
+        "TUNING_NAMES", "Tuning", "load_tuning", "save_tuning", "stack_tunings", "tuning",
+    ),
+}
+_EXPORTS = {name: mod for mod, names in _MODULE_EXPORTS.items() for name in names}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str):
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module 'jaxmon' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"jaxmon.{module}"), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_EXPORTS))
+
+
+class _Package(types.ModuleType):
+    """Keeps an exported function when its same-named submodule is imported afterwards."""
+
+    def __setattr__(self, name: str, value) -> None:
+        if name in _EXPORTS and isinstance(value, types.ModuleType):
+            self.__dict__.pop(name, None)  # resolved again (the function) by __getattr__
+            return
+        super().__setattr__(name, value)
+
+
+sys.modules[__name__].__class__ = _Package

@@ -1,9 +1,9 @@
 """jaxmon.sweep: grids, one compile per sweep, simulate-once / classify-with-every-tuning,
 agreement with the single-scenario path, flagged invalid scenarios, reruns, resume on disk."""
 
+import importlib
 import json
 import math
-import sys
 import threading
 
 import numpy as np
@@ -13,7 +13,7 @@ import jaxmon as jm
 from jaxmon.grids import inclusive_range, load_grid, paper_grid, small_grid
 from jaxmon.results import Table, expected_vs_beta, read_csv
 
-sweep_mod = sys.modules["jaxmon.sweep"]  # `jaxmon.sweep` the attribute is the function
+sweep_mod = importlib.import_module("jaxmon.sweep")  # `jaxmon.sweep` the attribute is the function
 
 CONFIG = jm.SimConfig(duration=0.45)
 TUNINGS = ("fig7a", "fig7c")

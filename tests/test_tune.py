@@ -1,8 +1,8 @@
 """jaxmon.tune: exact per-scenario thresholds, the found tuning re-classified gives the reported
 curve, the TOML runs with ``jaxmon sweep --tuning FILE``, bad input exits 2."""
 
+import importlib
 import json
-import sys
 from typing import NamedTuple
 
 import numpy as np
@@ -13,7 +13,7 @@ from jaxmon.cli import main
 from jaxmon.margin import margin_parts
 from jaxmon.monitor import run_monitor
 
-tune_mod = sys.modules["jaxmon.tune"]  # `jaxmon.tune` the attribute is the function
+tune_mod = importlib.import_module("jaxmon.tune")  # `jaxmon.tune` the attribute is the function
 
 DURATION = 0.45
 CONFIG = jm.SimConfig(duration=DURATION)
