@@ -42,7 +42,15 @@ from collections.abc import Mapping
 import mujoco
 import numpy as np
 
-from jaxmon.robot import END_EFFECTORS, MODELS_DIR, PLANAR_Q7, ROBOT_NAMES, panda_urdf_path
+from jaxmon.robot import (
+    END_EFFECTORS,
+    MODELS_DIR,
+    PLANAR_Q7,
+    ROBOT_NAMES,
+    _axis_angle,
+    _rpy_matrix,
+    panda_urdf_path,
+)
 
 #: Compiler options that keep the URDF's inertial parameters unchanged (see module docstring).
 COMPILER_OPTIONS = {
@@ -114,21 +122,6 @@ def _rpy_from_matrix(R: np.ndarray) -> np.ndarray:
     r = np.arctan2(R[2, 1], R[2, 2])
     y = np.arctan2(R[1, 0], R[0, 0])
     return np.array([r, p, y])
-
-
-def _rpy_matrix(rpy: np.ndarray) -> np.ndarray:
-    r, p, y = rpy
-    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
-    rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
-    ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
-    rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
-    return rz @ ry @ rx
-
-
-def _axis_angle(axis: np.ndarray, angle: float) -> np.ndarray:
-    axis = axis / np.linalg.norm(axis)
-    K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
-    return np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
 
 
 def _fix_joint(joint: ET.Element, value: float) -> None:
