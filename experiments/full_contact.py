@@ -52,7 +52,8 @@ def main(argv: list[str] | None = None) -> int:
         for i, c in enumerate(comps):
             w.writerow([A[i], X[i], B[i], int(logs.status[i]), c.t_first_detection, c.delay, c.n_detections])
     t = np.asarray(logs.t)[0]
-    win = (t >= cfg.t_d + 0.1 - 1e-9) & (t < cfg.t_d + 0.3 - 1e-9)
+    t_d = float(jm.default_params(cfg).task.t_d)
+    win = (t >= t_d + 0.1 - 1e-9) & (t < t_d + 0.3 - 1e-9)
     with open(out / "velocity_error.csv", "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["alpha_deg", "x_imp", "rel_error"])

@@ -32,6 +32,7 @@ _MODULE_EXPORTS: dict[str, tuple[str, ...]] = {
         "monitor_init", "monitor_step", "run_monitor",
     ),
     "observer": ("ObserverState", "observer_init", "observer_step"),
+    "params": ("Params", "default_params"),
     "results": ("Table", "read_csv"),
     "robot": (
         "Robot", "bias_forces", "body_frames", "coriolis_matrix", "coriolis_transpose_qd",
@@ -43,6 +44,7 @@ _MODULE_EXPORTS: dict[str, tuple[str, ...]] = {
     "simulate": ("STATUS_NAMES", "Log", "classify", "simulate"),
     "sweep": ("SweepResult", "sweep"),
     "tune": ("TuneResult", "tune"),
+    "uncertainty": ("Uncertainty", "load_uncertainty"),
     "tuning": (
         "TUNING_NAMES", "Tuning", "load_tuning", "save_tuning", "stack_tunings", "tuning",
     ),

@@ -24,7 +24,7 @@ while-loop body ONCE, whatever its trip count; :func:`hlo_flops` therefore walks
 chunk program's optimised HLO, counts each instruction as XLA's ``HloCostAnalysis`` does
 (elementwise 1 per element, transcendentals apart, dot 2 per multiply-add, reduce per reduced
 element, a conditional's costliest branch) and multiplies every while body by its known trip
-count (the block loop, the 1 kHz scans, the plant substeps). With all trip counts set to 1 it
+count (the 1 kHz scans, the plant substeps). With all trip counts set to 1 it
 reproduces XLA's own number (checked on every run: ``flops_xla`` vs ``flops_once``).
 
 Run ``jaxmon bench`` (about 1.5 minutes on 2 idle cores) or ``jaxmon bench --quick`` (small grid, tiny
@@ -235,8 +235,7 @@ def _worker(spec: dict) -> dict:
 
     jax.config.update("jax_enable_x64", spec["dtype"] == "float64")
     import numpy as np
-    from jax.sharding import Mesh, NamedSharding, PartitionSpec
-
+    
     import jaxmon as jm
     # the module (``jaxmon.sweep`` the attribute is the function)
     sw = importlib.import_module("jaxmon.sweep")
@@ -247,7 +246,8 @@ def _worker(spec: dict) -> dict:
     config = SimConfig(dtype=spec["dtype"], sensor_noise=spec.get("sensor_noise", True))
     load0 = os.getloadavg()[0]
     t0 = time.perf_counter()
-    res = jm.sweep(list(TUNINGS), spec["grid"], 1, config=config)
+    res = jm.sweep(list(TUNINGS), spec["grid"], 1, config=config,
+                   fold_params=spec.get("fold_params", False))
     total = time.perf_counter() - t0
     info = res.info
     n_dev = info["devices"]["count"]
@@ -267,28 +267,26 @@ def _worker(spec: dict) -> dict:
     np.savez(spec["verdicts"], alpha_deg=t["alpha_deg"], x_imp=t["x_imp"], beta_deg=t["beta_deg"],
              tuning=t["tuning"].astype(str), verdict=t["verdict"].astype(str))
     if spec.get("flops"):
-        # the same chunk program again (jit's in-memory cache / the persistent cache: no compile)
+        # the same block program again (jit's in-memory cache / the persistent cache: no compile)
         named = sw.resolve_tunings(list(TUNINGS))
-        devices = jax.local_devices()
-        mesh = Mesh(np.asarray(devices), ("batch",))
         block, chunk = info["block"], info["chunk"]
-        n_blocks = int(math.ceil(chunk // block / n_dev) * n_dev)
         points = get_grid(spec["grid"]).points()
-        idx = np.minimum(np.arange(n_blocks * block), info["scenarios"] - 1)
+        idx = np.minimum(np.arange(block), info["scenarios"] - 1)
         host = sw._scenario_arrays(points, 1, idx, config)
-        sh = NamedSharding(mesh, PartitionSpec("batch"))
-        blocks = Scenario(**{k: jax.device_put(v.reshape(-1, block), sh) for k, v in host.items()})
-        tun = jax.device_put(sw._stacked(named, config), NamedSharding(mesh, PartitionSpec()))
+        dev = jax.local_devices()[0]
+        blocks = jax.device_put(Scenario(**host), dev)
+        tun = jax.device_put(sw._stacked(named, config), dev)
+        par = jax.device_put(jm.default_params(config), dev)
         max_window = max(int(tu.m_max) for _, tu in named)
-        compiled = sw._sweep_chunk.lower(blocks, tun, config=config, max_window=max_window,
-                                         mesh=mesh).compile()
+        compiled = sw._sweep_block.lower(blocks, tun, par, config=config, max_window=max_window
+                                         ).compile()
         cost = compiled.cost_analysis()
         cost = cost[0] if isinstance(cost, (list, tuple)) else cost
         text = compiled.as_text()
         once = hlo_flops(text, trip_counts=False)
         full = hlo_flops(text, trip_counts=True)
-        # the module is the per-device program: x devices x chunks for the whole sweep
-        calls = n_dev * info["chunks"]
+        # the module is the one-block program: x blocks for the whole sweep
+        calls = info["chunks"] * (chunk // block)
         mem = compiled.memory_analysis()
         out.update(
             flops_xla=float(cost.get("flops", float("nan"))),
@@ -434,7 +432,7 @@ def _fmt_s(s: float) -> str:
 
 def _short(op_name: str) -> str:
     """A readable name of one of the sweep program's while loops (from its op_name)."""
-    s = op_name.replace("jit(_sweep_chunk)/shard_map/while/body/closed_call/", "")
+    s = op_name.replace("jit(_sweep_block)/", "")
     names = {"vmap(jit(_simulate))/while": "closed loop (1 kHz)",
              "vmap(jit(_simulate))/while/body/closed_call/while": "plant substeps",
              "vmap(vmap(jit(_run_monitor_jit)))/while": "monitor (1 kHz x tunings)"}
@@ -470,6 +468,10 @@ def report(r: dict) -> str:
     if w:
         row("jaxmon float64, warm compile included", w["rate_with_compile"],
             f"compile {w['compile_s']:.1f} s (persistent cache); compute {w['rate'] / 1e6:.2f} M/s")
+    fo = r["jaxmon"].get("float64_folded")
+    if fo:
+        row("jaxmon float64, params folded (compute)", fo["rate"],
+            "default params as compile-time constants (the pre-Params program)")
     if f32:
         row("jaxmon float32 (compute)", f32["rate"], f"compile {f32['compile_s']:.1f} s (cold)")
     m = r["mujoco"]
@@ -488,6 +490,11 @@ def report(r: dict) -> str:
                  f"reference {base / ref['rate']:.0f}x (1 core) / "
                  f"{base / (ref['rate'] * r['machine']['cpus']):.0f}x (ideal all cores), "
                  f"MJX {base / x['rate']:.0f}x")
+    if fo:
+        tr = w["rate"] if w else base
+        lines.append(f"traced params (jm.Params inputs) vs params folded as constants: compute "
+                     f"{tr / 1e6:.3f} vs {fo['rate'] / 1e6:.3f} M steps/s: traced takes "
+                     f"{100 * (fo['rate'] / tr - 1):+.1f} % time")
     rss = [f"{k} {v['maxrss_mb']:.0f} MB" for k, v in r["jaxmon"].items()]
     lines.append("peak RSS (ru_maxrss) per sweep process: " + ", ".join(rss)
                  + f"; bench process {r['maxrss_mb']:.0f} MB")
@@ -500,7 +507,7 @@ def report(r: dict) -> str:
             f"{peak / 1e9:.0f} GFLOP/s fp64 peak ({j['flops_total'] / steps:.0f} flops per plant "
             f"scenario-step; XLA's own count, loop bodies once: {j['flops_xla']:.3g}, "
             f"this walk once: {j['flops_once']:.3g})")
-        big = sorted(j["loops"].items(), key=lambda kv: -kv[1][1])[1:5]  # [0]: the block loop
+        big = sorted(j["loops"].items(), key=lambda kv: -kv[1][1])[:4]
         lines.append("  share of the flops (loop: trip count): " + "; ".join(
             f"{_short(k)} x{v[0]}: {100 * v[1] / j['flops_total']:.0f} %" for k, v in big))
         lines.append(f"  transcendentals per plant scenario-step: {j['transcendentals_total'] / steps:.0f}")
@@ -561,10 +568,14 @@ def run(args: argparse.Namespace) -> int:
                         verdicts=os.path.join(tmp, name + ".npz"), **kw)
 
         timeout = 900.0
-        print(f"jaxmon bench: sweeps of grid {grid} (float64 cold cache, warm cache"
+        print(f"jaxmon bench: sweeps of grid {grid} (float64 cold cache, warm cache, params folded"
               f"{', float32' if do_f32 else ''}) ...", file=sys.stderr, flush=True)
         result["jaxmon"]["float64_cold"] = _run_worker(spec("cold", "float64", flops=True), n_cpu, timeout)
         result["jaxmon"]["float64_warm"] = _run_worker(spec("warm", "float64"), n_cpu, timeout)
+        # the same sweep with the default params baked in as constants (the program before
+        # jm.Params): the cost of traced physical parameters
+        result["jaxmon"]["float64_folded"] = _run_worker(
+            spec("folded", "float64", fold_params=True), n_cpu, timeout)
         if do_f32:
             result["jaxmon"]["float32"] = _run_worker(spec("f32", "float32"), n_cpu, timeout)
             a, b = os.path.join(tmp, "cold.npz"), os.path.join(tmp, "f32.npz")

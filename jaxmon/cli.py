@@ -21,6 +21,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "crosscheck": ("jaxmon.crosscheck", "cross-check the plant and contact dynamics against MuJoCo C and MJX"),
     "bench": ("jaxmon.bench", "benchmark the paper sweep against MuJoCo C, the NumPy reference and MJX"),
     "tune": ("jaxmon.tune", "batch-tune the classifier's thresholds to a wanted band of beta -> TOML, Fig. 7 PNG"),
+    "params": ("jaxmon.params_cli", "list the physical parameters (jm.Params leaves) with their defaults"),
     "sensitivity": ("jaxmon.sensitivity_cli", "d margin / d(scenario, tuning) over a grid -> CSV, heat map; --boundary: the beta where mu = 0"),
 }
 

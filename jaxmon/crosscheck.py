@@ -141,7 +141,7 @@ def _setup(alpha: float, x_imp: float, beta: float):
     from jaxmon.trajectory import plan, planar_chain, planar_ik
 
     config = jm.SimConfig()
-    robot = jm.load_robot("panda_planar")
+    robot = jm.load_robot("panda_planar")  # = the believed robot of the default params
     sc = jm.Scenario(alpha_deg=alpha, x_imp=x_imp, beta_deg=beta)
     pl = plan(robot, sc, config)
     p = plant_params(robot, sc, config)
@@ -485,9 +485,12 @@ def check_scenario(
     P_s = np.asarray(pl.P_imp) - approach * V / np.linalg.norm(V)
     q_s = planar_ik(chain, jnp.asarray(P_s))
     qd_s = jnp.linalg.solve(planar_jacobian(chain, q_s), jnp.asarray(V))
-    t_fly = approach / config.speed
+    from jaxmon.params import default_params
+
+    params = default_params(config)
+    t_fly = approach / float(params.task.speed)
     n_imp = IMPACT_STEPS  # one length for all scenarios: one MJX compilation
-    B_theta = robot.B / (1.0 + config.k_T)
+    B_theta = robot.B / (1.0 + params.control.k_T)
     p0 = _no_gravity(p)
     qj, qdj, dj = (np.asarray(x) for x in jaxmon_rigid_impact(p0, B_theta, q_s, qd_s, n_imp))
     # jaxmon "touching" at the state before step k: penetration of state k - 1 (state 0 = start)

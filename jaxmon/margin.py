@@ -396,13 +396,14 @@ def margin(
     temperature: float = 0.0,
     config: SimConfig | None = None,
     *,
+    params=None,
     max_window: int | None = None,
 ) -> jax.Array:
     """Signed verdict margin of one scenario: simulate its closed loop, then :func:`margin_parts`.
 
     ``mu >= 0`` iff Expected (temperature 0: exactly Algorithm 1's verdict; YetUnknown < 0).
     Differentiable (``jax.grad``, ``jax.jacfwd``) with respect to every float field of the
-    scenario and of the tuning, and vmappable. The integer fields (``Scenario.seed``,
+    scenario, of the tuning and of ``params`` (every float leaf of ``jm.Params``), and vmappable. The integer fields (``Scenario.seed``,
     ``Tuning.m_max``, ``m_c``) are not differentiable: differentiate a function of the float
     fields (:func:`jaxmon.sensitivity.margin_and_grad` does) or pass ``allow_int=True``.
 
@@ -414,6 +415,7 @@ def margin(
             reverse-mode gradients keep one state per 1 kHz step instead of every substep's
             intermediates). For gradients with respect to the noise levels keep
             ``sensor_noise=True`` (the default under tracing).
+        params: the physical numbers, ``jm.Params`` (traced); None: ``jm.default_params``.
         max_window: static envelope capacity (>= m_max); default the concrete ``tuning.m_max``.
 
     Returns:
@@ -421,7 +423,7 @@ def margin(
     """
     config = default_config() if config is None else config
     mw = _max_window(tuning, max_window, "margin")
-    log = simulate(scenario, config)
+    log = simulate(scenario, config, params)
     return margin_parts(tuning, log, temperature, max_window=mw).mu
 
 

@@ -28,6 +28,7 @@ RESULT_COLUMNS = (
 #: Columns of the expected-vs-beta summary, in CSV order.
 EVB_COLUMNS = (
     "tuning", "beta_deg", "expected_percent", "n_expected", "n_ok", "n_diverged", "n_invalid",
+    "n_seeds", "seed_min_percent", "seed_max_percent", "seed_std_percent",
 )
 
 
@@ -148,7 +149,10 @@ def expected_vs_beta(table: Table, tunings: Sequence[str] | None = None) -> Tabl
     """Percentage of Expected verdicts per (tuning, beta) over the other axes (alpha, x_imp, seed).
 
     Only ``status == "ok"`` rows count; diverged / invalid ones are excluded and counted apart.
-    ``expected_percent`` is NaN where no scenario of that beta is ok.
+    ``expected_percent`` is NaN where no scenario of that beta is ok. The spread over seeds
+    (sensor noise and, with a model uncertainty, each seed's own model): the Expected
+    percentage of each seed alone (over alpha, x_imp), its min, max and standard deviation over
+    the ``n_seeds`` seeds (one seed: min = max = the percentage, std 0).
     """
     names = list(tunings) if tunings is not None else list(dict.fromkeys(table["tuning"].tolist()))
     betas = np.unique(table["beta_deg"])
@@ -168,6 +172,16 @@ def expected_vs_beta(table: Table, tunings: Sequence[str] | None = None) -> Tabl
             out["n_ok"].append(n_ok)
             out["n_diverged"].append(int((st == "diverged").sum()))
             out["n_invalid"].append(int((st == "invalid").sum()))
+            seeds = t["seed"][sel] if "seed" in t else np.zeros(int(sel.sum()), int)
+            per = []
+            for sd in np.unique(seeds):
+                m = (seeds == sd) & ok
+                if m.any():
+                    per.append(100.0 * float((t["verdict"][sel][m] == "Expected").mean()))
+            out["n_seeds"].append(len(np.unique(seeds)))
+            out["seed_min_percent"].append(min(per) if per else math.nan)
+            out["seed_max_percent"].append(max(per) if per else math.nan)
+            out["seed_std_percent"].append(float(np.std(per)) if per else math.nan)
     return Table({k: np.asarray(v, dtype=str if k == "tuning" else None) for k, v in out.items()})
 
 
@@ -201,6 +215,9 @@ def plot_expected_vs_beta(evb: Table, path: str | pathlib.Path, title: str | Non
         for i, j in _runs(pct >= 100.0):
             ax.axvspan(beta[i] - half, beta[j] + half, color="#9ecae1", alpha=0.7, lw=0,
                        label="always expected" if i == _runs(pct >= 100.0)[0][0] else None)
+        if "n_seeds" in evb and np.max(t["n_seeds"]) > 1:
+            ax.fill_between(beta, t["seed_min_percent"], t["seed_max_percent"], color="#fdae6b",
+                            alpha=0.45, lw=0, label=f"range over {int(np.max(t['n_seeds']))} seeds")
         ax.plot(beta, pct, "o-", color="#08519c", ms=3.5, lw=1.2, label="expected")
         ax.set_xlabel(r"$\beta$ [deg]")
         ax.set_title(f"({chr(ord('a') + k)}) {name}", fontsize=10)

@@ -145,6 +145,18 @@ def chain_consts(pp: planar.PlanarParams) -> ChainConsts:
     )
 
 
+def with_last_body(cc: ChainConsts, pp: planar.PlanarParams) -> ChainConsts:
+    """``cc`` with the LAST body's mass, centre of mass and inertia taken from ``pp`` (traced).
+
+    The plate (``jm.Params``'s ``plate_mass`` / ``plate_inertia``) only changes the last body;
+    every other constant stays a Python float folded into the compiled step.
+    """
+    m, d, I = pp.mass[-1], pp.d[-1], pp.I[-1]
+    return cc._replace(
+        mass=cc.mass[:-1] + (m,), d=cc.d[:-1] + ((d[0], d[1]),), I=cc.I[:-1] + (I,)
+    )
+
+
 def fusion_barrier(tree, pred: jax.Array):
     """Identity that XLA cannot fuse through: a ``lax.cond`` on a runtime, UNBATCHED predicate.
 

@@ -1,9 +1,10 @@
 """Scenarios of the paper's numerical validation (Sec. IV-A, Fig. 5a) and the simulation config.
 
 A ``Scenario`` is ONE impact experiment: a frozen pytree whose float fields are traced (vmap over
-them for a sweep, differentiate with respect to them). ``SimConfig`` holds everything static
-(rates, durations, gains, contact law): it is hashable and passed to jit as a static argument.
-Defaults live in ``models/closed_loop.toml``.
+them for a sweep, differentiate with respect to them). ``SimConfig`` holds what is static
+(robot, rates, duration, dtype, switches): it is hashable and passed to jit as a static
+argument. The physical numbers are ``jm.Params`` (jaxmon/params.py). Defaults live in
+``models/closed_loop.toml``.
 """
 
 from __future__ import annotations
@@ -31,13 +32,15 @@ class Scenario:
         alpha_deg: approach angle of the end-effector velocity at impact, deg, in (0, 180)
             (90 = straight down; Fig. 5a).
         x_imp: desired impact location, m, measured horizontally from the platform's reference
-            point ``SimConfig.x_origin`` (the paper's grid: 0.20 .. 0.40).
+            point ``Params.task.x_origin`` (the paper's grid: 0.20 .. 0.40).
         beta_deg: true surface inclination, deg (the planner always assumes 0).
         seed: integer key of the sensor-noise draws.
         noise_q, noise_qd, noise_tau: sensor noise standard deviations (rad, rad/s, Nm); 0 = none.
-        z_offset: true surface height minus the planned one, m.
-        K_scale: true joint stiffness / nominal (model error of the plant vs the monitor's model).
-        k_contact_scale: true contact stiffness / nominal.
+        z_offset: true surface height minus the planned one, m (added to
+            ``Params.world.surface_dz``).
+        K_scale: true joint stiffness / ``Params.world.robot.K`` (a per-scenario model error on
+            top of the params' own world-vs-believed difference).
+        k_contact_scale: true contact stiffness / ``Params.world.k_c``.
     """
 
     alpha_deg: Any = 90.0
@@ -94,48 +97,27 @@ _D = _defaults()
 
 @dataclasses.dataclass(frozen=True)
 class SimConfig:
-    """Static settings of the closed loop (hashable; a jit static argument).
+    """Static settings of the closed loop (hashable; a jit static argument): what fixes shapes
+    and code paths. Every physical number is a leaf of ``jm.Params`` (``jm.default_params``).
 
-    Attributes: see ``models/closed_loop.toml``, where each default is documented.
+    Attributes:
+        robot: the robot model (the closed loop supports ``"panda_planar"``).
+        duration: simulated time [s] (fixes the log's length).
+        dt: control / monitor / sensor period [s]; substeps: plant steps per control step.
+        dtype: ``"float64"`` or ``"float32"``.
+        sensor_noise: draw sensor noise at all (False skips the random draws, faster, and
+            IGNORES the scenario's noise levels; ``jm.simulate`` and ``jm.sweep`` set it from
+            the scenarios).
+        checkpoint: rematerialise each 1 kHz step in reverse mode (``jax.checkpoint``):
+            gradients through the whole scan then need memory for the step inputs only.
     """
 
     robot: str = "panda_planar"
-    x_origin: float = _D["task"]["x_origin"]
-    z_imp: float = _D["task"]["z_imp"]
-    speed: float = _D["task"]["speed"]
-    t_d: float = _D["task"]["t_d"]
-    t_f: float = _D["task"]["t_f"]
     duration: float = _D["task"]["duration"]
-    approach: float = _D["task"]["approach"]
-    post_slide: float = _D["task"]["post_slide"]
     dt: float = _D["timing"]["dt"]
     substeps: int = _D["timing"]["substeps"]
-    K_x: tuple = tuple(_D["control"]["K_x"])
-    D_x: tuple = tuple(_D["control"]["D_x"])
-    f_press: float = _D["control"]["f_press"]
-    t_interim: float = _D["control"]["t_interim"]
-    t_interim_min: float = _D["control"]["t_interim_min"]
-    D_phi_free: float = _D["control"]["D_phi_free"]
-    D_int: float = _D["control"]["D_int"]
-    k_m: float = _D["control"]["k_m"]
-    k_m_post: float = _D["control"]["k_m_post"]
-    rho_flat: float = _D["control"]["rho_flat"]
-    f_flat: float = _D["control"]["f_flat"]
-    k_T: float = _D["control"]["k_T"]
-    k_c: float = _D["contact"]["k_c"]
-    c_hc: float = _D["contact"]["c_hc"]
-    delta0: float = _D["contact"]["delta0"]
-    K_O: float = _D["monitor"]["K_O"]
-    r_b: float = _D["monitor"]["r_b"]
-    noise_q: float = _D["noise"]["q"]
-    noise_qd: float = _D["noise"]["qd"]
-    noise_tau: float = _D["noise"]["tau_J"]
     dtype: str = "float64"
-    #: draw sensor noise at all (static). False skips the random draws (faster) and IGNORES the
-    #: scenario's noise levels; ``jm.simulate`` and ``jm.sweep`` set it from the scenarios.
     sensor_noise: bool = True
-    #: rematerialise each 1 kHz step in reverse mode (``jax.checkpoint``): gradients through the
-    #: whole scan then need memory for the step inputs only (static).
     checkpoint: bool = False
 
     def __post_init__(self) -> None:
@@ -146,8 +128,10 @@ class SimConfig:
             )
         if self.substeps < 1 or self.dt <= 0:
             raise ValueError("SimConfig: need dt > 0 and substeps >= 1")
-        if not 0 < self.t_d < self.t_f:
-            raise ValueError(f"SimConfig: need 0 < t_d ({self.t_d}) < t_f ({self.t_f})")
+        if not self.duration > 0:
+            raise ValueError(f"SimConfig.duration = {self.duration}; allowed: > 0")
+        if self.dtype not in ("float64", "float32"):
+            raise ValueError(f"SimConfig.dtype = {self.dtype!r}; allowed: 'float64', 'float32'")
 
     @property
     def plant_dt(self) -> float:
@@ -167,12 +151,17 @@ class SimConfig:
         return jnp.float32 if self.dtype == "float32" else jnp.float64
 
 
-def scenario_with_noise(scenario: Scenario, config: SimConfig, on: bool | jax.Array = True) -> Scenario:
-    """The scenario with the config's default sensor noise levels switched on (or off)."""
+def scenario_with_noise(
+    scenario: Scenario, config: SimConfig | None = None, on: bool | jax.Array = True,
+    params: Any = None,
+) -> Scenario:
+    """The scenario with the default sensor noise levels (``params.noise``, default
+    ``jm.default_params(config)``) switched on (or off)."""
+    from jaxmon.params import resolve
+
+    nz = resolve(params, config).noise
     s = jnp.asarray(on, jnp.float64) if not isinstance(on, bool) else float(on)
-    return scenario.replace(
-        noise_q=config.noise_q * s, noise_qd=config.noise_qd * s, noise_tau=config.noise_tau * s
-    )
+    return scenario.replace(noise_q=nz.q * s, noise_qd=nz.qd * s, noise_tau=nz.tau_J * s)
 
 
 DEG = math.pi / 180.0

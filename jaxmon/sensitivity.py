@@ -1,6 +1,7 @@
 """Gradients of the verdict margin (:mod:`jaxmon.margin`) and the classification boundary in beta.
 
-- :func:`margin_and_grad`: mu and d mu / d(every float field) of ONE scenario and tuning, by one
+- :func:`margin_and_grad`: mu and d mu / d(every float field) of ONE scenario and tuning, and
+  d mu / d(every leaf of ``jm.Params``: plant, contact, controller, observer, task), by one
   reverse pass through the closed loop (``SimConfig(checkpoint=True)``: one saved state per
   1 kHz step). The integer fields (``Scenario.seed``, ``Tuning.m_max``, ``m_c``) are held fixed,
   so nothing needs ``allow_int``.
@@ -17,13 +18,14 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from jaxmon.margin import _max_window, default_config, margin
+from jaxmon.params import astype, resolve
 from jaxmon.scenario import Scenario, SimConfig
 from jaxmon.tuning import TUNING_FIELDS, Tuning
 
@@ -41,11 +43,14 @@ class MarginGrad(NamedTuple):
         d_scenario: {field: d mu / d field} for :data:`SCENARIO_FLOAT_FIELDS` (per deg for the
             angles, per m for x_imp ...).
         d_tuning: {field: d mu / d field} for :data:`TUNING_FLOAT_FIELDS` (d / d xi is 0).
+        d_params: a ``jm.Params`` of d mu / d leaf (same tree; ``jaxmon.params.get_leaf`` reads
+            one by name). d / d noise.* is 0: a scenario carries its own noise levels.
     """
 
     mu: jax.Array
     d_scenario: dict
     d_tuning: dict
+    d_params: Any = None
 
 
 def _split(scenario: Scenario, tuning: Tuning, dtype):
@@ -54,10 +59,10 @@ def _split(scenario: Scenario, tuning: Tuning, dtype):
     return sf, tf
 
 
-def _margin_of(sf, tf, scenario, tuning, temperature, config, max_window):
+def _margin_of(sf, tf, pr, scenario, tuning, temperature, config, max_window):
     s = Scenario(seed=scenario.seed, **sf)
     tu = Tuning(m_max=tuning.m_max, m_c=tuning.m_c, **tf)
-    return margin(tu, s, temperature, config, max_window=max_window)
+    return margin(tu, s, temperature, config, params=pr, max_window=max_window)
 
 
 def margin_and_grad(
@@ -66,35 +71,41 @@ def margin_and_grad(
     temperature: float = 0.0,
     config: SimConfig | None = None,
     *,
+    params: Any = None,
     max_window: int | None = None,
 ) -> MarginGrad:
-    """mu of one scenario and its gradient w.r.t. every float field of scenario and tuning.
+    """mu of one scenario and its gradient w.r.t. every float field of scenario and tuning and
+    every leaf of ``params``.
 
-    Args: as :func:`jaxmon.margin` (default config ``SimConfig(checkpoint=True)``).
+    Args: as :func:`jaxmon.margin` (default config ``SimConfig(checkpoint=True)``; ``params``
+        None: ``jm.default_params``).
 
     Returns:
         :class:`MarginGrad`.
     """
     config = default_config() if config is None else config
+    params = resolve(params, config)
     mw = _max_window(tuning, max_window, "margin_and_grad")
-    return _value_and_grad(tuning, scenario, temperature, config, mw)
+    return _value_and_grad(tuning, scenario, params, temperature, config, mw)
 
 
 @functools.partial(jax.jit, static_argnames=("temperature", "config", "max_window"))
-def _value_and_grad(tuning, scenario, temperature, config, max_window):
+def _value_and_grad(tuning, scenario, params, temperature, config, max_window):
     sf, tf = _split(scenario, tuning, config.jdtype)
+    pr = astype(params, config.jdtype)
     f = functools.partial(
         _margin_of, scenario=scenario, tuning=tuning, temperature=temperature, config=config,
         max_window=max_window,
     )
-    mu, (ds, dt) = jax.value_and_grad(f, argnums=(0, 1))(sf, tf)
-    return MarginGrad(mu, ds, dt)
+    mu, (ds, dt, dp) = jax.value_and_grad(f, argnums=(0, 1, 2))(sf, tf, pr)
+    return MarginGrad(mu, ds, dt, dp)
 
 
 @functools.partial(jax.jit, static_argnames=("temperature", "config", "max_window"))
-def _grad_chunk(tuning, scenarios, temperature, config, max_window):
+def _grad_chunk(tuning, scenarios, params, temperature, config, max_window):
     return jax.vmap(
-        lambda s: margin_and_grad(tuning, s, temperature, config, max_window=max_window)
+        lambda s: margin_and_grad(tuning, s, temperature, config, params=params,
+                                  max_window=max_window)
     )(scenarios)
 
 
@@ -104,6 +115,7 @@ def sensitivity(
     temperature: float = 0.0,
     config: SimConfig | None = None,
     *,
+    params: Any = None,
     chunk: int = 64,
     max_window: int | None = None,
 ) -> MarginGrad:
@@ -113,6 +125,7 @@ def sensitivity(
     is compiled; results are NumPy arrays [B].
     """
     config = default_config() if config is None else config
+    params = resolve(params, config)
     mw = _max_window(tuning, max_window, "sensitivity")
     leaves = jax.tree_util.tree_leaves(scenarios)
     B = int(np.shape(leaves[0])[0])
@@ -122,7 +135,7 @@ def sensitivity(
         idx = np.minimum(np.arange(start, start + chunk), B - 1)
         part = jax.tree_util.tree_map(lambda x: x[idx], scen)  # noqa: B023
         part = Scenario(**{f.name: getattr(part, f.name) for f in dataclasses.fields(Scenario)})
-        res = _grad_chunk(tuning, part, temperature, config, mw)
+        res = _grad_chunk(tuning, part, params, temperature, config, mw)
         n = min(chunk, B - start)
         outs.append(jax.tree_util.tree_map(lambda x: np.asarray(x)[:n], res))  # noqa: B023
     return jax.tree_util.tree_map(lambda *xs: np.concatenate(xs), *outs)
@@ -146,15 +159,16 @@ class Boundary(NamedTuple):
 
 
 @functools.partial(jax.jit, static_argnames=("temperature", "config", "max_window"))
-def _boundary_val_grad(tuning, base, alpha_deg, x_imp, beta, temperature, config, max_window):
+def _boundary_val_grad(tuning, base, params, alpha_deg, x_imp, beta, temperature, config,
+                       max_window):
     """(hard mu, soft mu, d soft mu / d beta) at one scenario: ONE compile for all grid points
     (alpha, x_imp, beta and the tuning are traced)."""
 
     def f(b):
         s = base.replace(alpha_deg=alpha_deg, x_imp=x_imp, beta_deg=b)
-        hard = margin(tuning, s, 0.0, config, max_window=max_window)
+        hard = margin(tuning, s, 0.0, config, params=params, max_window=max_window)
         soft = hard if temperature == 0 else margin(tuning, s, temperature, config,
-                                                   max_window=max_window)
+                                                   params=params, max_window=max_window)
         return soft, hard
 
     (soft, hard), g = jax.value_and_grad(f, has_aux=True)(beta)
@@ -174,6 +188,7 @@ def boundary(
     max_iter: int = 40,
     config: SimConfig | None = None,
     base: Scenario | None = None,
+    params: Any = None,
 ) -> Boundary:
     """Betas on each side of ``beta_start`` (which must be Expected) where the verdict flips.
 
@@ -186,19 +201,21 @@ def boundary(
     Args:
         tuning: one tuning; alpha_deg, x_imp: the grid point; base: other scenario fields.
         tol: bracket width at which to stop [deg].
+        params: ``jm.Params`` (None: the defaults).
 
     Raises:
         ValueError: if ``beta_start`` is not Expected.
     """
     config = default_config() if config is None else config
     base = Scenario() if base is None else base
+    params = astype(resolve(params, config), config.jdtype)
     mw = _max_window(tuning, None, "boundary")
     count = [0]
 
     def ev(beta):
         count[0] += 1
         h, s, g = _boundary_val_grad(
-            tuning, base, jnp.asarray(alpha_deg, config.jdtype), jnp.asarray(x_imp, config.jdtype),
+            tuning, base, params, jnp.asarray(alpha_deg, config.jdtype), jnp.asarray(x_imp, config.jdtype),
             jnp.asarray(beta, config.jdtype), float(temperature), config, mw,
         )
         return float(h), float(s), float(g)

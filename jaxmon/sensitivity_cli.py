@@ -3,7 +3,11 @@
 For every (grid point, tuning) one reverse pass through the closed loop gives mu
 (:func:`jaxmon.margin`, ``mu >= 0`` iff Algorithm 1 says Expected) and its derivatives with
 respect to the scenario's beta, alpha, x_imp, K (``Scenario.K_scale``) and contact stiffness
-(``Scenario.k_contact_scale``) and the tuning's e_m, epsilon and a. Scenarios are batched as in
+(``Scenario.k_contact_scale``) and the tuning's e_m, epsilon and a, and with ``--wrt NAME``
+(repeatable) with respect to any ``jm.Params`` leaf by its dotted name (``world.robot.K[1]``,
+``control.f_press``, ``world.k_c`` ...; an array leaf without an index gives one column per
+entry), written as ``dmu_d<NAME>`` columns in the leaf's own unit. ``--param NAME=VALUE`` sets
+a leaf for the whole run. Scenarios are batched as in
 :func:`jaxmon.sensitivity.sensitivity` (``jit(vmap(value_and_grad))`` over fixed-size chunks, the
 last one padded, so one program is compiled per tuning window size); the simulation status and
 whether an impact was decided ride along as auxiliary outputs, so each row carries a status.
@@ -88,25 +92,49 @@ BOUNDARY_TOL = 1e-3
 # computation
 
 
-def _value_grad_aux(tuning: Tuning, scenario: Scenario, temperature: float, config: SimConfig,
-                    max_window: int):
-    """mu, d mu / d(float fields), (status, decided) of one scenario (cf. ``margin_and_grad``)."""
+def _value_grad_aux(tuning: Tuning, scenario: Scenario, params, temperature: float,
+                    config: SimConfig, max_window: int):
+    """mu, d mu / d(float fields, params), (status, decided) of one scenario (cf.
+    ``margin_and_grad``)."""
     sf, tf = _split(scenario, tuning, config.jdtype)
 
-    def f(sf, tf):
+    def f(sf, tf, pr):
         s = Scenario(seed=scenario.seed, **sf)
         tu = Tuning(m_max=tuning.m_max, m_c=tuning.m_c, **tf)
-        log = simulate(s, config)
+        log = simulate(s, config, pr)
         p = margin_parts(tu, log, temperature, max_window=max_window)
         return p.mu, (log.status, p.decided)
 
-    (mu, (status, decided)), (ds, dt) = jax.value_and_grad(f, argnums=(0, 1), has_aux=True)(sf, tf)
-    return mu, ds, dt, status, decided
+    (mu, (status, decided)), (ds, dt, dp) = jax.value_and_grad(
+        f, argnums=(0, 1, 2), has_aux=True)(sf, tf, params)
+    return mu, ds, dt, dp, status, decided
 
 
 @functools.partial(jax.jit, static_argnames=("temperature", "config", "max_window"))
-def _chunk(tuning, scenarios, temperature, config, max_window):
-    return jax.vmap(lambda s: _value_grad_aux(tuning, s, temperature, config, max_window))(scenarios)
+def _chunk(tuning, scenarios, params, temperature, config, max_window):
+    return jax.vmap(lambda s: _value_grad_aux(tuning, s, params, temperature, config,
+                                              max_window))(scenarios)
+
+
+def wrt_columns(names, params) -> list[tuple[str, str, int | None]]:
+    """(CSV column, leaf path, index) of every ``--wrt`` name: an array leaf without an index
+    gives one column per entry. ValueError naming an unknown leaf and the allowed ones."""
+    from jaxmon.params import leaves, parse_name
+
+    out = []
+    for name in names:
+        path, idx = parse_name(name, params)
+        size = int(np.size(leaves(params)[path]))
+        shape = np.shape(leaves(params)[path])
+        if idx is None and shape:
+            out += [(f"dmu_d{path}[{i}]", path, i) for i in range(size)]
+        else:
+            out.append((f"dmu_d{path}" + (f"[{idx}]" if idx is not None else ""), path, idx))
+    cols = [c for c, _, _ in out]
+    dup = sorted({c for c in cols if cols.count(c) > 1})
+    if dup:
+        raise ValueError(f"--wrt names {', '.join(dup)} more than once")
+    return out
 
 
 def _scenarios(points: dict[str, np.ndarray], idx: np.ndarray, dtype) -> Scenario:
@@ -130,7 +158,8 @@ def _status(mu: np.ndarray, grads: np.ndarray, sim: np.ndarray, decided: np.ndar
 
 
 def grid_sensitivity(tunings: list[tuple[str, Tuning]], grid: Grid, temperature: float,
-                     config: SimConfig, chunk: int = CHUNK) -> Table:
+                     config: SimConfig, chunk: int = CHUNK, params=None,
+                     wrt: tuple[str, ...] = ()) -> Table:
     """The rows of ``sensitivity.csv``: every grid point (alpha outermost) for each tuning.
 
     Args:
@@ -139,10 +168,17 @@ def grid_sensitivity(tunings: list[tuple[str, Tuning]], grid: Grid, temperature:
         temperature: 0 (exact margin) or > 0 (smooth margin, see :mod:`jaxmon.margin`).
         config: closed-loop settings (``checkpoint=True`` keeps reverse-mode memory small).
         chunk: most scenarios vmapped together (the sweep is split into equal chunks <= chunk).
+        params: ``jm.Params`` (None: the defaults).
+        wrt: Params leaf names whose derivative columns to add (:func:`wrt_columns`).
 
     Returns:
-        A :class:`jaxmon.results.Table` with :data:`CSV_COLUMNS`.
+        A :class:`jaxmon.results.Table` with :data:`CSV_COLUMNS` (plus the ``--wrt`` columns
+        before ``status``).
     """
+    from jaxmon.params import astype, leaves, resolve
+
+    params = astype(resolve(params, config), config.jdtype)
+    extra = wrt_columns(wrt, params)
     pts = grid.points()
     B = len(grid)
     n_chunks = math.ceil(B / chunk)
@@ -154,25 +190,30 @@ def grid_sensitivity(tunings: list[tuple[str, Tuning]], grid: Grid, temperature:
         res = []
         for start in range(0, B, size):
             idx = np.minimum(np.arange(start, start + size), B - 1)
-            out = _chunk(tu, _scenarios(pts, idx, fdt), temperature, config, mw)
+            out = _chunk(tu, _scenarios(pts, idx, fdt), params, temperature, config, mw)
             n = min(size, B - start)
             res.append(jax.tree_util.tree_map(lambda x: np.asarray(x)[:n], out))  # noqa: B023
-        mu, ds, dt, sim, decided = jax.tree_util.tree_map(lambda *xs: np.concatenate(xs), *res)
+        mu, ds, dt, dp, sim, decided = jax.tree_util.tree_map(lambda *xs: np.concatenate(xs), *res)
+        dpl = leaves(dp)
         grads = np.stack([(ds if kind == "scenario" else dt)[f].astype(np.float64)
-                          for _, kind, f in DERIVATIVES], axis=1)
+                          for _, kind, f in DERIVATIVES]
+                         + [np.asarray(dpl[path], np.float64).reshape(B, -1)[:, idx or 0]
+                            for _, path, idx in extra], axis=1)
         mu = mu.astype(np.float64)
         status = _status(mu, grads, sim.astype(int), decided.astype(bool))
         verdict = np.where(np.isfinite(mu), np.where(mu >= 0, "Expected", "not Expected"), "")
         cols = {"alpha_deg": pts["alpha_deg"], "x_imp": pts["x_imp"], "beta_deg": pts["beta_deg"],
                 "tuning": np.full(B, name), "mu": mu, "verdict": verdict}
         cols.update({c: grads[:, i] for i, (c, _, _) in enumerate(DERIVATIVES)})
+        cols.update({c: grads[:, len(DERIVATIVES) + i] for i, (c, _, _) in enumerate(extra)})
         cols["status"] = status
         parts.append(cols)
-    return Table({k: np.concatenate([p[k] for p in parts]) for k in CSV_COLUMNS})
+    order = [*CSV_COLUMNS[:-1], *(c for c, _, _ in extra), "status"]
+    return Table({k: np.concatenate([p[k] for p in parts]) for k in order})
 
 
 def grid_boundary(tunings: list[tuple[str, Tuning]], grid: Grid, table: Table, temperature: float,
-                  config: SimConfig) -> Table:
+                  config: SimConfig, params=None) -> Table:
     """The rows of ``boundary.csv``: :func:`jaxmon.boundary` at every (alpha, x_imp, tuning).
 
     The start is the grid beta nearest 0 whose row is ``ok`` and Expected (from ``table``); the
@@ -200,7 +241,8 @@ def grid_boundary(tunings: list[tuple[str, Tuning]], grid: Grid, table: Table, t
                 b0 = float(betas[np.argmin(np.abs(betas))])
                 try:
                     b = boundary(tu, a, x, beta_start=b0, beta_range=(lo_r, hi_r), step=BOUNDARY_STEP,
-                                 temperature=temperature, tol=BOUNDARY_TOL, config=config)
+                                 temperature=temperature, tol=BOUNDARY_TOL, config=config,
+                                 params=params)
                 except ValueError as exc:  # the start no longer Expected (should not happen)
                     row.update(beta_start=b0, status=f"error: {exc}")
                     rows.append(row)
@@ -383,6 +425,14 @@ def register(parser: argparse.ArgumentParser) -> None:
                              "(boundary.csv, boundary.png; about 25 s per point, mostly compile)")
     parser.add_argument("--duration", type=float, metavar="S",
                         help="simulated time per scenario [s] (default from models/closed_loop.toml)")
+    parser.add_argument("--wrt", action="append", default=[], metavar="NAME",
+                        help="also write d mu / d(a jm.Params leaf), by its dotted name, e.g. "
+                             "world.robot.K[1], world.k_c, control.f_press, believed.K "
+                             "(repeatable; an array leaf without [i]: every entry; names: "
+                             "jaxmon params)")
+    from jaxmon.sweep import add_param_flag
+
+    add_param_flag(parser)
     parser.add_argument("--chunk", type=int, default=CHUNK,
                         help=f"most scenarios vmapped together (default {CHUNK})")
     parser.add_argument("--cache-dir", metavar="DIR",
@@ -394,6 +444,7 @@ def register(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """``jaxmon sensitivity``: validate, compute, write the CSV(s) and plots, print a summary."""
     from jaxmon.cli import UsageError
+    from jaxmon.params import default_t_d
 
     if not (math.isfinite(args.temperature) and args.temperature >= 0):
         raise UsageError(f"--temperature {args.temperature}; allowed: a number >= 0")
@@ -406,8 +457,9 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(str(exc)) from None
     config = SimConfig(checkpoint=True, sensor_noise=False)  # noise-free scenarios
     if args.duration is not None:
-        if not args.duration > config.t_d:
-            raise UsageError(f"--duration {args.duration}; allowed: > t_d = {config.t_d} s")
+        t_d = default_t_d()
+        if not args.duration > t_d:
+            raise UsageError(f"--duration {args.duration}; allowed: > t_d = {t_d} s")
         config = config.replace(duration=args.duration)
     gname = grid.name if grid.name in GRID_NAMES else pathlib.Path(grid.name).stem
     out = pathlib.Path(args.out or f"out/sensitivity-{gname}")
@@ -419,9 +471,17 @@ def run(args: argparse.Namespace) -> int:
     # entry-point settings, as `jaxmon sweep`: x64 and the persistent compilation cache (one
     # device: the run is dominated by compilation, sharding would not shorten it)
     setup_runtime(x64=True, split_cpu=False, cache=not args.no_cache, cache_dir=args.cache_dir)
+    from jaxmon.sweep import params_from_args
+
+    params = params_from_args(args, config)
+    try:
+        wrt_columns(args.wrt, params)
+    except ValueError as exc:
+        raise UsageError(f"--wrt: {exc}") from None
 
     t0 = time.perf_counter()
-    table = grid_sensitivity(named, grid, float(args.temperature), config, chunk=args.chunk)
+    table = grid_sensitivity(named, grid, float(args.temperature), config, chunk=args.chunk,
+                             params=params, wrt=tuple(args.wrt))
     t_grad = time.perf_counter() - t0
     table.to_csv(out / "sensitivity.csv")
     title = (f"grid {gname} ({len(grid)} points), T = {args.temperature:g}, "
@@ -443,7 +503,7 @@ def run(args: argparse.Namespace) -> int:
                   + ", ".join(f"{k} {v:.3g}" for k, v in med.items()))
     if args.boundary:
         t1 = time.perf_counter()
-        btab = grid_boundary(named, grid, table, float(args.temperature), config)
+        btab = grid_boundary(named, grid, table, float(args.temperature), config, params)
         btab.to_csv(out / "boundary.csv")
         plot_boundary(btab, out / "boundary.png", title)
         wrote += ["boundary.csv", "boundary.png"]

@@ -27,6 +27,7 @@ from jaxmon.contact import surface_normal_xz
 from jaxmon.control import Phase, contact_wrench, impedance, lies_flat, torque_control
 from jaxmon.detector import detector_init, detector_step
 from jaxmon.observer import observer_init, observer_step
+from jaxmon.params import Params, astype, planar_params, resolve, validate
 from jaxmon.robot import Robot, load_robot
 from jaxmon.scenario import DEG, Scenario, SimConfig
 from jaxmon.trajectory import Plan, plan, planar_chain, planar_ik, references
@@ -89,24 +90,37 @@ class _Carry(NamedTuple):
     t_first: jax.Array  # time of the first detected impact (inf before)
 
 
-def plant_params(robot: Robot, scenario: Scenario, config: SimConfig) -> rfj.PlantParams:
-    """The TRUE plant of a scenario: K and contact stiffness with their model errors, the
-    surface through the desired impact point with inclination beta (and height offset)."""
+def believed_robot(robot: Robot, params: Params, config: SimConfig) -> Robot:
+    """The robot as its software believes it (``params.believed``): planner, controller and
+    observer use this one."""
+    b = params.believed
+    return robot.replace(B=b.B, K=b.K, D=b.D, pp=planar_params(robot.pp, b, config.robot))
+
+
+def plant_params(
+    robot: Robot, scenario: Scenario, config: SimConfig, params: Params | None = None
+) -> rfj.PlantParams:
+    """The TRUE plant of a scenario (``params.world``): the world's B, K (times the scenario's
+    K_scale), D and plate, its contact constants (k_c times k_contact_scale), the surface through
+    the desired impact point with inclination beta, raised by surface_dz + z_offset."""
+    params = resolve(params, config)
+    w = params.world
     dt = config.jdtype
     beta = jnp.asarray(scenario.beta_deg, dt) * DEG
-    point = jnp.stack(
-        [config.x_origin + jnp.asarray(scenario.x_imp, dt), config.z_imp + jnp.asarray(scenario.z_offset, dt)]
-    )
+    point = jnp.stack([
+        params.task.x_origin + jnp.asarray(scenario.x_imp, dt),
+        params.task.z_imp + w.surface_dz + jnp.asarray(scenario.z_offset, dt),
+    ])  # fmt: skip
     return rfj.PlantParams(
-        pp=robot.pp,
-        B=robot.B,
-        K=robot.K * jnp.asarray(scenario.K_scale, dt),
-        D=robot.D,
+        pp=planar_params(robot.pp, w.robot, config.robot),
+        B=w.robot.B,
+        K=w.robot.K * jnp.asarray(scenario.K_scale, dt),
+        D=w.robot.D,
         surf_point=point,
         normal=surface_normal_xz(beta),
-        k_c=config.k_c * jnp.asarray(scenario.k_contact_scale, dt),
-        c_hc=jnp.asarray(config.c_hc, dt),
-        delta0=config.delta0,
+        k_c=w.k_c * jnp.asarray(scenario.k_contact_scale, dt),
+        c_hc=jnp.asarray(w.c_hc, dt),
+        delta0=w.delta0,
     )
 
 
@@ -122,15 +136,18 @@ def _robot(config: SimConfig) -> Robot:
 
 
 @functools.partial(jax.jit, static_argnames=("config",))
-def _simulate(scenario: Scenario, config: SimConfig) -> Log:
-    robot = _robot(config)
+def _simulate(scenario: Scenario, config: SimConfig, params: Params | None = None) -> Log:
+    params = resolve(params, config)
+    params = astype(params, config.jdtype)
+    robot0 = _robot(config)
+    robot = believed_robot(robot0, params, config)  # the nominal model: plan, control, observer
     dtype = config.jdtype
     chain = planar_chain(robot)
     n, N = robot.n, config.n_steps
     t = jnp.arange(N, dtype=dtype) * config.dt
-    pl = plan(robot, scenario, config)
-    refs = references(robot, pl, t, config)
-    pparams = plant_params(robot, scenario, config)
+    pl = plan(robot, scenario, config, params)
+    refs = references(robot, pl, t, params.task)
+    pparams = plant_params(robot0, scenario, config, params)
     q0 = planar_ik(chain, pl.P0)
     state0 = initial_state(robot, pparams, q0)
 
@@ -143,14 +160,17 @@ def _simulate(scenario: Scenario, config: SimConfig) -> Log:
     else:
         noise = jnp.zeros((N, 4, n), dtype)
 
-    K_x = jnp.asarray(config.K_x, dtype)
-    D_x = jnp.asarray(config.D_x, dtype)
-    K_O = jnp.asarray(config.K_O, dtype)
-    r_b = jnp.full((n,), config.r_b, dtype)
+    ctl, mon = params.control, params.monitor
+    K_x = ctl.K_x
+    D_x = ctl.D_x
+    K_O = mon.K_O
+    r_b = jnp.broadcast_to(mon.r_b, (n,))
     h = config.plant_dt
-    B_theta = robot.B / (1.0 + config.k_T)  # the motors as the torque loop shows them
-    cc = rfj.chain_consts(load_robot(config.robot).pp)
-    half_length = 0.5 * abs(cc.corners[-1][0] - cc.corners[0][0])
+    B_theta = robot.B / (1.0 + ctl.k_T)  # the motors as the torque loop shows them
+    cc_static = rfj.chain_consts(load_robot(config.robot).pp)
+    cc_model = rfj.with_last_body(cc_static, robot.pp)  # believed
+    cc_true = rfj.with_last_body(cc_static, pparams.pp)  # world
+    half_length = 0.5 * abs(cc_static.corners[-1][0] - cc_static.corners[0][0])
 
     def step(c: _Carry, xs):
         tk, ax, av, aa, px, pv, pa, nz = xs
@@ -164,7 +184,7 @@ def _simulate(scenario: Scenario, config: SimConfig) -> Log:
         dtau_J = pparams.K * (s.theta_d - s.qd)
         # model terms at the measured state, shared by observer and controller
         barrier = tk >= 0  # a runtime, unbatched True: enables rfj's fusion barriers
-        terms = rfj.model_terms(cc, q_m, qd_m, chain.phi0, barrier)
+        terms = rfj.model_terms(cc_model, q_m, qd_m, chain.phi0, barrier)
         # 2. observer and detector (nominal model)
         obs, r = observer_step(
             robot, K_O, c.obs, tk, q_m, qd_m, tau_J, dtau_J,
@@ -178,18 +198,18 @@ def _simulate(scenario: Scenario, config: SimConfig) -> Log:
         t_first = jnp.where(first, tk, c.t_first)
         phase = jnp.where(first, Phase.INTERIM, c.phase)
         since = tk - t_first
-        flat = lies_flat(f_n, m_ext, half_length, config.rho_flat, config.f_flat)
-        done = (flat & (since >= config.t_interim_min - 1e-9)) | (since >= config.t_interim - 1e-9)
+        flat = lies_flat(f_n, m_ext, half_length, ctl.rho_flat, ctl.f_flat)
+        done = (flat & (since >= ctl.t_interim_min - 1e-9)) | (since >= ctl.t_interim - 1e-9)
         phase = jnp.where((phase == Phase.INTERIM) & done, Phase.POST, phase).astype(jnp.int32)
         post = phase != Phase.ANTE
         # 4. control
         tau_cmd = impedance(
-            terms, phase, (ax, av, aa), (px, pv, pa), K_x, D_x, config.f_press,
-            config.D_phi_free, config.D_int, m_ext, config.k_m, config.k_m_post, B_theta,
+            terms, phase, (ax, av, aa), (px, pv, pa), K_x, D_x, ctl.f_press,
+            ctl.D_phi_free, ctl.D_int, m_ext, ctl.k_m, ctl.k_m_post, B_theta,
         )
-        tau_act = torque_control(tau_cmd, tau_J, config.k_T)
+        tau_act = torque_control(tau_cmd, tau_J, ctl.k_T)
         # 5. plant (and the contact forces at t_k)
-        s_next, F_now = rfj.integrate(cc, pparams, s, tau_act, h, config.substeps, barrier)
+        s_next, F_now = rfj.integrate(cc_true, pparams, s, tau_act, h, config.substeps, barrier)
         out = (q_m, qd_m, th_m, tau_J, dtau_J, r, F_now, dout.impact, post, phase, jnp.max(jnp.abs(s.qd)))
         return _Carry(s_next, obs, det, phase, t_first), out
 
@@ -215,8 +235,10 @@ def _simulate(scenario: Scenario, config: SimConfig) -> Log:
         & (jnp.asarray(scenario.noise_tau, dtype) >= 0)
     )
     scales_ok = (jnp.asarray(scenario.K_scale, dtype) > 0) & (jnp.asarray(scenario.k_contact_scale, dtype) > 0)
+    params_finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree_util.tree_leaves(params)]))
     invalid = (
-        ~jnp.all(jnp.isfinite(jnp.stack(fields)))
+        ~params_finite
+        | ~jnp.all(jnp.isfinite(jnp.stack(fields)))
         | ~(jnp.abs(beta) < 60.0)
         | ~noise_ok
         | ~scales_ok
@@ -230,7 +252,7 @@ def _simulate(scenario: Scenario, config: SimConfig) -> Log:
     status = jnp.where(invalid, STATUS_INVALID, jnp.where(diverged, STATUS_DIVERGED, STATUS_OK))
     return Log(
         t=t, q=q, qd=qd, theta=theta, tau_J=tau_J, dtau_J=dtau_J, r=r, q_d=refs.q_d, qd_d=refs.qd_d,
-        contact_force=F, detected=detected, post=post, phase=phase, t_d=jnp.asarray(config.t_d, dtype),
+        contact_force=F, detected=detected, post=post, phase=phase, t_d=jnp.asarray(params.task.t_d, dtype),
         q_d_impact=pl.q_imp, r_b=r_b, status=status.astype(jnp.int32), plan=pl,
     )
 
@@ -239,20 +261,28 @@ def _is_concrete(tree) -> bool:
     return not any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(tree))
 
 
-def simulate(scenario: Scenario, config: SimConfig | None = None) -> Log:
+def simulate(scenario: Scenario, config: SimConfig | None = None, params: Params | None = None) -> Log:
     """Simulate one scenario's closed loop; returns its 1 kHz ``Log``.
 
-    Called with concrete values, bad scenario values (alpha outside (0, 180), NaN, an
-    unreachable impact location) raise ``ValueError``; under jit / vmap nothing is raised and
-    the log's ``status`` says ``invalid`` (2) instead, so a sweep never classifies such a
-    scenario silently.
+    Args:
+        scenario: the ``jm.Scenario`` (traced).
+        config: the static ``jm.SimConfig`` (default ``SimConfig()``).
+        params: the physical numbers, ``jm.Params`` (traced: vmap over it, differentiate with
+            respect to it, change it without a recompile); None: ``jm.default_params(config)``.
+
+    Called with concrete values, bad scenario or params values (alpha outside (0, 180), NaN, an
+    unreachable impact location, a negative stiffness) raise ``ValueError``; under jit / vmap
+    nothing is raised and the log's ``status`` says ``invalid`` (2) instead, so a sweep never
+    classifies such a scenario silently.
     """
     config = config or SimConfig()
-    if _is_concrete(scenario):
+    params = resolve(params, config)
+    if _is_concrete(scenario) and _is_concrete(params):
         scenario.validate(config)
+        validate(params, n=3)
         noisy = any(float(getattr(scenario, f)) > 0 for f in ("noise_q", "noise_qd", "noise_tau"))
         config = config.replace(sensor_noise=noisy)
-        log = _simulate(scenario, config)
+        log = _simulate(scenario, config, params)
         if int(log.status) == STATUS_INVALID:
             raise ValueError(
                 f"scenario alpha_deg={scenario.alpha_deg}, x_imp={scenario.x_imp}, "
@@ -260,7 +290,7 @@ def simulate(scenario: Scenario, config: SimConfig | None = None) -> Log:
                 "the planar Panda's workspace or joint limits (x_imp allowed roughly 0.15 .. 0.45 m)"
             )
         return log
-    return _simulate(scenario, config)
+    return _simulate(scenario, config, params)
 
 
 def classify(tuning, log: Log, *, max_window: int | None = None):

@@ -24,6 +24,9 @@ __all__ = ["LOG_COLUMNS", "LOG_FORMAT", "register", "run", "sidecar_path", "writ
 
 def register(parser: argparse.ArgumentParser) -> None:
     """Add ``jaxmon simulate``'s arguments."""
+    from jaxmon.sweep import add_param_flag
+
+    add_param_flag(parser)
     parser.add_argument(
         "--alpha",
         type=float,
@@ -85,7 +88,9 @@ def _check_args(args: argparse.Namespace) -> None:
         raise UsageError(f"--log {str(args.log)!r}: the file name must end in .csv")
 
 
-def write_robot_log(path: pathlib.Path, log: Any, config: Any, scenario: Any = None) -> None:
+def write_robot_log(
+    path: pathlib.Path, log: Any, config: Any, scenario: Any = None, params: Any = None
+) -> None:
     """Write a simulated ``Log`` as a robot log: a 1 kHz CSV plus a JSON sidecar.
 
     CSV columns (libfranka ``RobotState`` names where one exists, joints numbered 1..n in the
@@ -101,9 +106,11 @@ def write_robot_log(path: pathlib.Path, log: Any, config: Any, scenario: Any = N
         log: a single-scenario ``jaxmon.Log``.
         config: the ``jaxmon.SimConfig`` it was simulated with.
         scenario: the ``jaxmon.Scenario`` (recorded in the sidecar when given).
+        params: the ``jaxmon.Params`` it was simulated with (default: the defaults).
     """
     import dataclasses
 
+    from jaxmon.params import default_params
     from jaxmon.simulate import STATUS_NAMES
 
     n = np.asarray(log.q).shape[1]
@@ -119,7 +126,7 @@ def write_robot_log(path: pathlib.Path, log: Any, config: Any, scenario: Any = N
         "t_d": float(log.t_d),
         "q_d": np.asarray(log.q_d_impact, float).tolist(),
         "r_b": np.broadcast_to(np.asarray(log.r_b, float), (n,)).tolist(),
-        "K_O": float(config.K_O),
+        "K_O": float(np.asarray((params if params is not None else default_params(config)).monitor.K_O)),
         "columns": None,  # filled in by write_log_csv
         "status": STATUS_NAMES[int(log.status)],
     }
@@ -146,14 +153,17 @@ def run(args: argparse.Namespace) -> int:
     _check_args(args)
     tuning = _tuning(jm, args.tuning)
     config = jm.SimConfig()
+    from jaxmon.sweep import params_from_args
+
+    params = params_from_args(args, config)
     scenario = jm.Scenario(
         alpha_deg=args.alpha, x_imp=args.x_imp, beta_deg=args.beta, seed=args.seed
     )
     if args.noise:
-        scenario = scenario_with_noise(scenario, config)
+        scenario = scenario_with_noise(scenario, config, params=params)
     try:
         scenario.validate(config)
-        log = jm.simulate(scenario, config)
+        log = jm.simulate(scenario, config, params)
     except ValueError as exc:
         raise UsageError(str(exc).splitlines()[0]) from None
     status = STATUS_NAMES[int(log.status)]
@@ -166,7 +176,7 @@ def run(args: argparse.Namespace) -> int:
     if int(log.status) != STATUS_OK:
         print(f"status: {status} (not classified)")
         if args.log is not None:
-            write_robot_log(args.log, log, config, scenario)
+            write_robot_log(args.log, log, config, scenario, params)
             print(f"wrote {args.log} and {sidecar_path(args.log)}")
         return 1
     out = jax.tree_util.tree_map(np.asarray, jm.classify(tuning, log))
@@ -188,7 +198,7 @@ def run(args: argparse.Namespace) -> int:
         _plots(jm, args, log, out, tuning, verdict)
     if args.log is not None:
         try:
-            write_robot_log(args.log, log, config, scenario)
+            write_robot_log(args.log, log, config, scenario, params)
         except OSError as exc:
             raise UsageError(f"--log {str(args.log)!r}: {exc.strerror or exc}") from None
         print(f"wrote {args.log} and {sidecar_path(args.log)}")

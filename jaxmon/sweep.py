@@ -8,14 +8,18 @@ verdict margin of :mod:`jaxmon.margin` and the margin of (17)) so no log ever tr
 the host.
 
 Scenarios are processed in chunks of a fixed size; the last chunk is padded (with copies of its
-last scenario, dropped afterwards) so exactly ONE program is compiled. A chunk is split into
-blocks of ``block`` scenarios; the block axis is sharded over the devices (``jax.shard_map`` on a
-1-D ``Mesh``, ``NamedSharding`` inputs) and each device runs ``lax.map`` over its blocks, so the
-per-block program, and with it every result bit, is the same for any device count.
+last scenario, dropped afterwards). A chunk is split into blocks of ``block`` scenarios; ONE
+single-device program (a vmapped block) is traced and compiled once per device, and the blocks
+go to the devices round-robin, dispatched asynchronously. The program, and with it every result
+bit, is the same for any device count (an SPMD ``shard_map`` program is compiled differently for
+1 and N devices, which showed in the last bits once the physical numbers became traced inputs).
 
-Seeds: seed 0 is the noise-free nominal run; seed s > 0 switches on the config's sensor noise
-levels (``SimConfig.noise_q``, ``noise_qd``, ``noise_tau``, see
-:func:`jaxmon.scenario.scenario_with_noise`) with PRNG key s. ``seeds=N`` runs seeds 0 .. N-1.
+Seeds: seed 0 is the noise-free nominal run; seed s > 0 switches on the sensor noise levels
+(``Params.noise``, see :func:`jaxmon.scenario.scenario_with_noise`) with PRNG key s.
+``seeds=N`` runs seeds 0 .. N-1. With a model uncertainty (:mod:`jaxmon.uncertainty`), seed s > 0
+also draws the spec'd ``jm.Params`` leaves from its own stream (``fold_in(PRNGKey(s), STREAM)``),
+inside the jitted chunk: each scenario then simulates its own params (vmapped), and the table
+gets a ``scale_<leaf>`` / ``offset_<leaf>`` column per drawn leaf (1 / 0 at seed 0).
 
 With ``out_dir``, each finished chunk is written atomically to ``out_dir/chunks/`` next to a
 ``manifest.json`` of the run's settings; calling again with the same settings computes only the
@@ -43,11 +47,11 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from jaxmon.classifier import Mode
 from jaxmon.grids import GRID_NAMES, Grid, get_grid
 from jaxmon.margin import margin_parts
+from jaxmon.params import Params, astype, leaves, resolve, validate
 from jaxmon.results import (
     RESULT_COLUMNS,
     Table,
@@ -58,6 +62,7 @@ from jaxmon.results import (
 from jaxmon.scenario import Scenario, SimConfig
 from jaxmon.simulate import STATUS_NAMES, STATUS_OK, _simulate, classify
 from jaxmon.tuning import TUNING_FIELDS, TUNING_NAMES, Tuning, load_tuning, stack_tunings, tuning
+from jaxmon.uncertainty import Uncertainty, load_uncertainty
 
 #: Largest default block: scenarios vmapped together on one device. Small blocks leave XLA's
 #: vectorised loops short and its per-operation overhead dominant (blocks of 8 ran the paper
@@ -78,7 +83,7 @@ def default_block(n_scenarios: int) -> int:
     return int(min(BLOCK, max(MIN_BLOCK, b)))
 #: Default persistent compilation cache of the command line (``$JAXMON_CACHE_DIR`` overrides).
 DEFAULT_CACHE_DIR = "~/.cache/jaxmon/jax"
-_FORMAT = 1  # version of the on-disk chunk / manifest layout
+_FORMAT = 2  # version of the on-disk chunk / manifest layout
 _OUTPUTS = ("results.csv", "expected_vs_beta.csv", "fig7.png", "run.json")
 _TRACES = {"chunk": 0}  # incremented when _sweep_chunk is traced (tests: one compile per sweep)
 
@@ -98,6 +103,7 @@ class Summary(NamedTuple):
         margin: [B, T] hard verdict margin mu of :func:`jaxmon.margin_parts` (temperature 0):
             >= 0 iff the verdict is Expected, computed from the same log.
         margin17: [B, T] hard margin of condition (17) alone, in rad/s (+inf if never evaluated).
+        draws: [B, U] the scenario's model-uncertainty draws (scales / offsets; U = 0 without).
     """
 
     status: Any
@@ -108,11 +114,18 @@ class Summary(NamedTuple):
     first_impact_t: Any
     margin: Any
     margin17: Any
+    draws: Any
 
 
-def _summarize(scenario: Scenario, tunings: Tuning, config: SimConfig, max_window: int) -> Summary:
+def _summarize(scenario: Scenario, tunings: Tuning, params: Params, config: SimConfig,
+               max_window: int, uncertainty: Uncertainty | None) -> Summary:
     """One scenario: simulate once, classify with every tuning (vmap), keep the summary only."""
-    log = _simulate(scenario, config)
+    if uncertainty is not None:
+        draws = uncertainty.draw(scenario.seed, config.jdtype)
+        params = uncertainty.apply(params, draws)
+    else:
+        draws = jnp.zeros((0,), config.jdtype)
+    log = _simulate(scenario, config, params)
     out = jax.vmap(lambda tu: classify(tu, log, max_window=max_window))(tunings)
     mu = jax.vmap(lambda tu: margin_parts(tu, log, 0.0, max_window=max_window).mu)(tunings)
     return Summary(
@@ -124,30 +137,34 @@ def _summarize(scenario: Scenario, tunings: Tuning, config: SimConfig, max_windo
         first_impact_t=out.first_impact_t,
         margin=mu,
         margin17=out.margin,
+        draws=draws,
     )
 
 
-@functools.partial(jax.jit, static_argnames=("config", "max_window", "mesh"))
-def _sweep_chunk(blocks: Scenario, tunings: Tuning, config: SimConfig, max_window: int,
-                 mesh: Mesh) -> Summary:
-    """A chunk of scenarios as blocks [n_blocks, block]: the block axis sharded over ``mesh``,
-    each device runs ``lax.map`` over its blocks of a FIXED size, vmapped inside a block.
+class _Folded:
+    """Params as a static (hashable by identity) jit argument: baked in as constants."""
 
-    The per-block program is the same whatever the device count, so the results are bit-identical
-    on 1 or N devices (XLA's CPU code for a vmapped batch of 2 and one of 4 differ in the last
-    bits, so sharding a plain vmap over devices would not be).
+    def __init__(self, params: Params):
+        self.params = params
+
+
+@functools.partial(jax.jit, static_argnames=("config", "max_window", "uncertainty", "folded"))
+def _sweep_block(block: Scenario, tunings: Tuning, params: Params | None, config: SimConfig,
+                 max_window: int, uncertainty: Uncertainty | None = None,
+                 folded: _Folded | None = None) -> Summary:
+    """One block of ``block`` scenarios on ONE device, vmapped (the unit a sweep dispatches).
+
+    The sweep compiles this single-device program once per device it uses and sends each block
+    to a device round-robin. The program, and with it every result bit, is therefore the same
+    for any device count: an SPMD program over a mesh (``shard_map``) is compiled differently
+    for 1 and for N devices, which changed the last bits of the results once the physical
+    numbers became traced inputs (``jm.Params``).
     """
     _TRACES["chunk"] += 1
-    per_block = jax.vmap(_summarize, in_axes=(0, None, None, None))
-
-    def local(blocks: Scenario, tunings: Tuning) -> Summary:
-        return jax.lax.map(lambda b: per_block(b, tunings, config, max_window), blocks)
-
-    spec = PartitionSpec("batch")
-    # check_vma=False: the closed loop's scan carries start as (unvarying) constants
-    return jax.shard_map(local, mesh=mesh, in_specs=(spec, PartitionSpec()), out_specs=spec,
-                         check_vma=False)(
-        blocks, tunings)
+    if folded is not None:  # concrete arrays: constants of the program
+        params = folded.params
+    return jax.vmap(_summarize, in_axes=(0, None, None, None, None, None))(
+        block, tunings, params, config, max_window, uncertainty)
 
 
 @dataclasses.dataclass
@@ -236,19 +253,21 @@ def _stacked(tunings: list[tuple[str, Tuning]], config: SimConfig) -> Tuning:
 
 
 def _scenario_arrays(grid_points: dict[str, np.ndarray], seeds: int, idx: np.ndarray,
-                     config: SimConfig) -> dict[str, np.ndarray]:
+                     config: SimConfig, params: Params | None = None,
+                     sensor_noise: bool = True) -> dict[str, np.ndarray]:
     """Host arrays of the scenarios with global indices ``idx`` (seed outermost)."""
     n_grid = len(grid_points["alpha_deg"])
     seed, p = np.divmod(idx, n_grid)
     fdt = np.float32 if config.dtype == "float32" else np.float64
-    noisy = (seed > 0).astype(np.float64)
+    noisy = ((seed > 0) & sensor_noise).astype(np.float64)
+    nz = resolve(params, config).noise
     cols = {
         "alpha_deg": grid_points["alpha_deg"][p],
         "x_imp": grid_points["x_imp"][p],
         "beta_deg": grid_points["beta_deg"][p],
-        "noise_q": config.noise_q * noisy,
-        "noise_qd": config.noise_qd * noisy,
-        "noise_tau": config.noise_tau * noisy,
+        "noise_q": float(nz.q) * noisy,
+        "noise_qd": float(nz.qd) * noisy,
+        "noise_tau": float(nz.tau_J) * noisy,
         "z_offset": np.zeros(len(idx)),
         "K_scale": np.ones(len(idx)),
         "k_contact_scale": np.ones(len(idx)),
@@ -258,13 +277,15 @@ def _scenario_arrays(grid_points: dict[str, np.ndarray], seeds: int, idx: np.nda
     return out
 
 
-def grid_scenarios(grid: Grid | str, seeds: int = 1, config: SimConfig | None = None) -> Scenario:
+def grid_scenarios(grid: Grid | str, seeds: int = 1, config: SimConfig | None = None,
+                   params: Params | None = None) -> Scenario:
     """Every scenario of ``grid`` x ``seeds`` as one batched ``Scenario`` (seed outermost, then
-    the grid's points; seed 0 noise-free, seeds >= 1 with the config's sensor noise): the rows
-    a sweep simulates, for scripts that vmap or ``lax.map`` over them themselves."""
+    the grid's points; seed 0 noise-free, seeds >= 1 with the sensor noise of ``params.noise``):
+    the rows a sweep simulates, for scripts that vmap or ``lax.map`` over them themselves."""
     config = config or SimConfig()
     points = get_grid(grid).points()
-    cols = _scenario_arrays(points, seeds, np.arange(seeds * len(points["alpha_deg"])), config)
+    cols = _scenario_arrays(points, seeds, np.arange(seeds * len(points["alpha_deg"])), config,
+                            params)
     return Scenario(**{k: jnp.asarray(v) for k, v in cols.items()})
 
 
@@ -273,7 +294,8 @@ def grid_scenarios(grid: Grid | str, seeds: int = 1, config: SimConfig | None = 
 
 
 def _settings(grid: Grid, seeds: int, tunings: list[tuple[str, Tuning]], config: SimConfig,
-              chunk: int, block: int) -> dict[str, Any]:
+              chunk: int, block: int, params: Params, uncertainty: Uncertainty | None,
+              sensor_noise: bool) -> dict[str, Any]:
     d = {
         "format": _FORMAT,
         "grid": grid.as_dict(),
@@ -281,6 +303,9 @@ def _settings(grid: Grid, seeds: int, tunings: list[tuple[str, Tuning]], config:
         "tunings": [{"name": n, **t.as_dict()} for n, t in tunings],
         # sensor_noise follows from seeds (seeds == 1: noise-free, no draws): not a setting
         "config": {k: v for k, v in dataclasses.asdict(config).items() if k != "sensor_noise"},
+        "params": {k: np.asarray(v, np.float64).tolist() for k, v in leaves(params).items()},
+        "uncertainty": uncertainty.as_dict() if uncertainty is not None else None,
+        "sensor_noise": bool(sensor_noise),
         "chunk": chunk,
         "block": block,
     }
@@ -369,7 +394,8 @@ def _save_chunk(path: pathlib.Path, s: Summary) -> None:
     write_atomic(path, buf.getvalue())
 
 
-def _load_chunk(path: pathlib.Path, n_rows: int, n_tunings: int) -> Summary | None:
+def _load_chunk(path: pathlib.Path, n_rows: int, n_tunings: int,
+                n_draws: int | None = None) -> Summary | None:
     """A finished chunk's summary, or None if missing / unreadable / of the wrong shape."""
     try:
         with np.load(path) as z:
@@ -377,6 +403,8 @@ def _load_chunk(path: pathlib.Path, n_rows: int, n_tunings: int) -> Summary | No
     except (OSError, ValueError, KeyError, EOFError):
         return None
     if s.status.shape != (n_rows,) or s.verdict.shape != (n_rows, n_tunings):
+        return None
+    if n_draws is not None and s.draws.shape != (n_rows, n_draws):
         return None
     return s
 
@@ -399,7 +427,8 @@ def _mode_names(codes: np.ndarray) -> np.ndarray:
     return names[codes]
 
 
-def _table(grid_points: dict[str, np.ndarray], seeds: int, names: Sequence[str], s: Summary) -> Table:
+def _table(grid_points: dict[str, np.ndarray], seeds: int, names: Sequence[str], s: Summary,
+           draw_columns: Sequence[str] = ()) -> Table:
     n_s, n_t = s.verdict.shape
     n_grid = len(grid_points["alpha_deg"])
     idx = np.arange(n_s)
@@ -428,6 +457,8 @@ def _table(grid_points: dict[str, np.ndarray], seeds: int, names: Sequence[str],
         "status": rep(np.asarray(STATUS_NAMES)[s.status]),
     }
     assert tuple(cols) == RESULT_COLUMNS
+    for j, c in enumerate(draw_columns):  # model-uncertainty draws: scale_<leaf> / offset_<leaf>
+        cols[c] = rep(np.asarray(s.draws[:, j], np.float64))
     return Table(cols)
 
 
@@ -477,6 +508,10 @@ def sweep(
     seeds: int = 1,
     *,
     config: SimConfig | None = None,
+    params: Params | None = None,
+    uncertainty: Uncertainty | str | os.PathLike | None = None,
+    sensor_noise: bool = True,
+    fold_params: bool = False,
     chunk: int | None = None,
     block: int | None = None,
     out_dir: str | os.PathLike | None = None,
@@ -494,10 +529,19 @@ def sweep(
             objects, or a ``{name: Tuning}`` mapping.
         grid: "paper" (7161 points), "small" (99), a grid TOML path (see :mod:`jaxmon.grids`) or
             a :class:`jaxmon.grids.Grid`.
-        seeds: number of seeds N >= 1: seed 0 noise-free, seeds 1 .. N-1 with the config's
-            sensor noise levels and PRNG key = seed.
+        seeds: number of seeds N >= 1: seed 0 noise-free and nominal, seeds 1 .. N-1 with the
+            sensor noise levels of ``params.noise`` (PRNG key = seed) and, with
+            ``uncertainty``, their own draw of the model.
         config: the closed loop's static settings (default ``SimConfig()``); its ``dtype``
             (float64 needs ``jax_enable_x64``).
+        params: the nominal physical numbers, ``jm.Params`` (default ``jm.default_params``).
+        uncertainty: model-uncertainty spec (:func:`jaxmon.uncertainty.load_uncertainty`:
+            ``"default"``, a TOML path, an ``Uncertainty``; None / ``"none"``: no draws).
+        sensor_noise: False keeps seeds >= 1 noise-free (model draws only).
+        fold_params: bake ``params`` into the compiled program as constants instead of passing
+            them as traced inputs (the program before ``jm.Params`` existed: a benchmark
+            baseline, ``jaxmon bench``; a changed value then recompiles). Not with
+            ``uncertainty``.
         chunk: scenarios per chunk (the unit of resume); rounded up to a multiple of ``block``.
             A call computes one chunk, padded to a whole number of blocks per device. Default
             ``CHUNK_BLOCKS * block``.
@@ -524,9 +568,21 @@ def sweep(
     t_start = time.perf_counter()
     config = config or SimConfig()
     _check_dtype(config)
-    if isinstance(seeds, (int, np.integer)) and not isinstance(seeds, bool) and seeds == 1:
+    sensor_noise = bool(sensor_noise)
+    if (isinstance(seeds, (int, np.integer)) and not isinstance(seeds, bool) and seeds == 1) \
+            or not sensor_noise:
         # seed 0 alone is noise-free: skip the (zero-scaled) noise draws, ~10 % of the sweep
         config = config.replace(sensor_noise=False)
+    params = astype(resolve(params, config), config.jdtype)
+    try:
+        validate(params, n=3)
+        uncertainty = load_uncertainty(uncertainty, params)
+    except ValueError as exc:
+        raise SweepInputError(str(exc)) from None
+    n_draws = len(uncertainty.spreads) if uncertainty is not None else 0
+    if fold_params and uncertainty is not None:
+        raise SweepInputError("fold_params: the params of an uncertainty sweep are drawn per "
+                              "scenario, they cannot be compile-time constants")
     try:
         grid = get_grid(grid)
     except ValueError as exc:
@@ -553,9 +609,8 @@ def sweep(
     devices = list(devices) if devices is not None else jax.local_devices()
     n_dev = len(devices)
     chunk = int(math.ceil(int(chunk) / block) * block)
-    # blocks per call, padded up to a multiple of the device count (the chunk, and with it the
-    # chunk files, do not depend on the devices: a run can resume on another device count)
-    n_blocks = int(math.ceil(chunk // block / n_dev) * n_dev)
+    # the chunk, and with it the chunk files, do not depend on the devices: a run can resume on
+    # another device count
     p_idx = jax.process_index() if process_index is None else int(process_index)
     p_cnt = jax.process_count() if process_count is None else int(process_count)
     if not 0 <= p_idx < p_cnt:
@@ -568,7 +623,7 @@ def sweep(
     points = grid.points()
     n_scen = len(grid) * seeds
     n_chunks = math.ceil(n_scen / chunk)
-    settings = _settings(grid, seeds, named, config, chunk, block)
+    settings = _settings(grid, seeds, named, config, chunk, block, params, uncertainty, sensor_noise)
     out_path = pathlib.Path(out_dir) if out_dir is not None else None
     chunks_dir = _prepare_dir(out_path, settings, overwrite, p_cnt == 1) if out_path is not None else None
 
@@ -578,22 +633,24 @@ def sweep(
     results: dict[int, Summary] = {}
     if chunks_dir is not None:
         for i in range(n_chunks):
-            s = _load_chunk(_chunk_path(chunks_dir, i), rows(i), len(names))
+            s = _load_chunk(_chunk_path(chunks_dir, i), rows(i), len(names), n_draws)
             if s is not None:
                 results[i] = s
     resumed = len(results)
     todo = [i for i in range(n_chunks) if i not in results and i % p_cnt == p_idx]
 
-    mesh = Mesh(np.asarray(devices), ("batch",))
-    batch_sh = NamedSharding(mesh, PartitionSpec("batch"))
-    tun = jax.device_put(_stacked(named, config), NamedSharding(mesh, PartitionSpec()))
     max_window = max(int(t.m_max) for _, t in named)
+    tun_host = _stacked(named, config)
+    folded = _Folded(params) if fold_params else None
+    blocks_per_chunk = chunk // block
 
-    def put(i: int) -> Scenario:
-        idx = i * chunk + np.arange(n_blocks * block)
-        idx = np.minimum(idx, min(n_scen, (i + 1) * chunk) - 1)  # pad: copies of the last one
-        host = _scenario_arrays(points, seeds, idx, config)
-        return Scenario(**{k: jax.device_put(v.reshape(-1, block), batch_sh) for k, v in host.items()})
+    def put(i: int) -> list[Scenario]:
+        """Chunk i's blocks on the host (the last chunk padded with copies of its last row)."""
+        idx = i * chunk + np.arange(chunk)
+        idx = np.minimum(idx, min(n_scen, (i + 1) * chunk) - 1)
+        host = _scenario_arrays(points, seeds, idx, config, params, sensor_noise)
+        return [Scenario(**{k: v[j * block:(j + 1) * block] for k, v in host.items()})
+                for j in range(blocks_per_chunk)]
 
     compile_s = 0.0
     if todo:
@@ -602,8 +659,21 @@ def sweep(
                   file=sys.stderr, flush=True)
         t0 = time.perf_counter()
         first = put(todo[0])
-        compiled = _sweep_chunk.lower(first, tun, config=config, max_window=max_window,
-                                       mesh=mesh).compile()
+        tun_d = [jax.device_put(tun_host, d) for d in devices]
+        par_d = [None if fold_params else jax.device_put(params, d) for d in devices]
+
+        def compile_for(k: int):
+            b = jax.device_put(first[0], devices[k])
+            return _sweep_block.lower(b, tun_d[k], par_d[k], config=config,
+                                      max_window=max_window, uncertainty=uncertainty,
+                                      folded=folded).compile()
+
+        # the same program for every device (one trace, one XLA compile per device, run
+        # concurrently: XLA compiles outside the GIL; the persistent cache serves reruns)
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(max_workers=n_dev) as ex:
+            exes = list(ex.map(compile_for, range(n_dev)))
         compile_s = time.perf_counter() - t0
 
         from tqdm import tqdm
@@ -612,10 +682,10 @@ def sweep(
                    desc="sweep", disable=not progress, dynamic_ncols=True, file=sys.stderr)
         done_chunks = len(results)
 
-        def finish(i: int, out: Summary) -> None:
+        def finish(i: int, outs: list[Summary]) -> None:
             nonlocal done_chunks
-            host = Summary(*(np.asarray(x).reshape(-1, *x.shape[2:])[: rows(i)]
-                             for x in jax.device_get(out)))
+            host = Summary(*(np.concatenate([np.asarray(getattr(o, f)) for o in outs])[: rows(i)]
+                             for f in Summary._fields))
             if chunks_dir is not None:
                 _save_chunk(_chunk_path(chunks_dir, i), host)
             results[i] = host
@@ -623,17 +693,34 @@ def sweep(
             bar.set_postfix_str(f"chunk {done_chunks}/{n_chunks}", refresh=False)
             bar.update(rows(i))
 
-        # One chunk at a time: dispatching a second multi-device CPU program while one runs
-        # deadlocks XLA's CPU client (seen with jax 0.10, 2 host devices).
-        for k, i in enumerate(todo):
-            finish(i, compiled(first if k == 0 else put(i), tun))
+        # the blocks go to the devices round-robin; each device has one worker thread that runs
+        # its blocks in order (XLA runs outside the GIL, so the devices compute concurrently);
+        # the main thread collects the chunks in order and saves each as soon as it is complete
+        jobs = [(i, j) for i in todo for j in range(blocks_per_chunk)]
+        workers = [ThreadPoolExecutor(max_workers=1) for _ in devices]
+        cache: dict[int, list[Scenario]] = {todo[0]: first}
+
+        def run_block(i: int, j: int, d: int) -> Summary:
+            blocks = cache[i] if i in cache else put(i)
+            out = exes[d](jax.device_put(blocks[j], devices[d]), tun_d[d], par_d[d])
+            return Summary(*(np.asarray(x) for x in jax.device_get(out)))
+
+        try:
+            futs = {(i, j): workers[k % n_dev].submit(run_block, i, j, k % n_dev)
+                    for k, (i, j) in enumerate(jobs)}
+            for i in todo:
+                finish(i, [futs[(i, j)].result() for j in range(blocks_per_chunk)])
+                cache.pop(i, None)
+        finally:
+            for w in workers:
+                w.shutdown(wait=True, cancel_futures=True)
         bar.close()
 
     if p_cnt > 1:  # wait for the other processes' chunks (shared folder)
         while len(results) < n_chunks:
             for i in range(n_chunks):
                 if i not in results:
-                    s = _load_chunk(_chunk_path(chunks_dir, i), rows(i), len(names))
+                    s = _load_chunk(_chunk_path(chunks_dir, i), rows(i), len(names), n_draws)
                     if s is not None:
                         results[i] = s
             if len(results) < n_chunks:
@@ -641,7 +728,8 @@ def sweep(
 
     summary = Summary(*(np.concatenate([getattr(results[i], f) for i in range(n_chunks)])
                         for f in Summary._fields))
-    table = _table(points, seeds, names, summary)
+    table = _table(points, seeds, names, summary,
+                   uncertainty.columns if uncertainty is not None else ())
     status = summary.status
     dev0 = devices[0]
     info = {
@@ -655,6 +743,8 @@ def sweep(
         "dt": config.dt,
         "duration_s": config.duration,
         "dtype": config.dtype,
+        "uncertainty": uncertainty.as_dict() if uncertainty is not None else None,
+        "sensor_noise": sensor_noise,
         "devices": {"count": n_dev, "platform": dev0.platform, "kind": dev0.device_kind,
                     "processes": p_cnt},
         "chunk": chunk,
@@ -732,6 +822,14 @@ def register(parser: argparse.ArgumentParser) -> None:
                              "across device counts for the same block")
     parser.add_argument("--overwrite", action="store_true",
                         help="replace an output folder holding a sweep with other settings")
+    parser.add_argument("--uncertainty", metavar="default|none|FILE.toml", default="none",
+                        help="model-uncertainty Monte Carlo: seeds >= 1 also draw the Params "
+                             "leaves the file names (default file: models/uncertainty.toml; "
+                             "format: jaxmon/uncertainty.py); results.csv gets a scale_<leaf> "
+                             "or offset_<leaf> column per drawn leaf (default none)")
+    parser.add_argument("--no-sensor-noise", action="store_true",
+                        help="seeds >= 1 without sensor noise (model draws only)")
+    add_param_flag(parser)
     parser.add_argument("--dtype", choices=("float64", "float32"), default="float64")
     parser.add_argument("--duration", type=float, metavar="S",
                         help="simulated time per scenario [s] (default from models/closed_loop.toml)")
@@ -743,6 +841,38 @@ def register(parser: argparse.ArgumentParser) -> None:
                              f"{DEFAULT_CACHE_DIR})")
     parser.add_argument("--no-cache", action="store_true", help="no persistent compilation cache")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def add_param_flag(parser: argparse.ArgumentParser) -> None:
+    """The ``--param NAME=VALUE`` flag (repeatable) shared by the simulating commands."""
+    parser.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                        help="set a jm.Params leaf, e.g. world.robot.K[1]=9000 or "
+                             "control.f_press=30 (repeatable; names: jaxmon params)")
+
+
+def params_from_args(args: argparse.Namespace, config: SimConfig) -> Params:
+    """The default params with the ``--param`` overrides; UsageError naming a bad one."""
+    from jaxmon.cli import UsageError
+    from jaxmon.params import default_params, set_leaf
+
+    params = default_params(config)
+    for item in getattr(args, "param", []) or []:
+        name, eq, value = item.partition("=")
+        if not eq:
+            raise UsageError(f"--param {item!r}; allowed: NAME=VALUE, e.g. control.f_press=30")
+        try:
+            v = float(value)
+        except ValueError:
+            raise UsageError(f"--param {item!r}: {value!r} is not a number") from None
+        try:
+            params = set_leaf(params, name.strip(), v)
+        except ValueError as exc:
+            raise UsageError(f"--param {item!r}: {exc}") from None
+    try:
+        validate(params, n=3)
+    except ValueError as exc:
+        raise UsageError(f"--param: {exc}") from None
+    return params
 
 
 def _cpu_only() -> bool:
@@ -775,23 +905,32 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     config = SimConfig(dtype=args.dtype)
-    if args.duration is not None:
-        if not args.duration > config.t_d:
-            raise UsageError(f"--duration {args.duration}; allowed: > t_d = {config.t_d} s")
-        config = config.replace(duration=args.duration)
     out = args.out or f"out/sweep-{grid.name if grid.name in GRID_NAMES else pathlib.Path(grid.name).stem}"
     try:
         check_out_dir(out)
     except SweepInputError as exc:
         raise UsageError(str(exc)) from None
 
-    # entry-point settings (never on import): x64, CPU devices, compilation cache
-    # float32 runs without x64, so nothing is promoted to float64 behind the config's back
+    # entry-point settings (never on import): x64, CPU devices, compilation cache; before the
+    # params, whose arrays start the backend. float32 runs without x64, so nothing is promoted
+    # to float64 behind the config's back
     setup_runtime(x64=args.dtype == "float64", cpu_devices=args.cpu_devices,
                   cache=not args.no_cache, cache_dir=args.cache_dir)
+    params = params_from_args(args, config)
+    t_d = float(params.task.t_d)
+    if args.duration is not None:
+        if not args.duration > t_d:
+            raise UsageError(f"--duration {args.duration}; allowed: > t_d = {t_d} s")
+        config = config.replace(duration=args.duration)
+    try:
+        uncertainty = load_uncertainty(args.uncertainty, params)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
 
     try:
-        res = sweep(dict(named), grid, args.seeds, config=config, chunk=args.chunk, block=args.block, out_dir=out,
+        res = sweep(dict(named), grid, args.seeds, config=config, params=params,
+                    uncertainty=uncertainty, sensor_noise=not args.no_sensor_noise,
+                    chunk=args.chunk, block=args.block, out_dir=out,
                     overwrite=args.overwrite, progress=not args.no_progress)
     except SweepInputError as exc:
         raise UsageError(str(exc)) from None

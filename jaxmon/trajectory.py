@@ -25,7 +25,7 @@ law of cosines for psi_2 - psi_1 (elbow branch fixed by the Panda's joint-4 limi
 from __future__ import annotations
 
 import functools
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -179,49 +179,68 @@ class Plan(NamedTuple):
     post_c: jax.Array
 
 
-def plan(robot: Robot, scenario: Scenario, config: SimConfig) -> Plan:
-    """Desired impact pose and velocities, the impact map, and both quintics (Sec. III-A)."""
+def plan(robot: Robot, scenario: Scenario, config: SimConfig, params: Any = None) -> Plan:
+    """Desired impact pose and velocities, the impact map, and both quintics (Sec. III-A).
+
+    Args:
+        robot: the robot the planner BELIEVES in (``jm.Params.believed`` applied; see
+            ``jaxmon.simulate.believed_robot``).
+        scenario: alpha_deg and x_imp are used.
+        config: dtype.
+        params: ``jm.Params`` (its task and control.k_T); None: the defaults.
+    """
+    from jaxmon.params import resolve
+
+    params = resolve(params, config)
+    task = params.task
     chain = planar_chain(robot)
     dtype = config.jdtype
     alpha = jnp.asarray(scenario.alpha_deg, dtype) * DEG
     x_imp = jnp.asarray(scenario.x_imp, dtype)
     face = jnp.asarray(chain.face, dtype)
-    P_imp = jnp.stack([config.x_origin + x_imp - face[0], config.z_imp - face[1], jnp.zeros_like(x_imp)])
-    V_imp = config.speed * jnp.stack([jnp.cos(alpha), -jnp.sin(alpha), jnp.zeros_like(alpha)])
-    P0 = P_imp - config.approach * V_imp / config.speed
+    zero = jnp.zeros_like(x_imp)
+    P_imp = jnp.stack([task.x_origin + x_imp - face[0], task.z_imp - face[1] + zero, zero])
+    V_imp = task.speed * jnp.stack([jnp.cos(alpha), -jnp.sin(alpha), jnp.zeros_like(alpha)])
+    P0 = P_imp - task.approach * V_imp / task.speed
     q_imp = planar_ik(chain, P_imp)
     J = planar_jacobian(chain, q_imp)
     qd_minus = jnp.linalg.solve(J, V_imp)
     J_N = contact_normal_jacobian(robot, q_imp, jnp.zeros((), dtype))
-    B_theta = robot.B / (1.0 + config.k_T)  # apparent motor inertia under torque control
+    B_theta = robot.B / (1.0 + params.control.k_T)  # apparent motor inertia under torque control
     qd_plus, impulses = impact_map(robot, q_imp, qd_minus, J_N, B_theta)
     V_plus = J @ qd_plus
-    T_post = config.t_f - config.t_d
-    P_f = P_imp + config.post_slide * T_post * V_plus
+    T_post = task.t_f - task.t_d
+    P_f = P_imp + task.post_slide * T_post * V_plus
     z3 = jnp.zeros(3, dtype)
-    ante_c = quintic_coeffs(P0, z3, z3, P_imp, V_imp, z3, config.t_d)
+    ante_c = quintic_coeffs(P0, z3, z3, P_imp, V_imp, z3, task.t_d)
     post_c = quintic_coeffs(P_imp, V_plus, z3, P_f, z3, z3, T_post)
     return Plan(P0, P_imp, V_imp, V_plus, P_f, q_imp, qd_minus, qd_plus, impulses, ante_c, post_c)
 
 
-def ante_reference(p: Plan, t: jax.Array, config: SimConfig):
-    """Ante-impact (x, v, a) at time t (scalar), extended past t_d at constant velocity."""
-    s = jnp.clip(t, 0.0, config.t_d)
+def ante_reference(p: Plan, t: jax.Array, task: Any):
+    """Ante-impact (x, v, a) at time t (scalar), extended past t_d at constant velocity.
+
+    ``task``: ``jm.Params.task`` (its t_d).
+    """
+    s = jnp.clip(t, 0.0, task.t_d)
     x, v, a = quintic_eval(p.ante_c, s)
-    late = t > config.t_d
-    x = jnp.where(late, p.P_imp + p.V_imp * (t - config.t_d), x)
+    late = t > task.t_d
+    x = jnp.where(late, p.P_imp + p.V_imp * (t - task.t_d), x)
     v = jnp.where(late, p.V_imp, v)
     a = jnp.where(late, 0.0, a)
     return x, v, a
 
 
-def post_reference(p: Plan, t: jax.Array, config: SimConfig):
-    """Post-impact (x, v, a) at time t (scalar), extended before t_d at constant velocity."""
-    T = config.t_f - config.t_d
-    s = jnp.clip(t - config.t_d, 0.0, T)
+def post_reference(p: Plan, t: jax.Array, task: Any):
+    """Post-impact (x, v, a) at time t (scalar), extended before t_d at constant velocity.
+
+    ``task``: ``jm.Params.task`` (its t_d, t_f).
+    """
+    T = task.t_f - task.t_d
+    s = jnp.clip(t - task.t_d, 0.0, T)
     x, v, a = quintic_eval(p.post_c, s)
-    early = t < config.t_d
-    x = jnp.where(early, p.P_imp + p.V_plus * (t - config.t_d), x)
+    early = t < task.t_d
+    x = jnp.where(early, p.P_imp + p.V_plus * (t - task.t_d), x)
     v = jnp.where(early, p.V_plus, v)
     a = jnp.where(early, 0.0, a)
     return x, v, a
@@ -245,11 +264,14 @@ class References(NamedTuple):
     qd_d: jax.Array
 
 
-def references(robot: Robot, p: Plan, t: jax.Array, config: SimConfig) -> References:
-    """Sample both task references and the joint-space post reference on the grid ``t``."""
+def references(robot: Robot, p: Plan, t: jax.Array, task: Any) -> References:
+    """Sample both task references and the joint-space post reference on the grid ``t``.
+
+    ``task``: ``jm.Params.task`` (t_d, t_f).
+    """
     chain = planar_chain(robot)
-    ax, av, aa = jax.vmap(lambda tk: ante_reference(p, tk, config))(t)
-    px, pv, pa = jax.vmap(lambda tk: post_reference(p, tk, config))(t)
+    ax, av, aa = jax.vmap(lambda tk: ante_reference(p, tk, task))(t)
+    px, pv, pa = jax.vmap(lambda tk: post_reference(p, tk, task))(t)
     q_d = jax.vmap(lambda x: planar_ik(chain, x))(px)
     qd_d = jax.vmap(lambda q, v: _solve3(planar_jacobian(chain, q), v))(q_d, pv)
     return References(ax, av, aa, px, pv, pa, q_d, qd_d)

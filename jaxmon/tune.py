@@ -809,6 +809,7 @@ def _ints(s: str) -> list[int]:
 def run(args: argparse.Namespace) -> int:
     """``jaxmon tune``: validate, simulate once, search, verify, write the outputs."""
     from jaxmon.cli import UsageError
+    from jaxmon.params import default_t_d
     from jaxmon.sweep import check_out_dir, setup_runtime
 
     try:
@@ -821,8 +822,9 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--seeds {args.seeds}; allowed: an integer >= 1")
     config = SimConfig()
     if args.duration is not None:
-        if not args.duration > config.t_d:
-            raise UsageError(f"--duration {args.duration}; allowed: > t_d = {config.t_d} s")
+        t_d = default_t_d()
+        if not args.duration > t_d:
+            raise UsageError(f"--duration {args.duration}; allowed: > t_d = {t_d} s")
         config = config.replace(duration=args.duration)
     out = args.out or f"out/tune-{band:g}"
     try:

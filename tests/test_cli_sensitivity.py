@@ -16,6 +16,7 @@ H = 1e-3  # deg, finite-difference step
 # one (alpha, x_imp), beta = -H, 0, +H: the CSV's own mu at +-H gives the central difference
 GRID_TOML = f"alpha_deg = 90.0\nx_imp = 0.3\nbeta_deg = [{-H}, 0.0, {H}]\n"
 DURATION = "0.5"
+WRT_COLUMNS = ("dmu_dworld.k_c", "dmu_dcontrol.K_x[0]", "dmu_dcontrol.K_x[1]", "dmu_dcontrol.K_x[2]")
 
 
 def _rows(path):
@@ -29,7 +30,8 @@ def run_dir(tmp_path_factory):
     (d / "grid.toml").write_text(GRID_TOML)
     out = d / "out"
     rc = main(["sensitivity", "--grid", str(d / "grid.toml"), "--duration", DURATION, "--out",
-               str(out), "--cache-dir", str(d / "cache"), "--boundary"])
+               str(out), "--cache-dir", str(d / "cache"), "--boundary", "--wrt", "world.k_c",
+               "--wrt", "control.K_x"])
     assert rc == 0
     return out
 
@@ -38,7 +40,7 @@ def test_files_written(run_dir):
     for f in ("sensitivity.csv", "dmu_dbeta.png", "mu_vs_beta.png", "boundary.csv", "boundary.png"):
         assert (run_dir / f).stat().st_size > 0, f
     rows = _rows(run_dir / "sensitivity.csv")
-    assert tuple(rows[0]) == CSV_COLUMNS
+    assert tuple(rows[0]) == (*CSV_COLUMNS[:-1], *WRT_COLUMNS, "status")
     assert len(rows) == 3 and {r["tuning"] for r in rows} == {"fig7b"}
     assert all(r["status"] == "ok" for r in rows)
     assert tuple(_rows(run_dir / "boundary.csv")[0]) == BOUNDARY_COLUMNS
@@ -58,6 +60,27 @@ def test_dmu_dbeta_matches_central_difference(run_dir):
     # the other derivative columns are finite numbers
     for c in CSV_COLUMNS[6:-1]:
         assert np.isfinite(float(rows[0.0][c])), c
+
+
+def test_dmu_dparams_match_central_difference(run_dir):
+    """--wrt: d mu / d world.k_c and d mu / d control.K_x[1] at beta = 0 against central
+    differences of jm.margin with the params changed (the CSV's default temperature 0)."""
+    import jax
+
+    from jaxmon.params import get_leaf, set_leaf
+
+    rows = {float(r["beta_deg"]): r for r in _rows(run_dir / "sensitivity.csv")}
+    cfg = jm.SimConfig(checkpoint=True, sensor_noise=False, duration=float(DURATION))
+    tu = jm.tuning("fig7b")
+    sc = jm.Scenario(alpha_deg=90.0, x_imp=0.3, beta_deg=0.0).as_arrays()
+    p0 = jm.default_params(cfg)
+    f = jax.jit(lambda p: jm.margin(tu, sc, 0.0, cfg, params=p, max_window=15))
+    np.testing.assert_allclose(float(f(p0)), float(rows[0.0]["mu"]), rtol=1e-9)
+    for col, leaf, h in (("dmu_dworld.k_c", "world.k_c", 2.0), ("dmu_dcontrol.K_x[1]", "control.K_x[1]", 3e-3)):
+        v = float(get_leaf(p0, leaf))
+        fd = (float(f(set_leaf(p0, leaf, v + h))) - float(f(set_leaf(p0, leaf, v - h)))) / (2 * h)
+        g = float(rows[0.0][col])
+        np.testing.assert_allclose(g * v, fd * v, rtol=1e-3, atol=1e-7, err_msg=col)
 
 
 def test_boundary_flips_the_verdict(run_dir):
@@ -87,6 +110,8 @@ def test_boundary_flips_the_verdict(run_dir):
         (["--temperature", "nan"], "--temperature nan; allowed: a number >= 0"),
         (["--duration", "0.1"], "--duration 0.1; allowed: > t_d"),
         (["--temperature", "hot"], "invalid float value: 'hot'"),
+        (["--wrt", "world.kc"], "unknown parameter 'world.kc'; allowed: believed.B"),
+        (["--param", "task.t_d=x"], "'x' is not a number"),
     ],
 )
 def test_bad_input_one_line_exit_2(argv, match, capsys, tmp_path):

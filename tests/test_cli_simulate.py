@@ -83,8 +83,10 @@ def test_robot_log_format(nominal_run):
     np.testing.assert_allclose(np.diff(data[:, 0]), cfg.dt, rtol=0, atol=1e-12)
     meta = json.loads(path.with_suffix(".json").read_text())
     assert meta["robot"] == "panda_planar" and meta["n_joints"] == 3
-    assert meta["dt"] == cfg.dt and meta["K_O"] == cfg.K_O and meta["t_d"] == cfg.t_d
-    assert meta["r_b"] == [cfg.r_b] * 3 and meta["columns"] == header
+    par = jm.default_params(cfg)
+    assert meta["dt"] == cfg.dt and meta["K_O"] == float(par.monitor.K_O)
+    assert meta["t_d"] == float(par.task.t_d)
+    assert meta["r_b"] == [float(par.monitor.r_b)] * 3 and meta["columns"] == header
     assert meta["joint_names"] == ["panda_joint2", "panda_joint4", "panda_joint6"]
     # the values are the simulated log's, to full precision
     log = jm.simulate(jm.Scenario())

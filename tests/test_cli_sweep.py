@@ -1,4 +1,5 @@
-"""`jaxmon sweep`: bad input (one line, exit 2), resume after kill -9, 1 vs 2 devices bit for bit."""
+"""`jaxmon sweep`: bad input (one line, exit 2), resume after kill -9, 1 vs 2 devices bit for bit
+(a model-uncertainty sweep: seed 1 draws its own params and sensor noise)."""
 
 import json
 import os
@@ -12,9 +13,9 @@ import pytest
 from jaxmon.cli import main
 
 GRID_TOML = """\
-# 8 x 2 x 6 = 96 scenarios: 12 chunks of 8
+# 8 x 1 x 6 = 48 grid points x 2 seeds = 96 scenarios: 12 chunks of 8
 alpha_deg = {start = 64, stop = 120, step = 8}
-x_imp = [0.25, 0.35]
+x_imp = [0.3]
 beta_deg = {start = -5, stop = 5, step = 2}
 """
 N_CHUNKS = 12
@@ -23,7 +24,7 @@ N_CHUNKS = 12
 def _cmd(grid, out, cache, *extra):
     return [sys.executable, "-m", "jaxmon.cli", "sweep", "--grid", str(grid), "--tuning", "fig7a",
             "--tuning", "fig7b", "--chunk", "8", "--block", "8", "--duration", "0.45", "--out", str(out),
-            "--cache-dir", str(cache), "--no-progress", *extra]
+            "--cache-dir", str(cache), "--no-progress", "--seeds", "2", "--uncertainty", "default", *extra]
 
 
 def _env(**kw):
@@ -50,6 +51,11 @@ def files(tmp_path_factory):
         (["sweep", "--dtype", "float16"], "invalid choice: 'float16'"),
         (["sweep", "--seeds", "two"], "invalid int value: 'two'"),
         (["nosuchcommand"], "unknown command 'nosuchcommand'; allowed: demo"),
+        (["sweep", "--uncertainty", "nope.toml"], "uncertainty file 'nope.toml' not found"),
+        (["sweep", "--param", "world.kc=3"], "unknown parameter 'world.kc'; allowed: believed.B"),
+        (["sweep", "--param", "control.f_press"], "--param 'control.f_press'; allowed: NAME=VALUE"),
+        (["sweep", "--param", "world.robot.K[0]=-5"], "allowed: > 0"),
+        (["sweep", "--param", "control.f_press=abc"], "'abc' is not a number"),
     ],
 )
 def test_bad_input_one_line_exit_2(argv, match, capsys):
@@ -122,7 +128,9 @@ def test_kill_resume_and_two_devices(files):
     rows_a = (a / "results.csv").read_text()
     assert rows_a == (b / "results.csv").read_text()
     assert (a / "expected_vs_beta.csv").read_text() == (b / "expected_vs_beta.csv").read_text()
-    lines = rows_a.splitlines()[1:]
+    lines = rows_a.splitlines()
+    assert "scale_world.robot.K" in lines[0] and "offset_world.surface_dz" in lines[0]
+    lines = lines[1:]
     assert len(lines) == 96 * 2
     keys = [(ln.split(",")[0], ln.split(",")[5]) for ln in lines]
     assert len(set(keys)) == len(keys)
@@ -141,7 +149,24 @@ def test_kill_resume_and_two_devices(files):
     assert (a / "results.csv").read_text() == rows_a
 
     # the same folder with other settings: refused in one line, exit 2
-    p = subprocess.run(check=False, args=_cmd(grid, a, cache, "--seeds", "2"), capture_output=True, text=True,
+    p = subprocess.run(check=False, args=_cmd(grid, a, cache, "--seeds", "3"), capture_output=True, text=True,
                        timeout=120, env=_env())
     assert p.returncode == 2 and p.stderr.count("\n") == 1
     assert "other settings (seeds)" in p.stderr and "--overwrite" in p.stderr
+
+
+def test_bad_uncertainty_files(tmp_path, capsys):
+    cases = {
+        "unknown_leaf.toml": ('["world.kc"]\ndist = "normal"\nspread = 0.1\n', "unknown parameter 'world.kc'"),
+        "bad_dist.toml": ('["world.k_c"]\ndist = "cauchy"\nspread = 0.1\n', "dist = 'cauchy'; allowed: normal"),
+        "zero_nominal.toml": ('["world.surface_dz"]\ndist = "normal"\nspread = 0.1\n', "nominal value 0"),
+        "no_spread.toml": ('["world.k_c"]\ndist = "lognormal"\n', "needs spread > 0"),
+        "nested.toml": ('[world.k_c]\ndist = "normal"\nspread = 0.1\n', "not a leaf spec"),
+        "not_toml.toml": ("[[[", "not readable TOML"),
+    }
+    for name, (text, match) in cases.items():
+        f = tmp_path / name
+        f.write_text(text)
+        assert main(["sweep", "--uncertainty", str(f)]) == 2, name
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "Traceback" not in err and match in err, (name, err)

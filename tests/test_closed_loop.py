@@ -22,6 +22,9 @@ from jaxmon.simulate import STATUS_INVALID, STATUS_OK, _robot, initial_state, pl
 from jaxmon.trajectory import plan, planar_chain, planar_ik
 
 CFG = jm.SimConfig()
+PAR = jm.default_params(CFG)
+T_D = float(PAR.task.t_d)
+R_B = float(PAR.monitor.r_b)
 TUNING = "fig7b"
 MAX_WINDOW = 15
 
@@ -169,26 +172,26 @@ def test_nominal_status_and_shapes(nominal):
     for name in ("q", "qd", "theta", "tau_J", "dtau_J", "r", "q_d", "qd_d"):
         assert getattr(log, name).shape == (T, n), name
     assert log.contact_force.shape == (T, 2)
-    assert float(log.t_d) == CFG.t_d
+    assert float(log.t_d) == T_D
 
 
 def test_no_contact_before_t_d_minus_50ms(nominal):
     log, _ = nominal
     t, F = np.asarray(log.t), np.asarray(log.contact_force)
-    assert F[t < CFG.t_d - 0.05].max() < 1e-6
+    assert F[t < T_D - 0.05].max() < 1e-6
     # the plate touches within a few ms of t_d (measured: 0.252 s)
-    assert abs(_first_contact(log) - CFG.t_d) < 0.01
+    assert abs(_first_contact(log) - T_D) < 0.01
 
 
 def test_residual_jumps_at_impact(nominal):
     log, _ = nominal
     t, r = np.asarray(log.t), np.asarray(log.r)
-    before = np.abs(r[t < CFG.t_d - 0.01]).max()
-    after = np.abs(r[(t >= CFG.t_d) & (t < CFG.t_d + 0.05)]).max()
+    before = np.abs(r[t < T_D - 0.01]).max()
+    after = np.abs(r[(t >= T_D) & (t < T_D + 0.05)]).max()
     dr = np.abs(np.diff(r, axis=0) / CFG.dt).max()
     # measured: |r| before 1e-3 Nm scale, after ~100 Nm; max |dr/dt| well above r_b = 3000 Nm/s
     assert after > 20.0 and after > 1e3 * max(before, 1e-6), (before, after)
-    assert dr > CFG.r_b
+    assert dr > R_B
 
 
 def test_detections_at_beta_0_within_iota(nominal):
@@ -197,7 +200,7 @@ def test_detections_at_beta_0_within_iota(nominal):
     iota = float(jm.tuning(TUNING).iota)
     assert det.size >= 1
     assert det.max() - det.min() <= iota
-    assert abs(det[0] - CFG.t_d) <= 0.01
+    assert abs(det[0] - T_D) <= 0.01
     # the in-loop detector (controller switch) and the classifier's detector agree
     np.testing.assert_array_equal(np.asarray(out.detected), np.asarray(log.detected))
 
@@ -230,8 +233,8 @@ def test_post_impact_velocity_vs_impact_map(nominal):
     """
     log, _ = nominal
     t, qd, qd_d = np.asarray(log.t), np.asarray(log.qd), np.asarray(log.qd_d)
-    np.testing.assert_allclose(qd_d[round(CFG.t_d / CFG.dt)], np.asarray(log.plan.qd_plus))
-    w = (t >= CFG.t_d + 0.1 - 1e-9) & (t < CFG.t_d + 0.3 - 1e-9)
+    np.testing.assert_allclose(qd_d[round(T_D / CFG.dt)], np.asarray(log.plan.qd_plus))
+    w = (t >= T_D + 0.1 - 1e-9) & (t < T_D + 0.3 - 1e-9)
     mean_qd, mean_ref = qd[w].mean(0), qd_d[w].mean(0)
     rel = np.linalg.norm(mean_qd - mean_ref) / np.linalg.norm(mean_ref)
     cos = mean_qd @ mean_ref / np.linalg.norm(mean_qd) / np.linalg.norm(mean_ref)

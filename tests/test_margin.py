@@ -120,9 +120,13 @@ def test_grad_matches_finite_differences():
     g = margin_and_grad(tu, sc, T, cfg)
     f = jax.jit(lambda s, t: margin(t, s, T, cfg, max_window=15))
     # the simulation fused with the margin in one jit must not flip the grid's ties
-    # (t_k - t_j == xi, eq. 18): same exact margin as on the separately computed log
+    # (t_k - t_j == xi, eq. 18): the same exact margin as on the separately computed log, up to
+    # round-off (the traced params let XLA fuse the two programs differently: ~1e-12)
     hard = jax.jit(lambda s: margin(tu, s, 0.0, cfg))(sc)
-    assert float(hard) == float(margin_parts(tu, _simulate(sc, cfg)).mu)
+    sep = margin_parts(tu, _simulate(sc, cfg))
+    np.testing.assert_allclose(float(hard), float(sep.mu), rtol=1e-9)
+    parts = jax.jit(lambda s: margin_parts(tu, _simulate(s, cfg)))(sc)
+    assert int(parts.k_decide) == int(sep.k_decide) and bool(parts.decided) == bool(sep.decided)
     for field, h in (("beta_deg", 1e-5), ("alpha_deg", 1e-5), ("x_imp", 1e-7), ("K_scale", 1e-7)):
         v = getattr(sc, field)  # perturbed as f64 arrays: the same jit signature, no retrace
         fd = (f(sc.replace(**{field: v + h}), tu) - f(sc.replace(**{field: v - h}), tu)) / (2 * h)

@@ -47,8 +47,9 @@ CASES = [
 def _scenario(a, x, b, seed, noisy) -> jm.Scenario:
     """A jm.Scenario, with the config's default sensor noise levels when ``noisy``."""
     on = float(noisy)
-    return jm.Scenario(alpha_deg=a, x_imp=x, beta_deg=b, seed=seed, noise_q=on * CFG.noise_q,
-                       noise_qd=on * CFG.noise_qd, noise_tau=on * CFG.noise_tau)  # fmt: skip
+    nz = jm.default_params(CFG).noise
+    return jm.Scenario(alpha_deg=a, x_imp=x, beta_deg=b, seed=seed, noise_q=on * float(nz.q),
+                       noise_qd=on * float(nz.qd), noise_tau=on * float(nz.tau_J))  # fmt: skip
 
 
 def rel_err(a, b) -> float:

@@ -244,5 +244,52 @@ def test_grid_scenarios_rows():
     np.testing.assert_array_equal(np.asarray(sc.seed), [0] * 6 + [1] * 6)
     for k in ("alpha_deg", "x_imp", "beta_deg"):
         np.testing.assert_array_equal(np.asarray(getattr(sc, k)), np.tile(pts[k], 2))
-    np.testing.assert_array_equal(np.asarray(sc.noise_q), [0.0] * 6 + [cfg.noise_q] * 6)
+    np.testing.assert_array_equal(np.asarray(sc.noise_q), [0.0] * 6 + [float(jm.default_params(cfg).noise.q)] * 6)
     assert (np.asarray(sc.K_scale) == 1.0).all() and (np.asarray(sc.z_offset) == 0.0).all()
+
+
+def test_uncertainty_rows_reproduce_from_their_columns(tmp_path):
+    """--uncertainty default: seed 0 nominal (scale 1, offset 0 exactly); seeds >= 1 drawn; a row
+    rebuilt from its own columns (params = nominal x scale / + offset, scenario with the noise
+    of its seed) gives its verdict and margin; reruns and a resumed run are identical."""
+    from jaxmon.params import get_leaf, set_leaf
+    from jaxmon.scenario import scenario_with_noise
+
+    grid = jm.Grid((70.0, 100.0), (0.3,), (-2.0, 3.0), name="unc")
+    kw = {"config": CONFIG, "uncertainty": "default", "chunk": 4, "block": 2}
+    res = jm.sweep(["fig7b"], grid, seeds=3, out_dir=tmp_path / "a", **kw)
+    unc = jm.load_uncertainty("default")
+    t = res.table
+    for c in unc.columns:
+        assert c in t.columns
+        at0 = t[c][t["seed"] == 0]
+        assert np.all(at0 == (1.0 if c.startswith("scale_") else 0.0)), c
+        assert len(np.unique(t[c][t["seed"] > 0])) == 2, c  # seeds 1 and 2: a draw each
+    # one draw per seed: the same for all grid points of that seed
+    for sd in (1, 2):
+        rows = t.where(t["seed"] == sd)
+        assert len(np.unique(rows["scale_world.robot.K"])) == 1
+    t_csv = read_csv(tmp_path / "a" / "results.csv")
+    r = next(row for row in t_csv.rows() if row["seed"] == 2 and row["beta_deg"] == 3.0)
+    p = jm.default_params(CONFIG)
+    for s in unc.spreads:
+        v = get_leaf(p, s.leaf)
+        p = set_leaf(p, s.leaf, v * r[s.column] if s.relative else v + r[s.column])
+    sc = scenario_with_noise(jm.Scenario(alpha_deg=r["alpha_deg"], x_imp=r["x_imp"],
+                                         beta_deg=r["beta_deg"], seed=2), CONFIG)
+    log = jm.simulate(sc, CONFIG, p)
+    out = jm.classify(jm.tuning("fig7b"), log)
+    assert jm.Mode(int(out.verdict)).name == r["verdict"]
+    mu = float(jm.margin_parts(jm.tuning("fig7b"), log).mu)
+    np.testing.assert_allclose(mu, r["margin"], rtol=1e-9, atol=1e-12)
+    # a rerun is identical; a resumed run (one chunk lost) too
+    again = jm.sweep(["fig7b"], grid, seeds=3, **kw)
+    assert again.table == res.table
+    chunks = sorted((tmp_path / "a" / "chunks").glob("chunk_*.npz"))
+    chunks[1].unlink()
+    resumed = jm.sweep(["fig7b"], grid, seeds=3, out_dir=tmp_path / "a", **kw)
+    assert resumed.info["chunks_computed"] == 1 and resumed.table == res.table
+    # other uncertainty settings in the same folder are refused
+    with pytest.raises(sweep_mod.SweepInputError, match="uncertainty"):
+        jm.sweep(["fig7b"], grid, seeds=3, out_dir=tmp_path / "a",
+                 **{**kw, "uncertainty": None})

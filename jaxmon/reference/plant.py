@@ -101,7 +101,7 @@ _CHAINS: dict = {}
 
 def planar_chain(robot: RobotModel) -> PlanarChain:
     """The planar constants of a reference robot whose active axes are all along +-y."""
-    key = (robot.name, robot.end_effector)
+    key = (robot.name, robot.end_effector, robot.plate)
     if key in _CHAINS:
         return _CHAINS[key]
     if not robot.planar or robot.n_c == 0:

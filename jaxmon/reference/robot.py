@@ -202,6 +202,9 @@ class RobotModel:
     ee_p: np.ndarray
     corners: np.ndarray
     g_vec: np.ndarray
+    #: (plate mass, plate inertia about the last joint axis) when set by ``load_robot``'s
+    #: ``plate_mass`` / ``plate_inertia``; () for the TOML's plate
+    plate: tuple = ()
     _c: dict = dataclasses.field(repr=False, default_factory=dict)  # precomputed helpers
 
     @property
@@ -238,14 +241,21 @@ def _read_toml(name: str) -> dict:
 _CACHE: dict = {}
 
 
-def load_robot(name: str = "panda_planar", end_effector: str | None = "flat") -> RobotModel:
-    """Load the Panda from example-robot-data's URDF (cached per (name, end_effector)).
+def load_robot(
+    name: str = "panda_planar", end_effector: str | None = "flat", *,
+    plate_mass: float | None = None, plate_inertia: float | None = None,
+) -> RobotModel:
+    """Load the Panda from example-robot-data's URDF (cached per arguments).
 
     Args:
         name: "panda" (7 arm joints) or "panda_planar" (joints 2, 4, 6; 1, 3, 5 locked at 0;
             7 locked at pi/4; fingers at 0).
         end_effector: "flat" (the plate of ``models/flat_end_effector.toml``: 2 contact corners
             for the planar model, 4 for the full one) or None (the URDF's inertias only).
+        plate_mass: the plate's mass [kg] instead of the TOML's (at the same centre).
+        plate_inertia: the plate's inertia about the last joint's axis through its centre
+            [kg m^2]: the TOML's inertia tensor scaled so that its component about that axis is
+            this value.
 
     Returns:
         A :class:`RobotModel` (float64 NumPy arrays; treat as read-only).
@@ -254,13 +264,16 @@ def load_robot(name: str = "panda_planar", end_effector: str | None = "flat") ->
         raise ValueError(f"unknown robot name {name!r}; allowed: 'panda', 'panda_planar'")
     if end_effector not in ("flat", None):
         raise ValueError(f"unknown end_effector {end_effector!r}; allowed: 'flat' or None")
-    key = (name, end_effector)
+    if end_effector != "flat" and (plate_mass is not None or plate_inertia is not None):
+        raise ValueError("plate_mass / plate_inertia need end_effector='flat'")
+    key = (name, end_effector, plate_mass, plate_inertia)
     if key not in _CACHE:
-        _CACHE[key] = _build(name, end_effector)
+        _CACHE[key] = _build(name, end_effector, plate_mass, plate_inertia)
     return _CACHE[key]
 
 
-def _build(name: str, end_effector: str | None) -> RobotModel:
+def _build(name: str, end_effector: str | None, plate_mass: float | None = None,
+           plate_inertia: float | None = None) -> RobotModel:
     root = ET.parse(panda_urdf()).getroot()
     link_el = {el.get("name"): el for el in root.iter("link")}
     joint_els = list(root.iter("joint"))
@@ -342,7 +355,13 @@ def _build(name: str, end_effector: str | None) -> RobotModel:
         b, Tp = where[ee["parent"]]
         if b != n - 1:
             raise ValueError("the plate's parent link must hang from the last active joint")
-        bodies[b].add(Tp, float(ee["mass"]), ee["center"], np.diag(ee["inertia"]))
+        m_pl = float(ee["mass"]) if plate_mass is None else float(plate_mass)
+        I_pl = np.diag(np.asarray(ee["inertia"], float))
+        if plate_inertia is not None:
+            # the body frame's z is the last joint's axis: scale the tensor to the wanted I_zz
+            I_zz = float((Tp[:3, :3] @ I_pl @ Tp[:3, :3].T)[2, 2])
+            I_pl = I_pl * (float(plate_inertia) / I_zz)
+        bodies[b].add(Tp, m_pl, ee["center"], I_pl)
         ee_R = Tp[:3, :3].copy()
         ee_p = Tp[:3, :3] @ np.asarray(ee["center"], float) + Tp[:3, 3]
         cl = np.asarray(ee["corners_planar" if name == "panda_planar" else "corners_full"], float)
@@ -385,6 +404,7 @@ def _build(name: str, end_effector: str | None) -> RobotModel:
         ee_p=ee_p,
         corners=corners,
         g_vec=np.array([0.0, 0.0, -_G]),
+        plate=() if plate_mass is None and plate_inertia is None else (plate_mass, plate_inertia),
     )
 
 

@@ -285,6 +285,97 @@ def as_config(config: Any = None) -> SimConfig:
     return SimConfig(**kw)
 
 
+#: SimConfig fields set from a jm.Params-like tree: field -> dotted leaf path
+_PARAM_FIELDS = {
+    **{f: f"task.{f}" for f in ("x_origin", "z_imp", "speed", "t_d", "t_f", "approach",
+                                "post_slide")},
+    **{f: f"control.{f}" for f in ("K_x", "D_x", "f_press", "k_T", *_MODE_CONSTANTS)},
+    "k_c": "world.k_c", "c_hc": "world.c_hc", "delta0": "world.delta0",
+    "K_O": "monitor.K_O", "r_b": "monitor.r_b",
+    "noise_q": "noise.q", "noise_qd": "noise.qd", "noise_tau": "noise.tau_J",
+}  # fmt: skip
+_BODY_FIELDS = ("B", "K", "D", "plate_mass", "plate_inertia")
+
+
+def _leaf(tree: Any, path: str) -> Any:
+    obj = tree
+    for part in path.split("."):
+        if isinstance(obj, Mapping):
+            if part not in obj:
+                raise ValueError(f"params: missing {path!r}")
+            obj = obj[part]
+        elif hasattr(obj, part):
+            obj = getattr(obj, part)
+        else:
+            raise ValueError(f"params: missing {path!r}")
+    return obj
+
+
+@dataclasses.dataclass(frozen=True)
+class Body:
+    """An arm's joint model and plate, plain numbers (the fields of ``jm.Params``'s bodies)."""
+
+    B: tuple
+    K: tuple
+    D: tuple
+    plate_mass: float
+    plate_inertia: float
+
+
+@dataclasses.dataclass(frozen=True)
+class ModelParams:
+    """What a ``jm.Params`` tree says, read as plain numbers.
+
+    Attributes:
+        config: the :class:`SimConfig` with the params' task, control, contact, monitor and
+            noise numbers.
+        believed, world: the robot's nominal arm (planner, controller, observer) and the true
+            one (the plant).
+        surface_dz: true surface height minus the planned one [m].
+    """
+
+    config: SimConfig
+    believed: Body
+    world: Body
+    surface_dz: float
+
+
+def as_params(params: Any, config: Any = None) -> ModelParams:
+    """Read a ``jaxmon.Params`` (or any tree with its attribute / key names, e.g. nested dicts)
+    as plain numbers; None: the TOML defaults (``believed`` = ``world`` = the TOML's robot)."""
+    cfg = as_config(config)
+    if params is None:
+        r = load_robot(cfg.robot, "flat")
+        body = Body(tuple(r.B.tolist()), tuple(r.K.tolist()), tuple(r.D.tolist()), math.nan,
+                    math.nan)
+        return ModelParams(cfg, body, body, 0.0)
+    kw = {}
+    for f, path in _PARAM_FIELDS.items():
+        v = np.asarray(_leaf(params, path), float)
+        kw[f] = tuple(float(x) for x in v.ravel()) if f in ("K_x", "D_x") else float(v)
+    cfg = cfg.replace(**kw)
+
+    def body(prefix: str) -> Body:
+        v = {f: np.asarray(_leaf(params, f"{prefix}.{f}"), float) for f in _BODY_FIELDS}
+        return Body(*(tuple(v[f].ravel().tolist()) for f in ("B", "K", "D")),
+                    float(v["plate_mass"]), float(v["plate_inertia"]))  # fmt: skip
+
+    return ModelParams(cfg, body("believed"), body("world.robot"),
+                       float(np.asarray(_leaf(params, "world.surface_dz"), float)))
+
+
+def _robot_of(name: str, body: Body):
+    """The reference robot of ``body`` (its plate; B, K, D replaced)."""
+    if math.isnan(body.plate_mass):
+        r = load_robot(name, "flat")
+    else:
+        r = load_robot(name, "flat", plate_mass=body.plate_mass, plate_inertia=body.plate_inertia)
+    if (tuple(r.B.tolist()), tuple(r.K.tolist()), tuple(r.D.tolist())) == (body.B, body.K, body.D):
+        return r
+    return dataclasses.replace(r, B=np.array(body.B), K=np.array(body.K), D=np.array(body.D),
+                               _c={})  # fmt: skip
+
+
 def _scalar(v: Any, name: str) -> float:
     a = np.asarray(v)
     if a.ndim != 0:
@@ -380,13 +471,14 @@ class Log:
 # ------------------------------------------------------------------------------------------
 
 
-def _plant_params(robot, sc: Scenario, cfg: SimConfig) -> PlantParams:
+def _plant_params(robot, sc: Scenario, cfg: SimConfig, surface_dz: float = 0.0) -> PlantParams:
+    """The true plant: ``robot`` is the WORLD's robot (its B, K, D)."""
     beta = sc.beta_deg * (math.pi / 180.0)
     return PlantParams(
         B=tuple(float(b) for b in robot.B),
         K=tuple(float(k) * sc.K_scale for k in robot.K),
         D=tuple(float(d) for d in robot.D),
-        surf=(cfg.x_origin + sc.x_imp, cfg.z_imp + sc.z_offset),
+        surf=(cfg.x_origin + sc.x_imp, cfg.z_imp + surface_dz + sc.z_offset),
         normal=(-math.sin(beta), math.cos(beta)),
         k_c=cfg.k_c * sc.k_contact_scale,
         c_hc=cfg.c_hc,
@@ -430,7 +522,8 @@ def _empty_log(t, n, n_c, cfg, pl, refs, status) -> Log:
 
 
 def simulate(
-    scenario: Any = None, config: Any = None, *, noise: Any = None, strict: bool = True
+    scenario: Any = None, config: Any = None, params: Any = None, *, noise: Any = None,
+    strict: bool = True,
 ) -> Log:
     """Simulate one scenario's closed loop sample by sample; returns its 1 kHz :class:`Log`.
 
@@ -439,6 +532,10 @@ def simulate(
             (e.g. ``jaxmon.Scenario``); None: the defaults.
         config: a :class:`SimConfig`, a mapping, any object with its attribute names (e.g.
             ``jaxmon.SimConfig``), or None (``models/closed_loop.toml``).
+        params: a ``jaxmon.Params`` (or a tree with its names) read as plain numbers
+            (:func:`as_params`): its task, control, contact, monitor and noise numbers replace
+            the config's; ``believed`` is the arm of the planner, controller and observer,
+            ``world.robot`` the plant's. None: the config's numbers, the TOML's arm for both.
         noise: optional standard-normal draws [T, 4, n] (q, qd, theta, tau_J rows), scaled by
             the scenario's noise levels; default: ``numpy.random.default_rng(seed)`` draws when
             a noise level is > 0.
@@ -451,8 +548,10 @@ def simulate(
             ...), when ``strict``; a bad config or noise array always.
     """
     sc = as_scenario(Scenario() if scenario is None else scenario)
-    cfg = as_config(config)
-    robot = load_robot(cfg.robot, "flat")
+    mp = as_params(params, config)
+    cfg = mp.config
+    robot = _robot_of(cfg.robot, mp.believed)  # the nominal model: plan, control, observer
+    true_robot = _robot_of(cfg.robot, mp.world)  # the plant
     ch = planar_chain(robot)
     n, n_c = robot.n, len(ch.corners)
     N = cfg.n_steps
@@ -484,7 +583,7 @@ def simulate(
             )
         return _empty_log(t, n, n_c, cfg, pl, refs, STATUS_INVALID)
     z = _noise(sc, (N, 4, n), noise) if cfg.sensor_noise else None
-    return _run(robot, ch, sc, cfg, pl, refs, t, q0, z)
+    return _run(robot, ch, sc, cfg, pl, refs, t, q0, z, true_robot, mp.surface_dz)
 
 
 class Phase(enum.IntEnum):
@@ -514,14 +613,18 @@ def _contact_wrench(J: list, phi: float, r: list) -> tuple[float, float]:
     return -math.sin(phi) * F[0] + math.cos(phi) * F[1], F[2]
 
 
-def _run(robot, ch, sc, cfg, pl, refs, t, q0, z) -> Log:
-    """The 1 kHz loop (see the module docstring for the order inside one step)."""
+def _run(robot, ch, sc, cfg, pl, refs, t, q0, z, true_robot=None, surface_dz=0.0) -> Log:
+    """The 1 kHz loop (see the module docstring for the order inside one step). ``robot`` /
+    ``ch``: the believed arm (control, observer); ``true_robot``: the plant's (default: the
+    same)."""
     n, n_c = robot.n, len(ch.corners)
     N = t.shape[0]
     rn = range(n)
-    p = _plant_params(robot, sc, cfg)
+    true_robot = robot if true_robot is None else true_robot
+    ch_true = planar_chain(true_robot)
+    p = _plant_params(true_robot, sc, cfg, surface_dz)
     K = p.K
-    g0 = planar_dynamics(ch, q0, [0.0] * n)[1]
+    g0 = planar_dynamics(ch_true, q0, [0.0] * n)[1]
     x = (q0.tolist(), [0.0] * n, [q0[i] + g0[i] / K[i] for i in rn], [0.0] * n)
     obs = MomentumObserver(robot, cfg.K_O, method="trapezoid")
     r_b = [float(cfg.r_b)] * n
@@ -624,9 +727,9 @@ def _run(robot, ch, sc, cfg, pl, refs, t, q0, z) -> Log:
             ]
             tau_act = [tau_cmd[i] + k_T * (tau_cmd[i] - tau_J[i]) for i in rn]
             # 5. contact force at t_k, then the plant from t_k to t_{k+1}
-            F_log[k] = contact_forces(ch, p, q, qd)
+            F_log[k] = contact_forces(ch_true, p, q, qd)
             qd_max = max(qd_max, max(abs(v) for v in qd))
-            x = integrate(ch, p, x, tau_act, h, subs)
+            x = integrate(ch_true, p, x, tau_act, h, subs)
         except (ValueError, OverflowError, ZeroDivisionError):
             blown = True  # the state left the floats: the rest of the log stays NaN
         out["q"][k], out["qd"][k], out["theta"][k] = q_m, qd_m, th_m
