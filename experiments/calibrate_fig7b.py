@@ -1,37 +1,73 @@
 """Calibration of the simulator's free constants against the paper's Fig. 7(b) ONLY (issue 12).
 
-    python experiments/calibrate_fig7b.py [--out DIR] [--candidates FILE.json]
+    python experiments/calibrate_fig7b.py [--samples N] [--seed S] [--top K] [--out DIR]
+                                          [--candidates FILE.json]
 
-Each candidate is a set of ``jm.SimConfig`` overrides (default: the translational task
-impedance K_x / D_x, the constants that set how fast the arm returns onto the post-impact
-reference). Every candidate is simulated on a reduced paper grid (alpha 60..120 step 6, x_imp
-0.20..0.40 step 0.04, beta -10..10 step 1; noise-free) and classified with Tab. 1's fig7b; its
-score is the number of percentage points by which the curve misses the paper's fig7b (100 %
-Expected for |beta| <= 2, 0 % for |beta| >= 5). fig7a and fig7c are classified too and reported,
-never scored: they are the held-out check. Writes ``calibration.csv`` (one row per candidate and
-tuning: the overrides, the score, Expected % per beta) into DIR (default out/calibration).
+The constants the paper leaves open (controller gains and modes, contact constants, joint
+damping, detection threshold, approach speed, post-impact reference) are ``jm.Params`` leaves,
+TRACED: every candidate runs through the SAME compiled closed loop (one compile for the whole
+calibration), ``lax.map`` over the scenarios of a grid.
 
-Until Params become traced (issue 11) each candidate compiles its own closed loop (~10 s).
+1. Search: ``--samples`` random candidates (log-uniform / uniform in the ranges of
+   :data:`RANGES`, or with ``--local SPREAD`` around today's defaults, from
+   ``numpy.random.default_rng(seed)``; candidate 0 is today's defaults), or
+   the candidates of a JSON file (a list of ``{leaf: value}`` objects), each simulated on a
+   coarse grid (alpha 60..120 step 15, x_imp 0.24 / 0.32 / 0.40, beta -6..6 step 1; noise-free)
+   and classified with Tab. 1's fig7b. Score: the percentage points by which the fig7b curve
+   misses the paper's (100 % Expected for |beta| <= 2, 0 % for |beta| >= 5; 3 and 4 free).
+2. Check: the ``--top`` best re-run on a finer grid (alpha 60..120 step 6, x_imp 0.20..0.40 step
+   0.04, beta -10..10 step 1), scored the same way; the best of those is the result.
+
+Fidelity first: a candidate is ADMISSIBLE only if it keeps issue 12's physics requirements, as
+``tests/test_fidelity.py`` checks them (alpha 60 / 90 / 120 at x_imp 0.3, beta -10 .. 10 and
++-3, the plant's true corner forces): every run ok; full contact (both corners >= 5 N to the end,
+lift-offs <= 2 ms) within 100 ms of the first detection for |beta| <= 4, 250 ms for |beta| <= 6,
+320 ms beyond; at beta 0 one detection (no rebound), the plate never leaves the surface, and the
+mean post-impact velocity over t_d + 0.1 .. 0.3 s is within 5 % of eq. (4)'s (carried on by the
+post-impact reference), as ``tests/test_closed_loop.py`` checks it.
+Inadmissible candidates are reported and never chosen.
+
+fig7a and fig7c are classified too and written next to fig7b, never scored: they are the
+held-out check. Writes into DIR (default out/calibration): ``search.csv`` and ``check.csv`` (one
+row per candidate and tuning: the overrides, fig7b's score, Expected % per beta) and
+``best.json`` (the chosen overrides, their scores and curves).
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
-import dataclasses
 import json
+import math
 import pathlib
 import sys
+import time
 
 import numpy as np
 
-from jaxmon.scenario import SimConfig
-
-DEFAULT = [
-    {},
-    {"K_x": [6000.0, 6000.0, 150.0], "D_x": [250.0, 250.0, 15.0]},
-    {"K_x": [10000.0, 10000.0, 150.0], "D_x": [400.0, 400.0, 15.0]},
-]
+#: the searched leaves: (leaf or group, kind, low, high); "K_xz" / "D_xz" set K_x / D_x's x and
+#: z entries together, "D_joint" scales the joint damping D of world AND believed (no model error)
+RANGES = (
+    ("K_xz", "log", 1500.0, 15000.0),
+    ("D_xz", "log", 60.0, 600.0),
+    ("control.K_x[2]", "log", 50.0, 400.0),
+    ("control.D_x[2]", "log", 5.0, 40.0),
+    ("control.f_press", "log", 10.0, 80.0),
+    ("control.D_int", "log", 30.0, 400.0),
+    ("control.k_m", "lin", 0.0, 5.0),
+    ("control.k_m_post", "lin", 0.0, 4.0),
+    ("control.D_phi_free", "log", 0.5, 30.0),
+    ("control.t_interim_min", "log", 0.005, 0.04),
+    ("control.rho_flat", "lin", 0.2, 0.8),
+    ("world.c_hc", "log", 5.0, 80.0),
+    ("world.k_c", "log", 1e5, 1e7),
+    ("monitor.r_b", "log", 1500.0, 8000.0),
+    ("task.post_slide", "lin", 0.2, 1.0),
+    ("task.speed", "lin", 0.2, 0.4),
+    ("D_joint", "log", 0.3, 3.0),
+)
+TUNINGS = ("fig7b", "fig7a", "fig7c")  # fig7b scored; fig7a, fig7c held out
+EXPECTED = 1  # jm.Mode.Expected (checked in main)
 
 
 def score_fig7b(betas: np.ndarray, pct: np.ndarray) -> float:
@@ -41,60 +77,269 @@ def score_fig7b(betas: np.ndarray, pct: np.ndarray) -> float:
     return float(np.sum(100.0 - pct[inside]) + np.sum(pct[outside]))
 
 
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--out", default="out/calibration")
-    p.add_argument("--candidates", default=None, help="JSON list of SimConfig overrides")
-    args = p.parse_args(argv)
-    try:
-        cands = DEFAULT if args.candidates is None else json.loads(pathlib.Path(args.candidates).read_text())
-    except (OSError, json.JSONDecodeError) as e:
-        print(f"calibrate_fig7b: --candidates {args.candidates}: {e}", file=sys.stderr)
-        return 2
-    fields = {f.name for f in dataclasses.fields(SimConfig)}
-    for c in cands if isinstance(cands, list) else [cands]:
-        bad = sorted(set(c) - fields) if isinstance(c, dict) and isinstance(cands, list) else None
-        if bad is None or bad:
-            print(f"calibrate_fig7b: --candidates must be a JSON list of SimConfig overrides; "
-                  f"got {c!r}" + (f" (unknown fields {bad})" if bad else ""), file=sys.stderr)
-            return 2
+def sample(rng: np.random.Generator, around: dict | None = None, spread: float = 0.0) -> dict:
+    """One random candidate: {name in RANGES: value}, uniform (log-uniform for "log") in the
+    range, or with ``around`` (the defaults' values) a local draw: value x exp(spread z) for
+    "log" leaves, value + spread (high - low) z / 2 for "lin" ones, clipped to the range."""
+    out = {}
+    for name, kind, lo, hi in RANGES:
+        if around is None:
+            u = rng.uniform()
+            out[name] = (lo + (hi - lo) * u if kind == "lin"
+                         else math.exp(math.log(lo) + (math.log(hi) - math.log(lo)) * u))
+        else:
+            z = rng.standard_normal()
+            v = around[name] * math.exp(spread * z) if kind == "log" else around[name] + spread * (hi - lo) * z / 2
+            out[name] = float(min(max(v, lo), hi))
+    return out
+
+
+def default_values(params) -> dict:
+    """The defaults' value of every searched leaf (groups: K_x[0], D_x[0], scale 1)."""
+    from jaxmon.params import get_leaf
+
+    out = {}
+    for name, _, _, _ in RANGES:
+        if name == "K_xz":
+            out[name] = float(get_leaf(params, "control.K_x[0]"))
+        elif name == "D_xz":
+            out[name] = float(get_leaf(params, "control.D_x[0]"))
+        elif name == "D_joint":
+            out[name] = 1.0
+        else:
+            out[name] = float(get_leaf(params, name))
+    return out
+
+
+def apply(params, cand: dict):
+    """The params with a candidate's values (groups expanded; ValueError for an unknown leaf)."""
+    from jaxmon.params import get_leaf, set_leaf
+
+    for name, v in cand.items():
+        if name == "K_xz":
+            params = set_leaf(set_leaf(params, "control.K_x[0]", v), "control.K_x[1]", v)
+        elif name == "D_xz":
+            params = set_leaf(set_leaf(params, "control.D_x[0]", v), "control.D_x[1]", v)
+        elif name == "D_joint":
+            for base in ("world.robot.D", "believed.D"):
+                params = set_leaf(params, base, get_leaf(params, base) * v)
+        else:
+            params = set_leaf(params, name, v)
+    return params
+
+
+def evaluate(runner, params, cand: dict, betas: np.ndarray, B: np.ndarray) -> dict:
     import jax
 
-    jax.config.update("jax_enable_x64", True)
+    v, st = jax.tree_util.tree_map(np.asarray, runner(apply(params, cand)))
+    ok = st == 0
+    pct = {}
+    for j, name in enumerate(TUNINGS):
+        e = v[:, j] == EXPECTED
+        pct[name] = np.array([100.0 * e[(B == b) & ok].mean() if ((B == b) & ok).any() else np.nan
+                              for b in betas])
+    return {"cand": cand, "score": score_fig7b(betas, pct["fig7b"]), "pct": pct,
+            "not_ok": int((~ok).sum())}
+
+
+FIDELITY_PAIRS = [(a, b) for a in (60.0, 90.0, 120.0)
+                  for b in (-10.0, -6.0, -4.0, -2.0, 0.0, 2.0, 4.0, 6.0, 10.0)] + [(70.0, 3.0), (110.0, -3.0)]
+
+
+def make_fidelity_runner(config):
+    """jit(params -> (status, all-corners-loaded [N, T], detected [N, T], any-contact [N, T]))
+    over :data:`FIDELITY_PAIRS` at x_imp 0.3."""
+    import jax
+    import jax.numpy as jnp
+
+    import jaxmon as jm
+    from jaxmon.simulate import _simulate
+
+    n = len(FIDELITY_PAIRS)
+    z, o = jnp.zeros(n), jnp.ones(n)
+    sc = jm.Scenario(alpha_deg=jnp.array([a for a, _ in FIDELITY_PAIRS]), x_imp=jnp.full(n, 0.3),
+                     beta_deg=jnp.array([b for _, b in FIDELITY_PAIRS]),
+                     seed=jnp.zeros(n, jnp.uint32), noise_q=z, noise_qd=z, noise_tau=z,
+                     z_offset=z, K_scale=o, k_contact_scale=o)  # fmt: skip
+
+    @jax.jit
+    def run(p):
+        def one(s):
+            lg = _simulate(s, config, p)
+            F = lg.contact_force
+            w = ((lg.t >= lg.t_d + 0.1 - 1e-9) & (lg.t < lg.t_d + 0.3 - 1e-9))[:, None]
+            mean = lambda x: jnp.sum(jnp.where(w, x, 0.0), axis=0) / jnp.sum(w)  # noqa: E731
+            rel = jnp.linalg.norm(mean(lg.qd) - mean(lg.qd_d)) / jnp.linalg.norm(mean(lg.qd_d))
+            return (lg.status, jnp.all(F >= 5.0, axis=1), lg.detected, jnp.max(F, axis=1) > 0.5,
+                    rel)
+
+        return jax.lax.map(one, sc, batch_size=n)
+
+    return run
+
+
+def fidelity_violations(frun, params, cand: dict) -> list[str]:
+    """Issue 12's physics requirements a candidate breaks (empty: admissible)."""
+    import jax
+
+    from jaxmon.contact_state import contact_completion
+
+    status, loaded, det, touching, rel = jax.tree_util.tree_map(np.asarray,
+                                                                frun(apply(params, cand)))
+    t = np.arange(loaded.shape[1]) * 1e-3
+    bad = []
+    for i, (a, b) in enumerate(FIDELITY_PAIRS):
+        if status[i] != 0:
+            bad.append(f"alpha {a:g} beta {b:g}: status {int(status[i])}")
+            continue
+        F = np.where(loaded[i][:, None], 10.0, 0.0).repeat(2, axis=1)  # loaded <=> both >= 5 N
+        c = contact_completion(t, F, det[i])
+        limit = 0.100 if abs(b) <= 4 else (0.250 if abs(b) <= 6 else 0.320)
+        if not (np.isfinite(c.delay) and c.delay <= limit + 1e-9 and c.longest_gap <= 2):
+            bad.append(f"alpha {a:g} beta {b:g}: full contact after {c.delay:.3f} s (limit {limit:g})")
+        if b == 0.0:
+            dt = t[det[i]]
+            k1 = int(np.argmax(touching[i]))
+            if dt.size and dt.max() - dt.min() > 2e-3 + 1e-9:
+                bad.append(f"alpha {a:g} beta 0: rebound detection at {dt.tolist()}")
+            if not touching[i][k1 + 1:].all():
+                bad.append(f"alpha {a:g} beta 0: the plate left the surface")
+            if a == 90.0 and not rel[i] <= 0.05:
+                bad.append(f"alpha 90 beta 0: post-impact velocity {100 * rel[i]:.1f} % off eq. (4)")
+    return bad
+
+
+def make_runner(grid, config):
+    import jax
+    import jax.numpy as jnp
 
     import jaxmon as jm
     from jaxmon.simulate import _simulate
     from jaxmon.sweep import grid_scenarios
 
-    be = np.arange(-10, 10.5, 1.0)
-    sc = grid_scenarios(jm.Grid(np.arange(60, 121, 6.0), np.arange(0.2, 0.401, 0.04), be))
-    B = np.asarray(sc.beta_deg)
-    tunings = {name: jm.tuning(name) for name in ("fig7a", "fig7b", "fig7c")}
+    sc = grid_scenarios(grid, config=config)
+    tus = [jm.tuning(k) for k in TUNINGS]
+
+    @jax.jit
+    def run(p):
+        def one(s):
+            lg = _simulate(s, config, p)
+            return jnp.stack([jm.classify(t, lg).verdict for t in tus]), lg.status
+
+        return jax.lax.map(one, sc, batch_size=64)
+
+    return run, np.asarray(sc.beta_deg)
+
+
+def _write(path: pathlib.Path, rows: list[dict], betas: np.ndarray) -> None:
+    with open(path, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["candidate", "overrides", "tuning", "score_fig7b", "n_not_ok",
+                    "fidelity_violations"] + [f"beta_{int(b)}" for b in betas])
+        for i, r in enumerate(rows):
+            for name in TUNINGS:
+                w.writerow([i, json.dumps(r["cand"]), name,
+                            r["score"] if name == "fig7b" else "", r["not_ok"],
+                            "; ".join(r.get("violations", []))]
+                           + np.round(r["pct"][name], 1).tolist())
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--out", default="out/calibration")
+    p.add_argument("--samples", type=int, default=300, help="random candidates (default 300)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the random candidates")
+    p.add_argument("--top", type=int, default=8, help="candidates re-run on the finer grid")
+    p.add_argument("--local", type=float, default=None, metavar="SPREAD",
+                   help="draw the candidates around today's defaults (log-normal factor "
+                        "exp(SPREAD z)) instead of uniformly over the ranges")
+    p.add_argument("--candidates", default=None,
+                   help="JSON list of {leaf: value} objects instead of random candidates")
+    args = p.parse_args(argv)
+    if args.samples < 1 or args.top < 1:
+        print("calibrate_fig7b: --samples and --top must be >= 1", file=sys.stderr)
+        return 2
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    import jaxmon as jm
+
+    assert int(jm.Mode.Expected) == EXPECTED
+    config = jm.SimConfig(sensor_noise=False)
+    params = jm.default_params(config)
+    if args.candidates is not None:
+        try:
+            cands = json.loads(pathlib.Path(args.candidates).read_text())
+        except (OSError, json.JSONDecodeError) as e:
+            print(f"calibrate_fig7b: --candidates {args.candidates}: {e}", file=sys.stderr)
+            return 2
+        if not isinstance(cands, list) or not all(isinstance(c, dict) for c in cands):
+            print("calibrate_fig7b: --candidates must be a JSON list of {leaf: value} objects",
+                  file=sys.stderr)
+            return 2
+        for c in cands:
+            try:
+                apply(params, c)
+            except (ValueError, TypeError) as e:
+                print(f"calibrate_fig7b: --candidates {json.dumps(c)}: {e}", file=sys.stderr)
+                return 2
+    else:
+        rng = np.random.default_rng(args.seed)
+        around = default_values(params) if args.local is not None else None
+        cands = [{}] + [sample(rng, around, args.local or 0.0) for _ in range(args.samples - 1)]
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+
+    coarse = jm.Grid(np.arange(60, 121, 15.0), (0.24, 0.32, 0.40), np.arange(-6, 6.5, 1.0))
+    fine = jm.Grid(np.arange(60, 121, 6.0), np.round(np.arange(0.2, 0.401, 0.04), 2),
+                   np.arange(-10, 10.5, 1.0))
+    t0 = time.perf_counter()
+    run, B = make_runner(coarse, config)
+    frun = make_fidelity_runner(config)
+    betas = np.asarray(coarse.beta_deg)
     rows = []
-    for cand in cands:
-        kw = {k: (tuple(v) if isinstance(v, list) else v) for k, v in cand.items()}
-        cfg = jm.SimConfig(sensor_noise=False, **kw)
-
-        def run(s, cfg=cfg):
-            log = _simulate(s, cfg)
-            return {k: jm.classify(t, log).verdict for k, t in tunings.items()}, log.status
-
-        verdicts, status = jax.lax.map(jax.jit(run), sc, batch_size=128)
-        ok = np.asarray(status) == 0
-        for name in ("fig7b", "fig7a", "fig7c"):
-            v = np.asarray(verdicts[name]) == int(jm.Mode.Expected)
-            pct = np.array([100.0 * v[(B == b) & ok].mean() for b in be])
-            sc7b = score_fig7b(be, pct) if name == "fig7b" else float("nan")
-            rows.append([json.dumps(cand), name, sc7b, int((~ok).sum())] + pct.round(1).tolist())
-            print(f"{json.dumps(cand)} {name}: score {sc7b:.0f}  " + " ".join(f"{int(b)}:{q:.0f}" for b, q in zip(be, pct)), flush=True)
-    with open(out / "calibration.csv", "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(["overrides", "tuning", "score_fig7b", "n_not_ok"] + [f"beta_{int(b)}" for b in be])
-        w.writerows(rows)
-    best = min((r for r in rows if r[1] == "fig7b"), key=lambda r: r[2])
-    print(f"best for fig7b: {best[0]} (score {best[2]:.0f}); wrote {out}/calibration.csv")
+    for i, c in enumerate(cands):
+        r = evaluate(run, params, c, betas, B)
+        r["violations"] = fidelity_violations(frun, params, c)
+        rows.append(r)
+        print(f"search {i}: score {r['score']:.0f}  fig7b "
+              + " ".join(f"{q:.0f}" for q in r["pct"]["fig7b"])
+              + (f"  INADMISSIBLE ({len(r['violations'])}: {r['violations'][0]})"
+                 if r["violations"] else ""), flush=True)
+    _write(out / "search.csv", rows, betas)
+    admissible = [i for i in range(len(rows)) if not rows[i]["violations"]]
+    if not admissible:
+        print("calibrate_fig7b: no candidate keeps the fidelity requirements", file=sys.stderr)
+        return 1
+    best = sorted(admissible, key=lambda i: rows[i]["score"])[: args.top]
+    if 0 in admissible and 0 not in best and not args.candidates:
+        best.append(0)  # today's defaults, for comparison
+    print(f"search: {len(rows)} candidates on {len(coarse)} scenarios in "
+          f"{time.perf_counter() - t0:.0f} s; re-running the best {len(best)} on {len(fine)}",
+          flush=True)
+    run, B = make_runner(fine, config)
+    betas = np.asarray(fine.beta_deg)
+    check = [evaluate(run, params, rows[i]["cand"], betas, B) for i in best]
+    for r in check:
+        r["violations"] = []
+    _write(out / "check.csv", check, betas)
+    win = min(check, key=lambda r: r["score"])
+    result = {"overrides": win["cand"], "score_fig7b": win["score"],
+              "betas": betas.tolist(),
+              "percent": {k: np.round(v, 1).tolist() for k, v in win["pct"].items()},
+              "held_out": ["fig7a", "fig7c"], "grid": fine.as_dict(),
+              "defaults_score_fig7b": next((r["score"] for r, i in zip(check, best) if i == 0),
+                                           None),
+              "defaults_percent": next(({k: np.round(v, 1).tolist() for k, v in r["pct"].items()}
+                                        for r, i in zip(check, best) if i == 0), None),
+              "admissible": f"{len(admissible)} of {len(rows)}", "seed": args.seed,
+              "samples": len(rows)}
+    (out / "best.json").write_text(json.dumps(result, indent=1) + "\n")
+    print(f"best (fig7b score {win['score']:.0f}): {json.dumps(win['cand'])}")
+    for name in TUNINGS:
+        print(f"  {name}{' (held out)' if name != 'fig7b' else ''}: "
+              + " ".join(f"{int(b)}:{q:.0f}" for b, q in zip(betas, win["pct"][name])))
+    print(f"wrote {out}/search.csv, check.csv, best.json ({time.perf_counter() - t0:.0f} s)")
     return 0
 
 

@@ -13,8 +13,9 @@ from jaxmon.sensitivity_cli import BOUNDARY_COLUMNS, CSV_COLUMNS
 from jaxmon.simulate import _simulate
 
 H = 1e-3  # deg, finite-difference step
-# one (alpha, x_imp), beta = -H, 0, +H: the CSV's own mu at +-H gives the central difference
-GRID_TOML = f"alpha_deg = 90.0\nx_imp = 0.3\nbeta_deg = [{-H}, 0.0, {H}]\n"
+B0 = 0.5  # deg: at beta 0 the active slack is a discrete one (d mu / d beta = 0 there)
+# one (alpha, x_imp), beta = B0 - H, B0, B0 + H: the CSV's own mu at +-H gives the central difference
+GRID_TOML = f"alpha_deg = 90.0\nx_imp = 0.3\nbeta_deg = [{B0 - H}, {B0}, {B0 + H}]\n"
 DURATION = "0.5"
 WRT_COLUMNS = ("dmu_dworld.k_c", "dmu_dcontrol.K_x[0]", "dmu_dcontrol.K_x[1]", "dmu_dcontrol.K_x[2]")
 
@@ -47,23 +48,23 @@ def test_files_written(run_dir):
 
 
 def test_dmu_dbeta_matches_central_difference(run_dir):
-    """d mu / d beta at beta = 0 equals (mu(+H) - mu(-H)) / 2H from the same CSV.
+    """d mu / d beta at beta = B0 equals (mu(B0 + H) - mu(B0 - H)) / 2H from the same CSV.
 
     The margin is smooth there (the same impact decides, the same slack is active); the central
     difference's truncation error is O(H^2 mu''') ~ 1e-6 relative, round-off ~1e-12 / H: rtol 1e-4.
     """
     rows = {float(r["beta_deg"]): r for r in _rows(run_dir / "sensitivity.csv")}
-    fd = (float(rows[H]["mu"]) - float(rows[-H]["mu"])) / (2 * H)
-    g = float(rows[0.0]["dmu_dbeta_deg"])
+    fd = (float(rows[B0 + H]["mu"]) - float(rows[B0 - H]["mu"])) / (2 * H)
+    g = float(rows[B0]["dmu_dbeta_deg"])
     assert abs(g) > 1e-3  # a non-trivial derivative
     np.testing.assert_allclose(g, fd, rtol=1e-4)
     # the other derivative columns are finite numbers
     for c in CSV_COLUMNS[6:-1]:
-        assert np.isfinite(float(rows[0.0][c])), c
+        assert np.isfinite(float(rows[B0][c])), c
 
 
 def test_dmu_dparams_match_central_difference(run_dir):
-    """--wrt: d mu / d world.k_c and d mu / d control.K_x[1] at beta = 0 against central
+    """--wrt: d mu / d world.k_c and d mu / d control.K_x[1] at beta = B0 against central
     differences of jm.margin with the params changed (the CSV's default temperature 0)."""
     import jax
 
@@ -72,19 +73,22 @@ def test_dmu_dparams_match_central_difference(run_dir):
     rows = {float(r["beta_deg"]): r for r in _rows(run_dir / "sensitivity.csv")}
     cfg = jm.SimConfig(checkpoint=True, sensor_noise=False, duration=float(DURATION))
     tu = jm.tuning("fig7b")
-    sc = jm.Scenario(alpha_deg=90.0, x_imp=0.3, beta_deg=0.0).as_arrays()
+    sc = jm.Scenario(alpha_deg=90.0, x_imp=0.3, beta_deg=B0).as_arrays()
     p0 = jm.default_params(cfg)
     f = jax.jit(lambda p: jm.margin(tu, sc, 0.0, cfg, params=p, max_window=15))
-    np.testing.assert_allclose(float(f(p0)), float(rows[0.0]["mu"]), rtol=1e-9)
+    np.testing.assert_allclose(float(f(p0)), float(rows[B0]["mu"]), rtol=1e-9)
     for col, leaf, h in (("dmu_dworld.k_c", "world.k_c", 2.0), ("dmu_dcontrol.K_x[1]", "control.K_x[1]", 3e-3)):
         v = float(get_leaf(p0, leaf))
         fd = (float(f(set_leaf(p0, leaf, v + h))) - float(f(set_leaf(p0, leaf, v - h)))) / (2 * h)
-        g = float(rows[0.0][col])
+        g = float(rows[B0][col])
         np.testing.assert_allclose(g * v, fd * v, rtol=1e-3, atol=1e-7, err_msg=col)
 
 
 def test_boundary_flips_the_verdict(run_dir):
-    """At beta_lo / beta_hi +- 0.05 deg Algorithm 1's verdict is Expected inside, not outside."""
+    """Each flip is bracketed: Algorithm 1 (jm.classify, an independent evaluation) says Expected
+    at the bracket's inner end and not at its outer end, the two <= 1e-3 deg apart, the flip
+    between them. (The verdict need not be monotone in beta: an Expected gap can lie between the
+    start and the flip, so points a fixed distance inside the flip are not checked.)"""
     (row,) = _rows(run_dir / "boundary.csv")
     assert row["status"] == "ok"
     lo, hi = float(row["beta_lo"]), float(row["beta_hi"])
@@ -96,8 +100,12 @@ def test_boundary_flips_the_verdict(run_dir):
         s = jm.Scenario(alpha_deg=90.0, x_imp=0.3, beta_deg=jnp.asarray(beta)).as_arrays()
         return int(jm.classify(tu, _simulate(s, cfg)).verdict)
 
-    assert verdict(lo + 0.05) == Mode.Expected and verdict(lo - 0.05) != Mode.Expected
-    assert verdict(hi - 0.05) == Mode.Expected and verdict(hi + 0.05) != Mode.Expected
+    for side in ("lo", "hi"):
+        inner, outer = float(row[f"{side}_inner"]), float(row[f"{side}_outer"])
+        flip = float(row[f"beta_{side}"])
+        assert abs(outer - inner) <= 1e-3 + 1e-12 and min(inner, outer) <= flip <= max(inner, outer)
+        assert verdict(inner) == Mode.Expected and verdict(outer) != Mode.Expected, side
+    assert verdict(float(row["beta_start"])) == Mode.Expected
 
 
 @pytest.mark.parametrize(

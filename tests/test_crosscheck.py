@@ -57,7 +57,9 @@ def test_mujoco_c_quantities_inside_tolerance(tilted):
     by = {r.quantity: r for r in tilted.rows}
     # measured: free motion and Hunt-Crossley runs agree to ~1e-13 (same ODE and integrator)
     assert by["free q_j6(t=0.2s)"].abs_err < 1e-10
-    assert by["rfj qd_j6 after oscillations (t = 0.233 s), Hunt-Crossley"].abs_err < 1e-9
+    (rfj6,) = [r for q, r in by.items()
+               if q.startswith("rfj qd_j6 after oscillations") and q.endswith("Hunt-Crossley")]
+    assert rfj6.abs_err < 1e-9
     # beta = +5 deg: the front corner touches first, at the same plant step in both
     assert by["first_corner"].jaxmon == by["first_corner"].mujoco == 1.0
     assert by["t_first_contact"].abs_err == 0.0
