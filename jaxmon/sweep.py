@@ -395,16 +395,26 @@ def _save_chunk(path: pathlib.Path, s: Summary) -> None:
 
 
 def _load_chunk(path: pathlib.Path, n_rows: int, n_tunings: int,
-                n_draws: int | None = None) -> Summary | None:
-    """A finished chunk's summary, or None if missing / unreadable / of the wrong shape."""
+                n_draws: int | None = None, report: bool = True) -> Summary | None:
+    """A finished chunk's summary, or None if missing / unreadable / of the wrong shape (a
+    present but bad file is reported on one line of stderr; the chunk is then recomputed)."""
+    import zipfile
+
+    if not path.exists():
+        return None
     try:
         with np.load(path) as z:
             s = Summary(**{k: z[k] for k in Summary._fields})
-    except (OSError, ValueError, KeyError, EOFError):
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
+        if report:
+            print(f"jaxmon sweep: {path.name} is unreadable ({type(exc).__name__}); "
+                  "recomputing it", file=sys.stderr)
         return None
-    if s.status.shape != (n_rows,) or s.verdict.shape != (n_rows, n_tunings):
-        return None
-    if n_draws is not None and s.draws.shape != (n_rows, n_draws):
+    if s.status.shape != (n_rows,) or s.verdict.shape != (n_rows, n_tunings) or (
+            n_draws is not None and s.draws.shape != (n_rows, n_draws)):
+        if report:
+            print(f"jaxmon sweep: {path.name} does not match the manifest; recomputing it",
+                  file=sys.stderr)
         return None
     return s
 
@@ -720,7 +730,8 @@ def sweep(
         while len(results) < n_chunks:
             for i in range(n_chunks):
                 if i not in results:
-                    s = _load_chunk(_chunk_path(chunks_dir, i), rows(i), len(names), n_draws)
+                    s = _load_chunk(_chunk_path(chunks_dir, i), rows(i), len(names), n_draws,
+                                    report=False)
                     if s is not None:
                         results[i] = s
             if len(results) < n_chunks:

@@ -293,3 +293,18 @@ def test_uncertainty_rows_reproduce_from_their_columns(tmp_path):
     with pytest.raises(sweep_mod.SweepInputError, match="uncertainty"):
         jm.sweep(["fig7b"], grid, seeds=3, out_dir=tmp_path / "a",
                  **{**kw, "uncertainty": None})
+
+
+def test_truncated_chunk_is_reported_and_recomputed(tmp_path, result, capsys):
+    """A chunk file cut short (a full disk, a broken copy) is not trusted: one line on stderr,
+    the chunk recomputed, the rows those of an uninterrupted run."""
+    out = tmp_path / "t"
+    first = jm.sweep(TUNINGS, GRID, seeds=2, out_dir=out, **KW)
+    chunk = sorted((out / "chunks").glob("chunk_*.npz"))[1]
+    data = chunk.read_bytes()
+    chunk.write_bytes(data[: len(data) // 2])
+    capsys.readouterr()
+    again = jm.sweep(TUNINGS, GRID, seeds=2, out_dir=out, **KW)
+    err = capsys.readouterr().err
+    assert f"{chunk.name} is unreadable" in err and err.count("\n") == 1, err
+    assert again.info["chunks_computed"] == 1 and again.table == first.table == result.table
