@@ -318,15 +318,15 @@ def parse_name(name: str, params: Params | None = None) -> tuple[str, int | None
     allowed names when it is not a leaf (or the index is out of range)."""
     params = params if params is not None else default_params()
     m = _NAME.match(name.strip())
-    names = leaf_names(params)
-    if m is None or m.group(1) not in names:
-        raise ValueError(f"unknown parameter {name!r}; allowed: {', '.join(names)} "
+    lv = leaves(params)
+    if m is None or m.group(1) not in lv:
+        raise ValueError(f"unknown parameter {name!r}; allowed: {', '.join(lv)} "
                          "(an array leaf's entry as NAME[i])")  # fmt: skip
     path, idx = m.group(1), m.group(2)
     if idx is None:
         return path, None
-    size = int(np.size(leaves(params)[path]))
-    shape = np.shape(leaves(params)[path])
+    shape = np.shape(lv[path])
+    size = int(np.prod(shape))
     if not shape or int(idx) >= size:
         raise ValueError(f"parameter {name!r}: {path} has shape {shape}; allowed indices: "
                          f"{'none (a scalar)' if not shape else f'0 .. {size - 1}'}")  # fmt: skip
@@ -403,10 +403,6 @@ def validate(params: Params, n: int | None = None) -> None:
         raise ValueError(f"Params.task: need t_d ({t_d}) < t_f ({t_f})")
     if float(lv["control.t_interim_min"]) > float(lv["control.t_interim"]):
         raise ValueError("Params.control: need t_interim_min <= t_interim")
-
-
-def is_concrete(tree: Any) -> bool:
-    return not any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(tree))
 
 
 # ------------------------------------------------------------------------------------------

@@ -122,10 +122,11 @@ def wrt_columns(names, params) -> list[tuple[str, str, int | None]]:
     from jaxmon.params import leaves, parse_name
 
     out = []
+    lv = leaves(params)
     for name in names:
         path, idx = parse_name(name, params)
-        size = int(np.size(leaves(params)[path]))
-        shape = np.shape(leaves(params)[path])
+        shape = np.shape(lv[path])
+        size = int(np.prod(shape))
         if idx is None and shape:
             out += [(f"dmu_d{path}[{i}]", path, i) for i in range(size)]
         else:

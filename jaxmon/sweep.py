@@ -18,7 +18,7 @@ Seeds: seed 0 is the noise-free nominal run; seed s > 0 switches on the sensor n
 (``Params.noise``, see :func:`jaxmon.scenario.scenario_with_noise`) with PRNG key s.
 ``seeds=N`` runs seeds 0 .. N-1. With a model uncertainty (:mod:`jaxmon.uncertainty`), seed s > 0
 also draws the spec'd ``jm.Params`` leaves from its own stream (``fold_in(PRNGKey(s), STREAM)``),
-inside the jitted chunk: each scenario then simulates its own params (vmapped), and the table
+inside the jitted block: each scenario then simulates its own params (vmapped), and the table
 gets a ``scale_<leaf>`` / ``offset_<leaf>`` column per drawn leaf (1 / 0 at seed 0).
 
 With ``out_dir``, each finished chunk is written atomically to ``out_dir/chunks/`` next to a
@@ -85,7 +85,7 @@ def default_block(n_scenarios: int) -> int:
 DEFAULT_CACHE_DIR = "~/.cache/jaxmon/jax"
 _FORMAT = 2  # version of the on-disk chunk / manifest layout
 _OUTPUTS = ("results.csv", "expected_vs_beta.csv", "fig7.png", "run.json")
-_TRACES = {"chunk": 0}  # incremented when _sweep_chunk is traced (tests: one compile per sweep)
+_TRACES = {"chunk": 0}  # incremented when _sweep_block is traced (once per device and sweep)
 
 
 class SweepInputError(ValueError):
@@ -553,7 +553,7 @@ def sweep(
             baseline, ``jaxmon bench``; a changed value then recompiles). Not with
             ``uncertainty``.
         chunk: scenarios per chunk (the unit of resume); rounded up to a multiple of ``block``.
-            A call computes one chunk, padded to a whole number of blocks per device. Default
+            The last chunk is padded with copies of its last scenario. Default
             ``CHUNK_BLOCKS * block``.
         block: scenarios vmapped together on one device; each device loops over its blocks.
             Results are bit-identical across device counts for the same ``block``. Default
@@ -654,13 +654,11 @@ def sweep(
     folded = _Folded(params) if fold_params else None
     blocks_per_chunk = chunk // block
 
-    def put(i: int) -> list[Scenario]:
-        """Chunk i's blocks on the host (the last chunk padded with copies of its last row)."""
-        idx = i * chunk + np.arange(chunk)
+    def block_of(i: int, j: int) -> Scenario:
+        """Block j of chunk i on the host (the last chunk padded with copies of its last row)."""
+        idx = i * chunk + j * block + np.arange(block)
         idx = np.minimum(idx, min(n_scen, (i + 1) * chunk) - 1)
-        host = _scenario_arrays(points, seeds, idx, config, params, sensor_noise)
-        return [Scenario(**{k: v[j * block:(j + 1) * block] for k, v in host.items()})
-                for j in range(blocks_per_chunk)]
+        return Scenario(**_scenario_arrays(points, seeds, idx, config, params, sensor_noise))
 
     compile_s = 0.0
     if todo:
@@ -668,18 +666,18 @@ def sweep(
             print(f"jaxmon sweep: compiling for {n_dev} device(s), chunk {chunk} ...",
                   file=sys.stderr, flush=True)
         t0 = time.perf_counter()
-        first = put(todo[0])
+        first = block_of(todo[0], 0)
         tun_d = [jax.device_put(tun_host, d) for d in devices]
         par_d = [None if fold_params else jax.device_put(params, d) for d in devices]
 
         def compile_for(k: int):
-            b = jax.device_put(first[0], devices[k])
+            b = jax.device_put(first, devices[k])
             return _sweep_block.lower(b, tun_d[k], par_d[k], config=config,
                                       max_window=max_window, uncertainty=uncertainty,
                                       folded=folded).compile()
 
-        # the same program for every device (one trace, one XLA compile per device, run
-        # concurrently: XLA compiles outside the GIL; the persistent cache serves reruns)
+        # the same program for every device (traced and compiled once per device, concurrently:
+        # XLA compiles outside the GIL; the persistent cache serves reruns)
         from concurrent.futures import ThreadPoolExecutor
 
         with ThreadPoolExecutor(max_workers=n_dev) as ex:
@@ -708,11 +706,9 @@ def sweep(
         # the main thread collects the chunks in order and saves each as soon as it is complete
         jobs = [(i, j) for i in todo for j in range(blocks_per_chunk)]
         workers = [ThreadPoolExecutor(max_workers=1) for _ in devices]
-        cache: dict[int, list[Scenario]] = {todo[0]: first}
 
         def run_block(i: int, j: int, d: int) -> Summary:
-            blocks = cache[i] if i in cache else put(i)
-            out = exes[d](jax.device_put(blocks[j], devices[d]), tun_d[d], par_d[d])
+            out = exes[d](jax.device_put(block_of(i, j), devices[d]), tun_d[d], par_d[d])
             return Summary(*(np.asarray(x) for x in jax.device_get(out)))
 
         try:
@@ -720,7 +716,6 @@ def sweep(
                     for k, (i, j) in enumerate(jobs)}
             for i in todo:
                 finish(i, [futs[(i, j)].result() for j in range(blocks_per_chunk)])
-                cache.pop(i, None)
         finally:
             for w in workers:
                 w.shutdown(wait=True, cancel_futures=True)
