@@ -26,6 +26,17 @@ Sidecar keys: ``t_d`` [s] (desired impact time, eq. 10), ``q_d`` (q_d(t_d), [n] 
 ``time``), ``n_joints``, ``joint_names``, ``columns``, ``status`` and ``scenario`` are optional
 (checked where they constrain the log).
 
+Dropped packets (gap policy, :func:`bridge_gaps`): a step of k * dt (k >= 2, within
+``rate_tol * dt``) is a gap of k - 1 missing samples. With ``max_gap`` = K > 0, a gap of at most K
+missing samples is bridged by linear interpolation in time of every signal (a note per gap names
+its time and lines); a longer gap, or more than :data:`MAX_MISSING_FRACTION` of the samples
+missing in all (the rate is then likely not dt), is refused with one line naming the lines and
+the time. :func:`read_robot_log` is strict by default (``max_gap=0``); ``jaxmon monitor`` and
+``jaxmon reference`` bridge up to ``--max-gap`` (default :data:`DEFAULT_MAX_GAP`) samples.
+
+:func:`read_log` reads either this format or a libfranka CSV (:mod:`jaxmon.franka_log`), told
+apart by the header (:func:`detect_format`).
+
 Everything here is NumPy only. Errors are :class:`LogError` (a ``ValueError``) with ONE line that
 names the file, and the line / sample and column or the sidecar key.
 """
@@ -43,12 +54,17 @@ from typing import Any
 import numpy as np
 
 __all__ = [
+    "DEFAULT_MAX_GAP",
     "LOG_COLUMNS",
     "LOG_FORMAT",
+    "MAX_MISSING_FRACTION",
     "RATE_TOL",
     "REQUIRED_SIDECAR_KEYS",
     "LogError",
     "RobotLog",
+    "bridge_gaps",
+    "detect_format",
+    "read_log",
     "read_robot_log",
     "read_sidecar",
     "sidecar_path",
@@ -74,6 +90,10 @@ OPTIONAL_PREFIXES = ("dtau_J", "theta", "q_d", "dq_d")
 REQUIRED_SIDECAR_KEYS = ("t_d", "q_d", "r_b", "robot", "K_O")
 #: "fixed rate": every step t_k - t_{k-1} within RATE_TOL * dt of the nominal step dt
 RATE_TOL = 0.01
+#: consecutive missing samples the CLI bridges by default (``--max-gap``)
+DEFAULT_MAX_GAP = 5
+#: more missing samples than this fraction of the (bridged) log: refused, whatever max_gap
+MAX_MISSING_FRACTION = 0.05
 #: joint counts of the robot models
 ROBOT_JOINTS = {"panda_planar": 3, "panda": 7}
 
@@ -154,8 +174,12 @@ def _vector(meta: Mapping, key: str, n: int, where: str, *, scalar_ok: bool) -> 
     return np.asarray(x, dtype=float)
 
 
-def read_sidecar(path: str | pathlib.Path) -> dict:
+def read_sidecar(path: str | pathlib.Path, formats: Sequence[str] = (LOG_FORMAT,)) -> dict:
     """Read and check a sidecar JSON (the keys of the module docstring).
+
+    Args:
+        path: the JSON file.
+        formats: the ``format`` values accepted (a missing key means the first).
 
     Returns:
         The sidecar as a dict, plus ``n`` (the robot's joint count) and the checked ``q_d``,
@@ -186,13 +210,12 @@ def read_sidecar(path: str | pathlib.Path) -> dict:
     missing = [k for k in REQUIRED_SIDECAR_KEYS if k not in meta]
     if missing:
         raise LogError(f"{where}: missing key(s) {', '.join(missing)}")
-    fmt = meta.get("format", LOG_FORMAT)
-    if not (isinstance(fmt, str) and fmt.split("/")[0] == LOG_FORMAT.split("/")[0]):
-        raise LogError(f"{where}: key 'format' = {fmt!r}; allowed: {LOG_FORMAT!r}")
-    if fmt != LOG_FORMAT:
-        raise LogError(
-            f"{where}: format {fmt!r} is not supported; this jaxmon reads {LOG_FORMAT!r}"
-        )
+    fmt = meta.get("format", formats[0])
+    allowed = " or ".join(map(repr, formats))
+    if not (isinstance(fmt, str) and fmt.split("/")[0] in {f.split("/")[0] for f in formats}):
+        raise LogError(f"{where}: key 'format' = {fmt!r}; allowed: {allowed}")
+    if fmt not in formats:
+        raise LogError(f"{where}: format {fmt!r} is not supported; this jaxmon reads {allowed}")
     robot = meta["robot"]
     if robot not in ROBOT_JOINTS:
         raise LogError(
@@ -286,6 +309,7 @@ def read_robot_log(
     sidecar: str | pathlib.Path | None = None,
     *,
     rate_tol: float = RATE_TOL,
+    max_gap: int = 0,
 ) -> RobotLog:
     """Read and validate a robot log (CSV + sidecar JSON; the format of the module docstring).
 
@@ -390,19 +414,15 @@ def read_robot_log(
             f"the previous sample's t = {float(t[k - 1])!r}; time must be strictly increasing"
         )
     dt = meta["dt"] if meta["dt"] is not None else float(np.median(d))
-    off = np.abs(d - dt) > rate_tol * dt
-    if off.any():
-        k = int(np.argmax(off)) + 1
-        raise LogError(
-            f"{path}: line {lines[k]} (sample {k}), column time: step t_k - t_(k-1) = "
-            f"{d[k - 1]:.6g} s, not the fixed rate dt = {dt:.6g} s "
-            f"(tolerance {rate_tol:g} * dt)"
-        )
+    t, data, gap_notes = bridge_gaps(
+        t, data, dt, max_gap=max_gap, rate_tol=rate_tol, where=str(path), lines=lines
+    )
+    d = np.diff(t)
 
     def block(p: str) -> np.ndarray:
         return data[:, [col[f"{p}_{i}"] for i in range(1, n + 1)]]
 
-    notes = []
+    notes = list(gap_notes)
     tau_J = block("tau_J")
     if groups["dtau_J"]:
         dtau_J = block("dtau_J")
@@ -438,6 +458,141 @@ def read_robot_log(
         notes=tuple(notes),
         meta=meta,
     )
+
+
+def bridge_gaps(
+    t: np.ndarray,
+    data: np.ndarray,
+    dt: float,
+    *,
+    max_gap: int,
+    rate_tol: float = RATE_TOL,
+    where: str = "log",
+    lines: Sequence[int] | None = None,
+    column: str = "time",
+) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """The gap policy: check the fixed rate and bridge short runs of missing samples.
+
+    A step t_k - t_(k-1) within ``rate_tol * dt`` of m * dt, m >= 2, is a gap of m - 1 missing
+    samples (a dropped packet each). Gaps of at most ``max_gap`` samples are filled at
+    t_(k-1) + i (t_k - t_(k-1)) / m, i = 1 .. m - 1, every column of ``data`` interpolated
+    linearly between the two samples around the gap; each gap is one note. Anything else is a
+    :class:`LogError`: a step that is no multiple of dt, a gap longer than ``max_gap``, or more
+    than :data:`MAX_MISSING_FRACTION` of the bridged log's samples missing.
+
+    Args:
+        t: [T] strictly increasing sample times [s].
+        data: [T, c] the samples (the ``time`` column among them is interpolated too).
+        dt: the nominal step [s].
+        max_gap: the longest gap bridged (consecutive missing samples; 0: none).
+        rate_tol: relative tolerance of a step.
+        where: the file, for messages.
+        lines: [T] file line of each sample, for messages (default: sample + 2).
+        column: the time column's name, for messages.
+
+    Returns:
+        (t, data, notes): the bridged [T'] times and [T', c] samples, and one note per gap.
+    """
+    lines = list(range(2, t.shape[0] + 2)) if lines is None else list(lines)
+    d = np.diff(t)
+    m = np.maximum(np.rint(d / dt), 1.0)
+    off = np.abs(d - m * dt) > rate_tol * dt
+    if off.any():
+        k = int(np.argmax(off)) + 1
+        raise LogError(
+            f"{where}: line {lines[k]} (sample {k}), column {column}: step t_k - t_(k-1) = "
+            f"{d[k - 1]:.6g} s, not the fixed rate dt = {dt:.6g} s "
+            f"(tolerance {rate_tol:g} * dt)"
+        )
+    missing = (m - 1).astype(int)
+    gaps = np.flatnonzero(missing)
+    if gaps.size == 0:
+        return t, data, []
+    for g in gaps:
+        if missing[g] > max_gap:
+            k = int(g) + 1
+            what = "not the fixed rate" if max_gap == 0 else "a gap longer than max_gap at the rate"
+            raise LogError(
+                f"{where}: line {lines[k]} (sample {k}), column {column}: step t_k - t_(k-1) = "
+                f"{d[g]:.6g} s, {what} dt = {dt:.6g} s: {missing[g]} sample(s) missing "
+                f"between t = {t[g]:.6g} and {t[g + 1]:.6g} s; at most max_gap = {max_gap} "
+                "are bridged"
+            )
+    total = int(missing.sum())
+    if total > MAX_MISSING_FRACTION * (t.shape[0] + total):
+        raise LogError(
+            f"{where}: {total} of {t.shape[0] + total} samples missing in {gaps.size} gaps "
+            f"(more than {MAX_MISSING_FRACTION:.0%}; first after line {lines[int(gaps[0])]}): "
+            f"is dt = {dt:.6g} s the log's rate?"
+        )
+    pieces_t, pieces_x, notes = [], [], []
+    start = 0
+    for g in gaps:
+        g = int(g)
+        pieces_t.append(t[start : g + 1])
+        pieces_x.append(data[start : g + 1])
+        frac = np.arange(1, missing[g] + 1) / (missing[g] + 1.0)
+        pieces_t.append(t[g] + frac * (t[g + 1] - t[g]))
+        pieces_x.append(data[g] + frac[:, None] * (data[g + 1] - data[g]))
+        notes.append(
+            f"gap: {missing[g]} sample(s) missing between t = {t[g]:.6g} and {t[g + 1]:.6g} s "
+            f"(lines {lines[g]}-{lines[g + 1]}), bridged by linear interpolation"
+        )
+        start = g + 1
+    pieces_t.append(t[start:])
+    pieces_x.append(data[start:])
+    return np.concatenate(pieces_t), np.concatenate(pieces_x), notes
+
+
+def detect_format(path: str | pathlib.Path) -> str:
+    """``"libfranka"`` if the CSV's header is libfranka's ``logToCSV`` one, else ``"jaxmon"``.
+
+    libfranka >= 0.10 names state columns ``state.q[0]`` ...; older versions ``q[0]`` after a
+    ``duration`` column. A file that cannot be read is ``"jaxmon"`` (its reader names the error).
+    """
+    try:
+        with open(path, newline="") as f:
+            for row in csv.reader(f):
+                cells = [c.strip() for c in row]
+                if not any(cells):
+                    continue
+                if "state.q[0]" in cells or ("duration" in cells and "q[0]" in cells):
+                    return "libfranka"
+                return "jaxmon"
+    except (OSError, UnicodeDecodeError, csv.Error):
+        pass
+    return "jaxmon"
+
+
+#: ``--format`` values of :func:`read_log`
+LOG_FORMATS = ("auto", "jaxmon", "libfranka")
+
+
+def read_log(
+    path: str | pathlib.Path,
+    sidecar: str | pathlib.Path | None = None,
+    *,
+    fmt: str = "auto",
+    max_gap: int = 0,
+) -> RobotLog:
+    """Read a robot log of either format: jaxmon's (:func:`read_robot_log`) or libfranka's CSV
+    (:func:`jaxmon.franka_log.read_franka_log`); ``fmt="auto"`` tells them by the header.
+
+    Args:
+        path: the CSV file.
+        sidecar: its JSON sidecar (default: :func:`sidecar_path`).
+        fmt: one of :data:`LOG_FORMATS`.
+        max_gap: the gap policy's longest bridged gap (see :func:`bridge_gaps`).
+    """
+    if fmt not in LOG_FORMATS:
+        raise LogError(f"format {fmt!r}; allowed: {', '.join(LOG_FORMATS)}")
+    if fmt == "auto":
+        fmt = detect_format(path)
+    if fmt == "libfranka":
+        from jaxmon.franka_log import read_franka_log
+
+        return read_franka_log(path, sidecar, max_gap=max_gap)
+    return read_robot_log(path, sidecar, max_gap=max_gap)
 
 
 def write_log_csv(

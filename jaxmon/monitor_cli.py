@@ -1,14 +1,21 @@
 """``jaxmon monitor``: classify a recorded robot log with the NumPy reference's online monitor.
 
     jaxmon monitor LOG.csv [--sidecar LOG.json] [--tuning fig7b|FILE.toml] [--json]
-                   [--plot OUT.png]
+                   [--plot OUT.png] [--format auto|jaxmon|libfranka] [--max-gap K]
+                   [--reference REF.json] [--exit-code]
 
-Reads and validates the log (:mod:`jaxmon.logs`: CSV + JSON sidecar), then feeds it sample by
+Reads and validates the log (:mod:`jaxmon.logs`: CSV + JSON sidecar; or libfranka's
+``logToCSV`` CSV, :mod:`jaxmon.franka_log`; dropped packets bridged up to ``--max-gap``
+samples), then feeds it sample by
 sample to :class:`jaxmon.reference.online.OnlineMonitor`: the momentum observer eq. (6)-(7) on the
 logged q, dq, tau_J, dtau_J with the reference robot model, the detector eq. (8)-(9) and
 Algorithm 1. Prints the verdict, the detected impact times and why (which condition failed);
 ``--json`` prints one JSON object instead; ``--plot`` writes a Fig. 6a-style plot of e_vel and
-its envelope. Exit 0 with a verdict, 2 on bad input (one line on stderr).
+its envelope. ``--reference REF.json`` (from ``jaxmon reference``) replaces the log's dq_d from
+its first detected impact on by the data-driven post-impact reference
+(:func:`jaxmon.datadriven.apply_reference`). Exit 0 with a verdict, 2 on bad input (one line on
+stderr); with ``--exit-code`` the verdict is the exit code: 0 Expected, 1 Unexpected,
+3 YetUnknown (2 stays bad input).
 """
 
 from __future__ import annotations
@@ -19,6 +26,9 @@ import pathlib
 import sys
 
 import numpy as np
+
+#: ``--exit-code``: verdict -> exit status (2 is bad input)
+EXIT_CODES = {"Expected": 0, "Unexpected": 1, "YetUnknown": 3}
 
 
 def register(parser: argparse.ArgumentParser) -> None:
@@ -39,6 +49,53 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--plot", type=pathlib.Path, metavar="OUT.png", help="write a Fig. 6a-style plot"
     )
+    add_log_flags(parser)
+    parser.add_argument(
+        "--reference",
+        type=pathlib.Path,
+        metavar="REF.json",
+        help="classify against this data-driven post-impact reference (jaxmon reference) instead "
+        "of the log's dq_d, from the log's first detected impact on",
+    )
+    parser.add_argument(
+        "--exit-code",
+        action="store_true",
+        help="exit with the verdict: 0 Expected, 1 Unexpected, 3 YetUnknown (2: bad input)",
+    )
+
+
+def add_log_flags(parser: argparse.ArgumentParser) -> None:
+    """``--format`` and ``--max-gap``: how a log is read (``monitor`` and ``reference``)."""
+    from jaxmon.logs import DEFAULT_MAX_GAP, LOG_FORMATS
+
+    parser.add_argument(
+        "--format",
+        choices=LOG_FORMATS,
+        default="auto",
+        help="log format: jaxmon's CSV + sidecar, or libfranka's logToCSV CSV + sidecar "
+        "(default auto: told by the header)",
+    )
+    parser.add_argument(
+        "--max-gap",
+        type=int,
+        default=DEFAULT_MAX_GAP,
+        metavar="K",
+        help="bridge gaps of up to K consecutive missing samples (dropped packets) by linear "
+        f"interpolation, a note each; longer gaps are refused (default {DEFAULT_MAX_GAP}; 0: none)",
+    )
+
+
+def read_log_args(args: argparse.Namespace, path: pathlib.Path, sidecar=None):
+    """The :class:`RobotLog` at ``path`` read as ``--format`` / ``--max-gap`` say (UsageError)."""
+    from jaxmon.cli import UsageError
+    from jaxmon.logs import LogError, read_log
+
+    if args.max_gap < 0:
+        raise UsageError(f"--max-gap = {args.max_gap}; allowed: an integer >= 0")
+    try:
+        return read_log(path, sidecar, fmt=args.format, max_gap=args.max_gap)
+    except LogError as exc:
+        raise UsageError(str(exc).splitlines()[0]) from None
 
 
 def _tuning(spec: str):
@@ -95,16 +152,14 @@ def classify_log(log, tuning, record: bool = False):
 def run(args: argparse.Namespace) -> int:
     """Read the log, run the monitor, print the verdict (text or JSON); plot when asked."""
     from jaxmon.cli import UsageError
-    from jaxmon.logs import LogError, read_robot_log
     from jaxmon.reference.online import MODE_NAMES
 
     if args.plot is not None and args.plot.suffix.lower() != ".png":
         raise UsageError(f"--plot {str(args.plot)!r}: the file name must end in .png")
     tuning = _tuning(args.tuning)
-    try:
-        log = read_robot_log(args.log, args.sidecar)
-    except LogError as exc:
-        raise UsageError(str(exc).splitlines()[0]) from None
+    log = read_log_args(args, args.log, args.sidecar)
+    if args.reference is not None:
+        log = _with_reference(args.reference, log)
     try:
         mon, trace = classify_log(log, tuning, record=args.plot is not None)
     except ValueError as exc:
@@ -117,12 +172,15 @@ def run(args: argparse.Namespace) -> int:
         dt=log.dt,
         notes=list(log.notes),
     )
+    if args.reference is not None:
+        rep["reference"] = str(args.reference)
     if args.plot is not None:
         _plot(args, log, trace, tuning, rep["verdict"])
         rep["plot"] = str(args.plot)
+    code = EXIT_CODES.get(rep["verdict"], 3) if args.exit_code else 0
     if args.json:
         print(json.dumps(rep, allow_nan=False))
-        return 0
+        return code
     for note in log.notes:
         print(f"note: {note}", file=sys.stderr)
     print(
@@ -146,7 +204,18 @@ def run(args: argparse.Namespace) -> int:
         print(f"  why: {line}")
     if args.plot is not None:
         print(f"wrote {args.plot}")
-    return 0
+    return code
+
+
+def _with_reference(path: pathlib.Path, log):
+    """The log with dq_d replaced by the data-driven reference at ``path`` (UsageError)."""
+    from jaxmon.cli import UsageError
+    from jaxmon.datadriven import ReferenceError, apply_reference, load_reference
+
+    try:
+        return apply_reference(load_reference(path), log)
+    except ReferenceError as exc:
+        raise UsageError(str(exc).splitlines()[0]) from None
 
 
 def _plot(args, log, trace, tuning, verdict: str) -> None:
