@@ -17,6 +17,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("jaxmon.demo", "print the Panda's M(q) and an impact-map result"),
     "simulate": ("jaxmon.simulate_cli", "simulate one scenario, print its verdict, write plots / a log"),
     "monitor": ("jaxmon.monitor_cli", "classify a recorded robot log with Algorithm 1"),
+    "reference": ("jaxmon.reference_cli", "data-driven post-impact reference from nominal logs -> JSON (Sec. IV-B)"),
     "sweep": ("jaxmon.sweep", "Monte Carlo sweep of scenarios x tunings -> results CSV, Fig. 7 PNG"),
     "crosscheck": ("jaxmon.crosscheck", "cross-check the plant and contact dynamics against MuJoCo C and MJX"),
     "bench": ("jaxmon.bench", "benchmark the paper sweep against MuJoCo C, the NumPy reference and MJX"),

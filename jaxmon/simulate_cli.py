@@ -1,16 +1,19 @@
 """``jaxmon simulate``: simulate one scenario, classify it, print the verdict, write plots / a log.
 
     jaxmon simulate --alpha 90 --x-imp 0.3 --beta 0 [--tuning fig7b|FILE.toml] [--seed N]
-                    [--noise] [--out DIR] [--log FILE.csv]
+                    [--noise] [--out DIR] [--log FILE.csv] [--json]
 
 ``--out DIR`` writes ``fig4.png`` (residual, eq. 6-9) and ``fig6a.png`` (envelope of e_vel,
 eq. 14-17). ``--log FILE.csv`` writes the simulated scenario as a robot log (see
-:func:`write_robot_log` and the README's "Robot log format").
+:func:`write_robot_log` and the README's "Robot log format"). ``--json`` prints ONE JSON object
+instead of the text (scenario, status, verdict, inst, post, margin, impact_times, t_d,
+first_contact, tuning, written files); the exit code is the same (0, or 1 when the run diverged).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import pathlib
 from typing import Any
@@ -59,6 +62,11 @@ def register(parser: argparse.ArgumentParser) -> None:
         type=pathlib.Path,
         metavar="FILE.csv",
         help="write the simulated scenario as a robot log (+ FILE.json sidecar)",
+    )
+    parser.add_argument(
+        "--json",
+        action="store_true",
+        help="print one JSON object (scenario, status, verdict, times, margin ...) instead of text",
     )
 
 
@@ -169,43 +177,72 @@ def run(args: argparse.Namespace) -> int:
     status = STATUS_NAMES[int(log.status)]
     log = jax.tree_util.tree_map(np.asarray, log)
     t = log.t
-    print(
+    say = (lambda *a, **k: None) if args.json else print
+    rep: dict[str, Any] = {
+        "scenario": {
+            "alpha_deg": args.alpha, "x_imp": args.x_imp, "beta_deg": args.beta,
+            "seed": args.seed, "noise": bool(args.noise),
+        },
+        "status": status,
+        "tuning": args.tuning,
+        "t_d": float(log.t_d),
+        "wrote": [],
+    }
+    say(
         f"scenario: alpha = {args.alpha:g} deg, x_imp = {args.x_imp:g} m, "
         f"beta = {args.beta:g} deg, seed = {args.seed}, noise {'on' if args.noise else 'off'}"
     )
     if int(log.status) != STATUS_OK:
-        print(f"status: {status} (not classified)")
+        say(f"status: {status} (not classified)")
         if args.log is not None:
             write_robot_log(args.log, log, config, scenario, params)
-            print(f"wrote {args.log} and {sidecar_path(args.log)}")
+            say(f"wrote {args.log} and {sidecar_path(args.log)}")
+            rep["wrote"] += [str(args.log), str(sidecar_path(args.log))]
+        if args.json:
+            rep["verdict"] = None
+            print(json.dumps(rep, allow_nan=False))
         return 1
     out = jax.tree_util.tree_map(np.asarray, jm.classify(tuning, log))
     det = t[out.detected]
     F = log.contact_force.max(axis=1)
-    first = f"{t[np.argmax(F > 1e-3)]:.3f} s" if (F > 1e-3).any() else "none"
+    t_contact = float(t[np.argmax(F > 1e-3)]) if (F > 1e-3).any() else None
+    first = "none" if t_contact is None else f"{t_contact:.3f} s"
     verdict = jm.Mode(int(out.verdict)).name
-    print(f"verdict: {verdict}")
-    print(
-        f"  instantaneous (eq. 10-12): {jm.Mode(int(out.inst[-1])).name}; "
-        f"time window (eq. 17-18): {jm.Mode(int(out.post[-1])).name}; "
-        f"margin of (17): {float(out.margin):.4g} rad/s"
+    margin = float(out.margin)
+    rep.update(
+        verdict=verdict,
+        inst=jm.Mode(int(out.inst[-1])).name,
+        post=jm.Mode(int(out.post[-1])).name,
+        margin=margin if math.isfinite(margin) else None,
+        impact_times=[float(x) for x in det],
+        n_impacts=int(det.size),
+        first_contact=t_contact,
     )
-    print(
+    say(f"verdict: {verdict}")
+    say(
+        f"  instantaneous (eq. 10-12): {rep['inst']}; "
+        f"time window (eq. 17-18): {rep['post']}; "
+        f"margin of (17): {margin:.4g} rad/s"
+    )
+    say(
         f"  detected impacts (eq. 9): {len(det)} at [{', '.join(f'{x:.3f}' for x in det)}] s "
         f"(t_d = {float(log.t_d):.3f} s); first contact {first}; tuning {args.tuning}"
     )
     if args.out is not None:
-        _plots(jm, args, log, out, tuning, verdict)
+        rep["wrote"] += _plots(jm, args, log, out, tuning, verdict, say)
     if args.log is not None:
         try:
             write_robot_log(args.log, log, config, scenario, params)
         except OSError as exc:
             raise UsageError(f"--log {str(args.log)!r}: {exc.strerror or exc}") from None
-        print(f"wrote {args.log} and {sidecar_path(args.log)}")
+        say(f"wrote {args.log} and {sidecar_path(args.log)}")
+        rep["wrote"] += [str(args.log), str(sidecar_path(args.log))]
+    if args.json:
+        print(json.dumps(rep, allow_nan=False))
     return 0
 
 
-def _plots(jm, args, log, out, tuning, verdict: str) -> None:
+def _plots(jm, args, log, out, tuning, verdict: str, say=print) -> list[str]:
     from jaxmon import plots
     from jaxmon.cli import UsageError
 
@@ -229,4 +266,5 @@ def _plots(jm, args, log, out, tuning, verdict: str) -> None:
     )
     fig.savefig(args.out / "fig6a.png", dpi=150)
     plt.close(fig)
-    print(f"wrote {args.out / 'fig4.png'} and {args.out / 'fig6a.png'}")
+    say(f"wrote {args.out / 'fig4.png'} and {args.out / 'fig6a.png'}")
+    return [str(args.out / "fig4.png"), str(args.out / "fig6a.png")]
