@@ -62,7 +62,7 @@ from jaxmon.logs import (
     sidecar_path,
 )
 
-__all__ = ["FRANKA_FORMAT", "PANDA_JOINTS", "franka_header", "read_franka_log"]
+__all__ = ["FRANKA_FORMAT", "PANDA_JOINTS", "assemble", "franka_header", "read_franka_log", "read_sidecar_franka"]
 
 #: sidecar ``format`` of a libfranka log
 FRANKA_FORMAT = "libfranka-csv/1"
@@ -109,7 +109,8 @@ def _normalize(header: list[str]) -> list[str]:
     return out
 
 
-def _sidecar(path: pathlib.Path, sidecar) -> tuple[dict, tuple[int, ...], str]:
+def read_sidecar_franka(path: pathlib.Path, sidecar) -> tuple[dict, tuple[int, ...], str | None]:
+    """The sidecar of a Franka log (module docstring): (meta, Panda joints, dq_d_source)."""
     sc = sidecar_path(path) if sidecar is None else pathlib.Path(sidecar)
     meta = read_sidecar(sc, formats=(FRANKA_FORMAT, LOG_FORMAT))
     where = f"sidecar {sc}"
@@ -163,8 +164,8 @@ def read_franka_log(
     path = pathlib.Path(path)
     if not path.is_file():
         raise LogError(f"{path}: no such file (a libfranka logToCSV log)")
-    meta, joints, src = _sidecar(path, sidecar)
-    n, robot = meta["n"], meta["robot"]
+    meta, joints, src = read_sidecar_franka(path, sidecar)
+    robot = meta["robot"]
     raw_header, lines, rows = _read_csv(path)
     header = _normalize(raw_header)
     seen: dict[str, int] = {}
@@ -223,12 +224,43 @@ def read_franka_log(
             f"{path}: line {lines[k]} (sample {k}), column {used[jj]}: value "
             f"{float(data[k, jj])!r} is not finite"
         )
+    return assemble(
+        path, meta, joints, src, data, used, want, groups, lines,
+        max_gap=max_gap, rate_tol=rate_tol, source="libfranka log",
+    )  # fmt: skip
+
+
+def assemble(
+    path: pathlib.Path,
+    meta: dict,
+    joints: tuple[int, ...],
+    src: str | None,
+    data: np.ndarray,
+    used: list[str],
+    want: dict[str, list[str]],
+    groups: dict[str, list[str]],
+    lines: list[int],
+    *,
+    max_gap: int,
+    rate_tol: float,
+    source: str,
+    row: str = "line",
+) -> RobotLog:
+    """A :class:`RobotLog` from parsed Franka samples (shared by the CSV and the bag reader).
+
+    ``data`` [T, len(used)] holds ``time`` in ms on the robot clock, then the columns ``used``
+    names; ``want`` / ``groups`` map q, dq, tau_J / the optional dtau_J, theta, dq_d to their
+    column names. Checks the time, converts ms -> s from ``t0``, bridges gaps, estimates dtau_J
+    when absent and fills dq_d (0 unless ``src``).
+    """
+    n, robot = meta["n"], meta["robot"]
+    data = data.copy()
     ms = data[:, 0]
     d = np.diff(ms)
     if (d <= 0).any():
         k = int(np.argmax(d <= 0)) + 1
         raise LogError(
-            f"{path}: line {lines[k]} (sample {k}), column time: {ms[k]:.17g} ms is not after the "
+            f"{path}: {row} {lines[k]} (sample {k}), column time: {ms[k]:.17g} ms is not after the "
             f"previous sample's {ms[k - 1]:.17g} ms; time must be strictly increasing"
         )
     ms0 = ms[0] if meta.get("t0") is None else 1e3 * float(meta["t0"])
@@ -236,7 +268,7 @@ def read_franka_log(
     t = data[:, 0]
     dt = meta["dt"] if meta["dt"] is not None else float(np.median(np.diff(t)))
     t, data, gap_notes = bridge_gaps(
-        t, data, dt, max_gap=max_gap, rate_tol=rate_tol, where=str(path), lines=lines
+        t, data, dt, max_gap=max_gap, rate_tol=rate_tol, where=str(path), lines=lines, row=row
     )
     col = {c: j for j, c in enumerate(used)}
 
@@ -244,7 +276,7 @@ def read_franka_log(
         return data[:, [col[c] for c in names[p]]]
 
     notes = [
-        f"libfranka log: Panda joints {', '.join(map(str, joints))} (columns "
+        f"{source}: Panda joints {', '.join(map(str, joints))} (columns "
         f"{', '.join(want['q'])} ...); time ms -> s, t = 0 at robot time {ms0 * 1e-3:.10g} s",
         *gap_notes,
     ]
@@ -254,7 +286,7 @@ def read_franka_log(
     else:
         dtau_J = np.zeros_like(tau_J)
         dtau_J[1:] = np.diff(tau_J, axis=0) / np.diff(t)[:, None]
-        notes.append("no dtau_J in a libfranka log: dtau_J estimated by backward differences of tau_J")
+        notes.append(f"no dtau_J in the {source}: dtau_J estimated by backward differences of tau_J")
     if "dq_d" in groups:
         dq_d = block("dq_d", groups)
         notes.append(f"dq_d (eq. 14) read from the {src}[i] columns (sidecar dq_d_source)")

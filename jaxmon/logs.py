@@ -34,8 +34,8 @@ missing in all (the rate is then likely not dt), is refused with one line naming
 the time. :func:`read_robot_log` is strict by default (``max_gap=0``); ``jaxmon monitor`` and
 ``jaxmon reference`` bridge up to ``--max-gap`` (default :data:`DEFAULT_MAX_GAP`) samples.
 
-:func:`read_log` reads either this format or a libfranka CSV (:mod:`jaxmon.franka_log`), told
-apart by the header (:func:`detect_format`).
+:func:`read_log` reads this format, a libfranka CSV (:mod:`jaxmon.franka_log`) or a franka_ros
+bag (:mod:`jaxmon.franka_bag`), told apart by suffix and header (:func:`detect_format`).
 
 Everything here is NumPy only. Errors are :class:`LogError` (a ``ValueError``) with ONE line that
 names the file, and the line / sample and column or the sidecar key.
@@ -470,6 +470,7 @@ def bridge_gaps(
     where: str = "log",
     lines: Sequence[int] | None = None,
     column: str = "time",
+    row: str = "line",
 ) -> tuple[np.ndarray, np.ndarray, list[str]]:
     """The gap policy: check the fixed rate and bridge short runs of missing samples.
 
@@ -489,6 +490,7 @@ def bridge_gaps(
         where: the file, for messages.
         lines: [T] file line of each sample, for messages (default: sample + 2).
         column: the time column's name, for messages.
+        row: what ``lines`` count ("line" of a file, "message" of a bag), for messages.
 
     Returns:
         (t, data, notes): the bridged [T'] times and [T', c] samples, and one note per gap.
@@ -500,7 +502,7 @@ def bridge_gaps(
     if off.any():
         k = int(np.argmax(off)) + 1
         raise LogError(
-            f"{where}: line {lines[k]} (sample {k}), column {column}: step t_k - t_(k-1) = "
+            f"{where}: {row} {lines[k]} (sample {k}), column {column}: step t_k - t_(k-1) = "
             f"{d[k - 1]:.6g} s, not the fixed rate dt = {dt:.6g} s "
             f"(tolerance {rate_tol:g} * dt)"
         )
@@ -513,7 +515,7 @@ def bridge_gaps(
             k = int(g) + 1
             what = "not the fixed rate" if max_gap == 0 else "a gap longer than max_gap at the rate"
             raise LogError(
-                f"{where}: line {lines[k]} (sample {k}), column {column}: step t_k - t_(k-1) = "
+                f"{where}: {row} {lines[k]} (sample {k}), column {column}: step t_k - t_(k-1) = "
                 f"{d[g]:.6g} s, {what} dt = {dt:.6g} s: {missing[g]} sample(s) missing "
                 f"between t = {t[g]:.6g} and {t[g + 1]:.6g} s; at most max_gap = {max_gap} "
                 "are bridged"
@@ -522,7 +524,7 @@ def bridge_gaps(
     if total > MAX_MISSING_FRACTION * (t.shape[0] + total):
         raise LogError(
             f"{where}: {total} of {t.shape[0] + total} samples missing in {gaps.size} gaps "
-            f"(more than {MAX_MISSING_FRACTION:.0%}; first after line {lines[int(gaps[0])]}): "
+            f"(more than {MAX_MISSING_FRACTION:.0%}; first after {row} {lines[int(gaps[0])]}): "
             f"is dt = {dt:.6g} s the log's rate?"
         )
     pieces_t, pieces_x, notes = [], [], []
@@ -536,7 +538,7 @@ def bridge_gaps(
         pieces_x.append(data[g] + frac[:, None] * (data[g + 1] - data[g]))
         notes.append(
             f"gap: {missing[g]} sample(s) missing between t = {t[g]:.6g} and {t[g + 1]:.6g} s "
-            f"(lines {lines[g]}-{lines[g + 1]}), bridged by linear interpolation"
+            f"({row}s {lines[g]}-{lines[g + 1]}), bridged by linear interpolation"
         )
         start = g + 1
     pieces_t.append(t[start:])
@@ -545,11 +547,14 @@ def bridge_gaps(
 
 
 def detect_format(path: str | pathlib.Path) -> str:
-    """``"libfranka"`` if the CSV's header is libfranka's ``logToCSV`` one, else ``"jaxmon"``.
+    """``"franka_ros"`` for a ``.bag`` file; ``"libfranka"`` if the CSV's header is libfranka's
+    ``logToCSV`` one; else ``"jaxmon"``.
 
     libfranka >= 0.10 names state columns ``state.q[0]`` ...; older versions ``q[0]`` after a
     ``duration`` column. A file that cannot be read is ``"jaxmon"`` (its reader names the error).
     """
+    if pathlib.Path(path).suffix.lower() == ".bag":
+        return "franka_ros"
     try:
         with open(path, newline="") as f:
             for row in csv.reader(f):
@@ -565,7 +570,7 @@ def detect_format(path: str | pathlib.Path) -> str:
 
 
 #: ``--format`` values of :func:`read_log`
-LOG_FORMATS = ("auto", "jaxmon", "libfranka")
+LOG_FORMATS = ("auto", "jaxmon", "libfranka", "franka_ros")
 
 
 def read_log(
@@ -575,8 +580,10 @@ def read_log(
     fmt: str = "auto",
     max_gap: int = 0,
 ) -> RobotLog:
-    """Read a robot log of either format: jaxmon's (:func:`read_robot_log`) or libfranka's CSV
-    (:func:`jaxmon.franka_log.read_franka_log`); ``fmt="auto"`` tells them by the header.
+    """Read a robot log of any format: jaxmon's (:func:`read_robot_log`), libfranka's CSV
+    (:func:`jaxmon.franka_log.read_franka_log`) or a franka_ros bag of FrankaState messages
+    (:func:`jaxmon.franka_bag.read_franka_bag`, needs ``rosbags``); ``fmt="auto"`` tells them by
+    the suffix ``.bag`` and the CSV header.
 
     Args:
         path: the CSV file.
@@ -592,6 +599,10 @@ def read_log(
         from jaxmon.franka_log import read_franka_log
 
         return read_franka_log(path, sidecar, max_gap=max_gap)
+    if fmt == "franka_ros":
+        from jaxmon.franka_bag import read_franka_bag
+
+        return read_franka_bag(path, sidecar, max_gap=max_gap)
     return read_robot_log(path, sidecar, max_gap=max_gap)
 
 

@@ -1,11 +1,12 @@
 """``jaxmon monitor``: classify a recorded robot log with the NumPy reference's online monitor.
 
     jaxmon monitor LOG.csv [--sidecar LOG.json] [--tuning fig7b|FILE.toml] [--json]
-                   [--plot OUT.png] [--format auto|jaxmon|libfranka] [--max-gap K]
+                   [--plot OUT.png] [--format auto|jaxmon|libfranka|franka_ros] [--max-gap K]
                    [--reference REF.json] [--exit-code]
 
 Reads and validates the log (:mod:`jaxmon.logs`: CSV + JSON sidecar; or libfranka's
-``logToCSV`` CSV, :mod:`jaxmon.franka_log`; dropped packets bridged up to ``--max-gap``
+``logToCSV`` CSV, :mod:`jaxmon.franka_log`; or a franka_ros bag, :mod:`jaxmon.franka_bag`;
+dropped packets bridged up to ``--max-gap``
 samples), then feeds it sample by
 sample to :class:`jaxmon.reference.online.OnlineMonitor`: the momentum observer eq. (6)-(7) on the
 logged q, dq, tau_J, dtau_J with the reference robot model, the detector eq. (8)-(9) and
@@ -72,8 +73,9 @@ def add_log_flags(parser: argparse.ArgumentParser) -> None:
         "--format",
         choices=LOG_FORMATS,
         default="auto",
-        help="log format: jaxmon's CSV + sidecar, or libfranka's logToCSV CSV + sidecar "
-        "(default auto: told by the header)",
+        help="log format: jaxmon's CSV, libfranka's logToCSV CSV or a franka_ros bag of "
+        "FrankaState messages (needs rosbags), each + a JSON sidecar (default auto: told by the "
+        ".bag suffix and the CSV header)",
     )
     parser.add_argument(
         "--max-gap",

@@ -1,7 +1,7 @@
 """``jaxmon reference``: a data-driven post-impact reference from nominal runs (Sec. IV-B).
 
     jaxmon reference --from NOMINAL.csv [NOMINAL2.csv ...] --out REF.json [--window T]
-                     [--bias B] [--format auto|jaxmon|libfranka] [--max-gap K] [--json]
+                     [--bias B] [--format auto|jaxmon|libfranka|franka_ros] [--max-gap K] [--json]
 
 Reads the nominal (beta = 0) logs of one trajectory (jaxmon or libfranka CSVs with their
 sidecars), aligns them at each one's first detected impact (eq. 6-9, detected from the log as
