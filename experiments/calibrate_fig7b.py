@@ -18,13 +18,14 @@ calibration), ``lax.map`` over the scenarios of a grid.
 2. Check: the ``--top`` best re-run on a finer grid (alpha 60..120 step 6, x_imp 0.20..0.40 step
    0.04, beta -10..10 step 1), scored the same way; the best of those is the result.
 
-Fidelity first: a candidate is ADMISSIBLE only if it keeps issue 12's physics requirements, as
-``tests/test_fidelity.py`` checks them (alpha 60 / 90 / 120 at x_imp 0.3, beta -10 .. 10 and
-+-3, the plant's true corner forces): every run ok; full contact (both corners >= 5 N to the end,
-lift-offs <= 2 ms) within 100 ms of the first detection for |beta| <= 4, 250 ms for |beta| <= 6,
-320 ms beyond; at beta 0 one detection (no rebound), the plate never leaves the surface, and the
-mean post-impact velocity over t_d + 0.1 .. 0.3 s is within 5 % of eq. (4)'s (carried on by the
-post-impact reference), as ``tests/test_closed_loop.py`` checks it.
+Fidelity first: a candidate is ADMISSIBLE only if it keeps issue 12's physics requirements
+(``tests/test_fidelity.py`` and ``tests/test_closed_loop.py`` check the same on their grids), here
+on alpha 60 / 90 / 120 x x_imp 0.2 / 0.3 x beta -10 .. 10, plus beta +-3 and x_imp 0.4 at
+|beta| 10, with the plant's true corner forces: every run ok; full contact (both corners >= 5 N
+to the end, lift-offs <= 2 ms) within 100 ms of the first detection for |beta| <= 4 and 250 ms
+for any |beta| <= 10 (item 1); at beta 0 one detection (no rebound), the plate never leaves the
+surface, and the mean post-impact velocity over t_d + 0.1 .. 0.3 s is within 5 % of eq. (4)'s
+(carried on by the post-impact reference).
 Inadmissible candidates are reported and never chosen.
 
 fig7a and fig7c are classified too and written next to fig7b, never scored: they are the
@@ -54,7 +55,7 @@ RANGES = (
     ("control.D_x[2]", "log", 5.0, 40.0),
     ("control.f_press", "log", 10.0, 80.0),
     ("control.D_int", "log", 30.0, 400.0),
-    ("control.k_m", "lin", 0.0, 5.0),
+    ("control.k_m", "lin", 0.0, 8.0),
     ("control.k_m_post", "lin", 0.0, 4.0),
     ("control.D_phi_free", "log", 0.5, 30.0),
     ("control.t_interim_min", "log", 0.005, 0.04),
@@ -65,6 +66,8 @@ RANGES = (
     ("task.post_slide", "lin", 0.2, 1.0),
     ("task.speed", "lin", 0.2, 0.4),
     ("D_joint", "log", 0.3, 3.0),
+    ("control.k_T", "log", 1.0, 25.0),
+    ("control.D_t_post", "log", 60.0, 1000.0),
 )
 TUNINGS = ("fig7b", "fig7a", "fig7c")  # fig7b scored; fig7a, fig7c held out
 EXPECTED = 1  # jm.Mode.Expected (checked in main)
@@ -142,13 +145,14 @@ def evaluate(runner, params, cand: dict, betas: np.ndarray, B: np.ndarray) -> di
             "not_ok": int((~ok).sum())}
 
 
-FIDELITY_PAIRS = [(a, b) for a in (60.0, 90.0, 120.0)
-                  for b in (-10.0, -6.0, -4.0, -2.0, 0.0, 2.0, 4.0, 6.0, 10.0)] + [(70.0, 3.0), (110.0, -3.0)]
+FIDELITY_PAIRS = [(a, x, b) for a in (60.0, 90.0, 120.0) for x in (0.2, 0.3)
+                  for b in (-10.0, -6.0, -4.0, -2.0, 0.0, 2.0, 4.0, 6.0, 10.0)] + [
+                      (70.0, 0.3, 3.0), (110.0, 0.3, -3.0), (90.0, 0.4, -10.0), (90.0, 0.4, 10.0)]
 
 
 def make_fidelity_runner(config):
-    """jit(params -> (status, all-corners-loaded [N, T], detected [N, T], any-contact [N, T]))
-    over :data:`FIDELITY_PAIRS` at x_imp 0.3."""
+    """jit(params -> (status, all-corners-loaded [N, T], detected [N, T], any-contact [N, T],
+    post-impact velocity error [N])) over :data:`FIDELITY_PAIRS` (alpha, x_imp, beta)."""
     import jax
     import jax.numpy as jnp
 
@@ -157,8 +161,9 @@ def make_fidelity_runner(config):
 
     n = len(FIDELITY_PAIRS)
     z, o = jnp.zeros(n), jnp.ones(n)
-    sc = jm.Scenario(alpha_deg=jnp.array([a for a, _ in FIDELITY_PAIRS]), x_imp=jnp.full(n, 0.3),
-                     beta_deg=jnp.array([b for _, b in FIDELITY_PAIRS]),
+    sc = jm.Scenario(alpha_deg=jnp.array([a for a, _, _ in FIDELITY_PAIRS]),
+                     x_imp=jnp.array([x for _, x, _ in FIDELITY_PAIRS]),
+                     beta_deg=jnp.array([b for _, _, b in FIDELITY_PAIRS]),
                      seed=jnp.zeros(n, jnp.uint32), noise_q=z, noise_qd=z, noise_tau=z,
                      z_offset=z, K_scale=o, k_contact_scale=o)  # fmt: skip
 
@@ -188,24 +193,25 @@ def fidelity_violations(frun, params, cand: dict) -> list[str]:
                                                                 frun(apply(params, cand)))
     t = np.arange(loaded.shape[1]) * 1e-3
     bad = []
-    for i, (a, b) in enumerate(FIDELITY_PAIRS):
+    for i, (a, x, b) in enumerate(FIDELITY_PAIRS):
+        where = f"alpha {a:g} x_imp {x:g} beta {b:g}"
         if status[i] != 0:
-            bad.append(f"alpha {a:g} beta {b:g}: status {int(status[i])}")
+            bad.append(f"{where}: status {int(status[i])}")
             continue
         F = np.where(loaded[i][:, None], 10.0, 0.0).repeat(2, axis=1)  # loaded <=> both >= 5 N
         c = contact_completion(t, F, det[i])
-        limit = 0.100 if abs(b) <= 4 else (0.250 if abs(b) <= 6 else 0.320)
+        limit = 0.100 if abs(b) <= 4 else 0.250  # issue 12, item 1
         if not (np.isfinite(c.delay) and c.delay <= limit + 1e-9 and c.longest_gap <= 2):
-            bad.append(f"alpha {a:g} beta {b:g}: full contact after {c.delay:.3f} s (limit {limit:g})")
+            bad.append(f"{where}: full contact after {c.delay:.3f} s (limit {limit:g})")
         if b == 0.0:
             dt = t[det[i]]
             k1 = int(np.argmax(touching[i]))
             if dt.size and dt.max() - dt.min() > 2e-3 + 1e-9:
-                bad.append(f"alpha {a:g} beta 0: rebound detection at {dt.tolist()}")
+                bad.append(f"{where}: rebound detection at {dt.tolist()}")
             if not touching[i][k1 + 1:].all():
-                bad.append(f"alpha {a:g} beta 0: the plate left the surface")
+                bad.append(f"{where}: the plate left the surface")
             if a == 90.0 and not rel[i] <= 0.05:
-                bad.append(f"alpha 90 beta 0: post-impact velocity {100 * rel[i]:.1f} % off eq. (4)")
+                bad.append(f"{where}: post-impact velocity {100 * rel[i]:.1f} % off eq. (4)")
     return bad
 
 
@@ -253,6 +259,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--local", type=float, default=None, metavar="SPREAD",
                    help="draw the candidates around today's defaults (log-normal factor "
                         "exp(SPREAD z)) instead of uniformly over the ranges")
+    p.add_argument("--around", default=None, metavar="JSON",
+                   help="with --local: a {leaf: value} object that moves the centre of the local "
+                        "draws away from today's defaults (e.g. '{\"control.k_T\": 10}')")
     p.add_argument("--candidates", default=None,
                    help="JSON list of {leaf: value} objects instead of random candidates")
     args = p.parse_args(argv)
@@ -286,7 +295,21 @@ def main(argv: list[str] | None = None) -> int:
     else:
         rng = np.random.default_rng(args.seed)
         around = default_values(params) if args.local is not None else None
-        cands = [{}] + [sample(rng, around, args.local or 0.0) for _ in range(args.samples - 1)]
+        centre = {}
+        if args.around is not None:
+            try:
+                centre = json.loads(args.around)
+                apply(params, centre)
+            except (ValueError, TypeError) as e:
+                print(f"calibrate_fig7b: --around {args.around}: {e}", file=sys.stderr)
+                return 2
+            if around is None:
+                print("calibrate_fig7b: --around needs --local", file=sys.stderr)
+                return 2
+            around.update(centre)
+        cands = [{}] + ([dict(centre)] if centre else []) + [
+            sample(rng, around, args.local or 0.0)
+            for _ in range(args.samples - 1 - (1 if centre else 0))]
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
 

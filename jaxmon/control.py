@@ -28,8 +28,19 @@ spreading", ACC 2022, and "... through time-invariant reference spreading", 2022
   lies flat), damping ``D_x[1]`` of the normal velocity, and the orientation compliant with the
   moment feedback ``k_m_post``:
 
-      F_xz = t (t . [K_x (x_p - x) + D_x (v_p - xd)]_xz) + n (-f_press - D_x[1] n . xd_xz),
-      F_phi = k_m_post m - D_phi_free phid.
+      F_xz = t (t . [K_x (x_p + s - x) + D_t_post (v_p - xd)]_xz) + n (-f_press - D_x[1] n . xd_xz),
+      F_phi = k_m_post m - D_phi_free phid,
+
+  where s = (x - x_p)_xz at the step that entered POST: the post-impact reference is RE-ANCHORED
+  once on the measured pose (``jaxmon.simulate`` passes x_p + s here). In the interim the plate
+  turns about its first corner and its centre falls centimetres behind x_p; without the
+  re-anchoring the tangential impedance caught that up after the landing, a tangential velocity
+  error of the order of the whole post-impact velocity for ~100 ms, which (17) reads as an
+  unexpected post-impact motion at |beta| of 1-2 deg. The velocity reference v_p, the one the
+  monitor compares with, is unchanged (as in time-invariant reference spreading, the paper's
+  ref. [31], where the post-impact reference is shifted rather than caught up). The tangential
+  velocity gain ``D_t_post`` is the post mode's own: the second corner's landing leaves a
+  tangential velocity error that decays with the arm's apparent mass over this gain.
 
 Here x = (x, z, phi) and xd = J qd at the measured (q, qd), the subscript xz its first two
 components, t = (cos phi, sin phi) and n = (-sin phi, cos phi) the plate's tangent and normal,
@@ -84,6 +95,7 @@ def impedance(
     k_m: jax.Array,
     k_m_post: jax.Array,
     B_theta: jax.Array | None = None,
+    D_t_post: jax.Array | None = None,
 ) -> jax.Array:
     """tau_cmd [n] of the reference-spreading controller in mode ``phase`` (a ``Phase`` int).
 
@@ -91,7 +103,8 @@ def impedance(
     task pose x = (x, z, phi), its rate, J, Jdot qd, M and C qd + g, shared with the momentum
     observer. ``ante`` / ``post``: (x, v, a) [3] each, the two references at t_k. ``m_ext``:
     the contact moment about the plate centre estimated from the observer (``contact_wrench``).
-    ``B_theta`` [n]: the apparent motor inertia added to M in the feedforward.
+    ``B_theta`` [n]: the apparent motor inertia added to M in the feedforward. ``D_t_post``: the
+    tangential velocity gain of the post mode (None: ``D_x``'s x entry).
     """
     xa, va, aa = ante
     xp, vp, ap = post
@@ -113,7 +126,9 @@ def impedance(
     F_int = jnp.concatenate([F_t + n_hat * (n_hat @ e_int), F_phi_int[None]])
     # POST: a constant force into the surface along the plate's normal
     F_n = -f_press - D_x[1] * (n_hat @ xd[:2])
-    F_post_xz = F_t + n_hat * F_n
+    D_tp = D_x[0] if D_t_post is None else D_t_post
+    e_post = K_x[:2] * (xp[:2] - x[:2]) + D_tp * (vp[:2] - xd[:2])
+    F_post_xz = t_hat * (t_hat @ e_post) + n_hat * F_n
     F_post = jnp.concatenate([F_post_xz, F_phi_post[None]])
     is_post = phase == Phase.POST
     is_int = phase == Phase.INTERIM

@@ -88,7 +88,7 @@ class Control:
     """The impedance controller, its modes and the joint torque loop (jaxmon/control.py).
 
     Attributes: ``K_x`` [3], ``D_x`` [3], ``f_press``, ``k_T``, ``t_interim``, ``t_interim_min``,
-    ``D_int``, ``rho_flat``, ``f_flat``, ``k_m``, ``k_m_post``, ``D_phi_free``: see
+    ``D_int``, ``rho_flat``, ``f_flat``, ``k_m``, ``k_m_post``, ``D_phi_free``, ``D_t_post``: see
     models/closed_loop.toml [control].
     """
 
@@ -104,6 +104,7 @@ class Control:
     k_m: Any
     k_m_post: Any
     D_phi_free: Any
+    D_t_post: Any
 
 
 @pytree_dataclass

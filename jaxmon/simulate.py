@@ -88,6 +88,7 @@ class _Carry(NamedTuple):
     det: object
     phase: jax.Array  # control.Phase
     t_first: jax.Array  # time of the first detected impact (inf before)
+    x_shift: jax.Array  # [2] re-anchoring of the post-impact reference's (x, z), set entering POST
 
 
 def believed_robot(robot: Robot, params: Params, config: SimConfig) -> Robot:
@@ -200,24 +201,30 @@ def _simulate(scenario: Scenario, config: SimConfig, params: Params | None = Non
         since = tk - t_first
         flat = lies_flat(f_n, m_ext, half_length, ctl.rho_flat, ctl.f_flat)
         done = (flat & (since >= ctl.t_interim_min - 1e-9)) | (since >= ctl.t_interim - 1e-9)
-        phase = jnp.where((phase == Phase.INTERIM) & done, Phase.POST, phase).astype(jnp.int32)
+        to_post = (phase == Phase.INTERIM) & done
+        phase = jnp.where(to_post, Phase.POST, phase).astype(jnp.int32)
         post = phase != Phase.ANTE
+        # re-anchoring (see jaxmon.control): entering POST, the post-impact reference's (x, z)
+        # is moved onto the measured pose, so the position error left by the interim (the
+        # plate turning about its first corner) is not caught up by the tangential impedance
+        x_shift = jnp.where(to_post, terms.x[:2] - px[:2], c.x_shift)
+        px = px.at[:2].add(x_shift)
         # 4. control
         tau_cmd = impedance(
             terms, phase, (ax, av, aa), (px, pv, pa), K_x, D_x, ctl.f_press,
-            ctl.D_phi_free, ctl.D_int, m_ext, ctl.k_m, ctl.k_m_post, B_theta,
+            ctl.D_phi_free, ctl.D_int, m_ext, ctl.k_m, ctl.k_m_post, B_theta, ctl.D_t_post,
         )
         tau_act = torque_control(tau_cmd, tau_J, ctl.k_T)
         # 5. plant (and the contact forces at t_k)
         s_next, F_now = rfj.integrate(cc_true, pparams, s, tau_act, h, config.substeps, barrier)
         out = (q_m, qd_m, th_m, tau_J, dtau_J, r, F_now, dout.impact, post, phase, jnp.max(jnp.abs(s.qd)))
-        return _Carry(s_next, obs, det, phase, t_first), out
+        return _Carry(s_next, obs, det, phase, t_first, x_shift), out
 
     if config.checkpoint:
         step = jax.checkpoint(step)
     carry0 = _Carry(
         state0, observer_init(n, dtype), detector_init(n, dtype), jnp.zeros((), jnp.int32),
-        jnp.asarray(jnp.inf, dtype),
+        jnp.asarray(jnp.inf, dtype), jnp.zeros(2, dtype),
     )
     xs = (t, refs.ante_x, refs.ante_v, refs.ante_a, refs.post_x, refs.post_v, refs.post_a, noise)
     _, outs = jax.lax.scan(step, carry0, xs)

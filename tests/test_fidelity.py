@@ -17,22 +17,28 @@ ALPHAS = (60.0, 90.0, 120.0)
 BETAS = (-10.0, -6.0, -4.0, -2.0, 0.0, 2.0, 4.0, 6.0, 10.0)
 
 
-def _batch(pairs, x_imp=0.3):
-    n = len(pairs)
+def _batch(cases):
+    n = len(cases)
     z, o = jnp.zeros(n), jnp.ones(n)
     return jm.Scenario(
-        alpha_deg=jnp.array([a for a, _ in pairs]), x_imp=jnp.full(n, x_imp),
-        beta_deg=jnp.array([b for _, b in pairs]), seed=jnp.zeros(n, jnp.uint32), noise_q=z,
+        alpha_deg=jnp.array([a for a, _, _ in cases]), x_imp=jnp.array([x for _, x, _ in cases]),
+        beta_deg=jnp.array([b for _, _, b in cases]), seed=jnp.zeros(n, jnp.uint32), noise_q=z,
         noise_qd=z, noise_tau=z, z_offset=z, K_scale=o, k_contact_scale=o,
     )
 
 
-PAIRS = [(a, b) for a in ALPHAS for b in BETAS] + [(70.0, 3.0), (110.0, -3.0)]
+#: (alpha, x_imp, beta): alpha 60 / 90 / 120 x beta -10 .. 10 at x_imp 0.3, the near and far
+#: ends of the paper's x_imp range at the extreme alphas, and odd tilts
+CASES = (
+    [(a, 0.3, b) for a in ALPHAS for b in BETAS]
+    + [(a, x, b) for a in (60.0, 120.0) for x in (0.2, 0.4) for b in (-10.0, -4.0, 4.0, 10.0)]
+    + [(70.0, 0.3, 3.0), (110.0, 0.3, -3.0), (90.0, 0.2, 0.0)]
+)
 
 
 @pytest.fixture(scope="module")
 def spread():
-    logs = jax.vmap(lambda s: _simulate(s, CFG))(_batch(PAIRS))
+    logs = jax.vmap(lambda s: _simulate(s, CFG))(_batch(CASES))
     return logs, contact_completions(logs)
 
 
@@ -58,18 +64,18 @@ def test_full_contact_within_100_ms_for_small_tilts(spread):
     """|beta| <= 4 deg: both corners >= 5 N from <= 100 ms after the first detection to the end
     (lift-offs <= 2 ms): inside iota = 0.1 s of Tab. 1, as the paper's premise needs."""
     _, comps = spread
-    for (a, b), c in zip(PAIRS, comps):
+    for (a, x, b), c in zip(CASES, comps):
         if abs(b) <= 4:
-            assert c.delay <= 0.100 + 1e-9, (a, b, c)
+            assert c.delay <= 0.100 + 1e-9, (a, x, b, c)
 
 
 def test_full_contact_for_all_tilts(spread):
-    """|beta| <= 10 deg: full contact reached and held to the end. Measured 45-185 ms for
-    |beta| <= 6 and 280-295 ms at beta = +10 (the issue's goal is 250 ms; not met yet at +10)."""
+    """|beta| <= 10 deg: full contact within 250 ms of the first detection and held to the end
+    (issue 12, item 1; experiments/full_contact.py reports the times against beta)."""
     _, comps = spread
-    for (a, b), c in zip(PAIRS, comps):
-        assert np.isfinite(c.delay), (a, b, c)
-        assert c.delay <= (0.250 if abs(b) <= 6 else 0.320), (a, b, c)
+    for (a, x, b), c in zip(CASES, comps):
+        assert np.isfinite(c.delay), (a, x, b, c)
+        assert c.delay <= 0.250 + 1e-9, (a, x, b, c)
         assert c.longest_gap <= 2
 
 
@@ -78,14 +84,14 @@ def test_no_rebound_detection_at_beta_0(spread):
     fires for this one impact only (at most on two consecutive samples of its rising edge)."""
     logs, comps = spread
     t = np.asarray(logs.t)[0]
-    for i, ((a, b), c) in enumerate(zip(PAIRS, comps)):
+    for i, ((a, x, b), c) in enumerate(zip(CASES, comps)):
         if b != 0.0:
             continue
         det_t = t[np.asarray(logs.detected[i])]
-        assert det_t.max() - det_t.min() <= 2e-3 + 1e-9, (a, det_t)
+        assert det_t.max() - det_t.min() <= 2e-3 + 1e-9, (a, x, det_t)
         F = np.asarray(logs.contact_force[i])
         k1 = int(np.argmax(F.max(axis=1) > 1.0))
-        assert (F[k1 + 1 :].max(axis=1) > 0.5).all(), f"alpha {a}: the plate left the surface"
+        assert (F[k1 + 1 :].max(axis=1) > 0.5).all(), f"alpha {a} x_imp {x}: the plate left"
 
 
 def test_controller_modes_in_order(spread):

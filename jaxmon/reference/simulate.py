@@ -25,8 +25,12 @@ plant steps with the motor torque held. At step k, t_k = k dt (k = 0 .. n_steps 
    INTERIM:  F_xz = t (t . [K_x (x_p - x) + D_x (v_p - xd)]_xz)
                     + n (n . [K_x (x_a - x) + D_int (v_a - xd)]_xz),
              F_phi = k_m m - D_phi_free phid;
-   POST:     F_xz = t (t . [K_x (x_p - x) + D_x (v_p - xd)]_xz) + n (-f_press - D_x[1] n . xd_xz),
-             F_phi = k_m_post m - D_phi_free phid
+   POST:     F_xz = t (t . [K_x (x_p + s - x) + D_t_post (v_p - xd)]_xz)
+                    + n (-f_press - D_x[1] n . xd_xz),
+             F_phi = k_m_post m - D_phi_free phid,
+
+   where s = (x - x_p)_xz at the step that entered POST (0 before: the post-impact reference is
+   re-anchored once on the measured pose);
 
    (the law of ``jaxmon.control.impedance``: in both contact modes the post-impact reference
    tangentially to the plate; in INTERIM the ante-impact one along its normal);
@@ -141,6 +145,7 @@ _MODE_CONSTANTS = (
     "D_int",
     "k_m",
     "k_m_post",
+    "D_t_post",
     "rho_flat",
     "f_flat",
 )
@@ -203,6 +208,7 @@ class SimConfig:
     D_int: float = _D["D_int"]
     k_m: float = _D["k_m"]
     k_m_post: float = _D["k_m_post"]
+    D_t_post: float = _D["D_t_post"]
     rho_flat: float = _D["rho_flat"]
     f_flat: float = _D["f_flat"]
     k_T: float = _D["k_T"]
@@ -632,6 +638,7 @@ def _run(robot, ch, sc, cfg, pl, refs, t, q0, z, true_robot=None, surface_dz=0.0
     k_T, f_press, h, subs = cfg.k_T, cfg.f_press, cfg.plant_dt, cfg.substeps
     B_theta = [float(robot.B[i]) / (1.0 + k_T) for i in rn]  # motors as the torque loop shows them
     D_int, D_phi_free, k_m, k_m_post = cfg.D_int, cfg.D_phi_free, cfg.k_m, cfg.k_m_post
+    D_t_post = cfg.D_t_post
     t_int, t_int_min, rho_flat, f_flat = cfg.t_interim, cfg.t_interim_min, cfg.rho_flat, cfg.f_flat
     half_length = plate_half_length(ch)
     ante = [
@@ -651,6 +658,7 @@ def _run(robot, ch, sc, cfg, pl, refs, t, q0, z, true_robot=None, surface_dz=0.0
     phase_log = np.zeros(N, np.int32)
     phase = Phase.ANTE
     t_first = math.inf  # time of the first detected impact
+    shift = [0.0, 0.0]  # re-anchoring of the post-impact reference's (x, z), set entering POST
     r_prev = [0.0] * n
     dr_prev = [0.0] * n
     t_prev = 0.0
@@ -693,6 +701,8 @@ def _run(robot, ch, sc, cfg, pl, refs, t, q0, z, true_robot=None, surface_dz=0.0
                 flat = f_n > f_flat and abs(m_c) < rho_flat * half_length * f_n
                 if (flat and since >= t_int_min - 1e-9) or since >= t_int - 1e-9:
                     phase = Phase.POST
+                    # the post-impact reference moves onto the measured (x, z) for good
+                    shift = [X[0] - post_r[k][0][0], X[1] - post_r[k][0][1]]
             # 4. control at the measured state
             M, hb = planar_dynamics(ch, q_m, qd_m)
             phi = X[2]
@@ -703,8 +713,10 @@ def _run(robot, ch, sc, cfg, pl, refs, t, q0, z, true_robot=None, surface_dz=0.0
                 # INTERIM and POST: tangentially the post-impact reference, whose acceleration
                 # is also the feedforward's
                 xp, vp, a_ref = post_r[k]
+                xp = [xp[0] + shift[0], xp[1] + shift[1], xp[2]]
                 tx, tz = math.cos(phi), math.sin(phi)  # plate tangent t; normal n = (-tz, tx)
-                ex, ez = (K_x[i] * (xp[i] - X[i]) + D_x[i] * (vp[i] - Xd[i]) for i in range(2))
+                D_t = D_x if phase == Phase.INTERIM else (D_t_post, D_t_post)
+                ex, ez = (K_x[i] * (xp[i] - X[i]) + D_t[i] * (vp[i] - Xd[i]) for i in range(2))
                 e_t = tx * ex + tz * ez
                 if phase == Phase.INTERIM:
                     # along the normal the ante-impact reference, velocity gain D_int
