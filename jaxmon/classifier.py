@@ -11,7 +11,8 @@ with dt = t_k - t_{k-1} (at k = 0 nothing below uses dt: no impact, lb = ub = e_
    Post = YetUnknown, else Inst = Unexpected, Post = Unexpected; lb_k = ub_k = e_vel,k.
    Otherwise (k >= 1) lb_k, ub_k by eq. (15)-(16) with window m (samples max(0, k - m) .. k)
    from lb_{k-1}, ub_{k-1}; at k = 0, lb_0 = ub_0 = e_vel,0.
-2. if Post = YetUnknown: if NOT(17) [for all joints lb_k - e_m <= 0 <= ub_k + e_m] and (18)
+2. if Post = YetUnknown: if NOT(17) [for all joints i lb_k,i - e_m,i <= 0 <= ub_k,i + e_m,i;
+   e_m is one number for every joint or one per joint] and (18)
    [t_k >= m_c dt + t_j] then Post = Unexpected; else if t_k - t_j > xi then Post = Expected.
 3. if Post is neither YetUnknown nor Off and t_k - t_j > xi: Impact = Expected if Inst and Post
    are both Expected, else Unexpected.
@@ -30,7 +31,8 @@ Beyond the paper (documented behaviour inside jit):
   capacity); it forces Unexpected the same way.
 - ``margin``: the hard margin of (17), the minimum over the steps where Post was YetUnknown at
   step 2 and (18) held, of min over joints of min(ub_k + e_m, e_m - lb_k); +inf if (17) was never
-  evaluated so. margin < 0 iff some such step made Post Unexpected through (17).
+  evaluated so (with e_m,i for a per-joint e_m). margin < 0 iff some such step made Post
+  Unexpected through (17).
 """
 
 from __future__ import annotations
@@ -147,7 +149,7 @@ def classifier_step(
     """One step of Algorithm 1 (see the module docstring for the exact rules).
 
     Args:
-        tuning: one (unbatched) :class:`Tuning`.
+        tuning: one (unbatched) :class:`Tuning` (e_m a scalar or [n]).
         t_d: desired impact time (scalar); q_d: [n] desired impact configuration.
         state: the previous :class:`ClassifierState`.
         t: t_k; dt: t_k - t_{k-1} (ignored at k = 0).
@@ -177,7 +179,7 @@ def classifier_step(
     env, (lb, ub) = envelope_step(s.env, e_vel, m, tuning.a, dt, reset=imp)  # eq. (15)-(16)
 
     # Step 2: time-window classification, eq. (17)-(18).
-    e_m = tuning.e_m
+    e_m = tuning.e_m  # () or [n]: broadcasts against lb, ub
     yet = post == _YET
     holds17 = jnp.all(lb - e_m <= 0) & jnp.all(0 <= ub + e_m)  # eq. (17)
     c18 = t >= _rounded(tuning.m_c * dt) + t_j  # eq. (18), evaluated as written

@@ -7,7 +7,8 @@ threshold so that all are dimensionless ("fractions of the threshold") and compa
 - (10) ``s10_j = (zeta - |t_j - t_d|) / zeta``
 - (11) ``s11_j = (epsilon - ||q(t_j) - q_d||_2) / epsilon``
 - (12) ``s12_j = (iota - |t_j - t_{j-1}|) / iota``  (impacts j >= 2)
-- (17) ``s17_k = min_i min(ub_k,i + e_m, e_m - lb_k,i) / e_s``, ``e_s = e_m`` (1 rad/s if e_m = 0)
+- (17) ``s17_k = min_i min(ub_k,i + e_m,i, e_m,i - lb_k,i) / e_s,i``, ``e_s,i = e_m,i`` (1 rad/s
+  where e_m,i = 0); e_m,i = e_m for every joint unless the tuning gives one e_m per joint
 
 Which impacts and windows count (the classifier's exact reading, :mod:`jaxmon.classifier`):
 every detected impact (eq. 9) resets the envelope and Post; Inst is Expected only if (10)-(12)
@@ -35,7 +36,8 @@ Soft version (``temperature = T > 0``), all min / max replaced by smooth ones th
 exact ones as T -> 0 (``softmin_T(x) = -T log sum exp(-x / T)``, a lower bound of min within
 T log N; temperatures are in the scaled units, i.e. T * threshold in physical units):
 
-- the envelope's window min / max (15) and the (16) min / max, at temperature ``T * e_s``;
+- the envelope's window min / max (15) and the (16) min / max, at temperature ``T * e_s,i`` on
+  joint i;
 - the joints / sides of (17), the window over k, the impacts and conditions, inst vs post;
 - the detection time: at the detection step k, the crossing of |dr| (eq. 9) is interpolated
   between t_{k-1} and t_k at fraction f = (r_b - |dr_{k-1}|) / (|dr_k| - |dr_{k-1}|) in (0, 1]
@@ -61,7 +63,7 @@ from jax import lax
 from jaxmon.envelope import _rounded
 from jaxmon.scenario import Scenario, SimConfig
 from jaxmon.simulate import STATUS_OK, Log, simulate
-from jaxmon.tuning import Tuning, _concrete
+from jaxmon.tuning import Tuning, _concrete, check_e_m_joints
 
 #: The strictly negative cap of the "impacts but none decided" YetUnknown margin.
 YET_UNKNOWN_CAP = -1e-12
@@ -83,6 +85,8 @@ class MarginParts(NamedTuple):
             fields fixed), for threshold tuning.
         need_e_m: the smallest e_m under which (17) holds over the window: max over the window
             and joints of max(-ub, lb) (the envelope does not depend on e_m); -inf if empty.
+        need_e_m_joint: [n] the same per joint (max over the window of max(-ub_i, lb_i)): (17)
+            holds over the window iff e_m,i >= need_e_m_joint[i] for every joint i.
         bad: bool, non-finite sample, failed run-time check or non-ok status (mu is NaN).
     """
 
@@ -95,6 +99,7 @@ class MarginParts(NamedTuple):
     need_epsilon: jax.Array
     need_iota: jax.Array
     need_e_m: jax.Array
+    need_e_m_joint: jax.Array
     bad: jax.Array
 
 
@@ -258,12 +263,15 @@ def _parts_impl(tuning: Tuning, log: Log, temperature, max_window: int) -> Margi
     m = jnp.clip(jnp.minimum(1 + k - base, tuning.m_max), 0, W - 1)
     fresh = (k == 0) | det
     adt = _rounded(tuning.a * dt)
-    e_m = jnp.asarray(tuning.e_m, dtype)
+    e_m = jnp.asarray(tuning.e_m, dtype)  # () or [n] (per joint)
     e_s = jnp.where(e_m > 0, e_m, 1.0)
     lb, ub = _envelope(e_vel, fresh, m, adt, W, T * e_s if not _is_zero(T) else 0)
 
-    # time-window slack, eq. (17)
-    sides = jnp.concatenate([ub + e_m, e_m - lb], axis=1) / e_s  # [T, 2n]
+    # time-window slack, eq. (17), each joint's in units of its own e_m. The divisor is
+    # materialised at full shape: XLA may rewrite x / broadcast(y) into x * (1 / y), which is
+    # not correctly rounded (seen: a per-joint [e, e, e] 1 ulp off the scalar e)
+    e_sf = _rounded(jnp.broadcast_to(e_s, ub.shape))
+    sides = jnp.concatenate([(ub + e_m) / e_sf, (e_m - lb) / e_sf], axis=1)  # [T, 2n]
     s17 = _smin(sides, T, axis=1)
     win = in_window & (kj == j_star) & decided
     post = _smin(s17, T, where=win)
@@ -290,9 +298,10 @@ def _parts_impl(tuning: Tuning, log: Log, temperature, max_window: int) -> Margi
     need_zeta = jnp.max(jnp.where(imp, dev10, 0.0))
     need_epsilon = jnp.max(jnp.where(imp, dev11, 0.0))
     need_iota = jnp.max(jnp.where(imp & has12, dev12, 0.0))
-    need_e_m = jnp.max(
-        jnp.where(win[:, None], jnp.maximum(-ub, lb), -jnp.inf), initial=-jnp.inf
+    need_e_m_joint = jnp.max(
+        jnp.where(win[:, None], jnp.maximum(-ub, lb), -jnp.inf), axis=0, initial=-jnp.inf
     )
+    need_e_m = jnp.max(need_e_m_joint)
 
     # what forces Unexpected in jaxmon.run_monitor, plus a non-ok simulation status
     finite = (
@@ -313,6 +322,7 @@ def _parts_impl(tuning: Tuning, log: Log, temperature, max_window: int) -> Margi
         need_epsilon=need_epsilon,
         need_iota=need_iota,
         need_e_m=need_e_m,
+        need_e_m_joint=need_e_m_joint,
         bad=bad,
     )
 
@@ -349,7 +359,7 @@ def margin_parts(
     """The margin of ONE simulated log and its pieces (see the module docstring).
 
     Args:
-        tuning: one :class:`jaxmon.Tuning`.
+        tuning: one :class:`jaxmon.Tuning` (e_m a scalar or [n] per joint).
         log: one :class:`jaxmon.Log` (from :func:`jaxmon.simulate`).
         temperature: 0 (exact: ``mu >= 0`` iff Algorithm 1 says Expected) or > 0 (smooth).
             A Python number (it selects the code path); a traced value means > 0.
@@ -360,6 +370,7 @@ def margin_parts(
     """
     T = _temperature(temperature)
     mw = _max_window(tuning, max_window, "margin_parts")
+    check_e_m_joints(tuning.e_m, log.r.shape[-1], "margin_parts: tuning")
     if isinstance(T, float):
         return _parts(tuning, log, T, mw)
     return _parts_traced_T(tuning, log, T, mw)

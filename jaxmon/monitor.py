@@ -24,7 +24,7 @@ from jax import lax
 
 from jaxmon.classifier import ClassifierState, Mode, classifier_init, classifier_step
 from jaxmon.detector import DetectorState, detector_init, detector_step
-from jaxmon.tuning import Tuning, _concrete, _is_traced
+from jaxmon.tuning import Tuning, _concrete, _is_traced, check_e_m_joints
 
 
 class MonitorParams(NamedTuple):
@@ -93,7 +93,7 @@ class MonitorOutput(NamedTuple):
             m_c < 0, m_max > max_window); the codes are forced to Unexpected from then on.
         margin: () hard margin of (17): the minimum, over the steps where Algorithm 1 evaluated
             (17) with (18) true while PostImpact was YetUnknown, of
-            min_i min(ub_i + e_m, e_m - lb_i); +inf if never evaluated; nan if ``nan_seen`` or
+            min_i min(ub_i + e_m,i, e_m,i - lb_i); +inf if never evaluated; nan if ``nan_seen`` or
             ``invalid``. Negative iff (17) failed at such a step.
     """
 
@@ -182,7 +182,8 @@ def run_monitor(
     inputs, the tuning included.
 
     Args:
-        tuning: one :class:`Tuning` (fields scalar here; batched under ``vmap``).
+        tuning: one :class:`Tuning` (fields scalar here, e_m a scalar or [n] per joint;
+            batched under ``vmap``).
         t: [T] sample times (strictly increasing).
         r: [T, n] observer residual; q, qd: [T, n] joint positions / velocities; qd_d: [T, n]
             desired (post-impact reference) joint velocity; e_vel = qd - qd_d (eq. 14).
@@ -223,12 +224,13 @@ def run_monitor(
         raise ValueError(f"run_monitor: r_b must be a scalar or [n={n}], got shape {r_b.shape}")
     if not isinstance(tuning, Tuning):
         raise TypeError(f"run_monitor: tuning must be a jaxmon.Tuning, got {type(tuning)}")
-    for name in ("m_max", "m_c", "a", "epsilon", "zeta", "xi", "e_m", "iota"):
+    for name in ("m_max", "m_c", "a", "epsilon", "zeta", "xi", "iota"):
         if np.ndim(getattr(tuning, name)) != 0:
             raise ValueError(
                 f"run_monitor: tuning.{name} has shape {np.shape(getattr(tuning, name))}; "
                 "run_monitor takes ONE tuning, vmap it for a batch"
             )
+    check_e_m_joints(tuning.e_m, n, "run_monitor: tuning")  # a scalar or one per joint
 
     m_max = _concrete(tuning.m_max)
     if max_window is None:

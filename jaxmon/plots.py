@@ -173,11 +173,11 @@ def fig6a_data(
     ub: np.ndarray,
     detected: np.ndarray,
     *,
-    e_m: float,
+    e_m: float | Sequence[float],
     m_c: int,
     xi: float,
 ) -> dict[str, np.ndarray]:
-    """What Fig. 6a draws, as arrays.
+    """What Fig. 6a draws, as arrays (``e_m`` one number for every joint, or one per joint).
 
     Returns:
         dict with ``t`` [T], ``e_vel``, ``lb``, ``ub`` [T, n], ``shown`` [T] (from the first
@@ -200,6 +200,7 @@ def fig6a_data(
         with np.errstate(invalid="ignore"):
             shown = has & (t <= t_imp[-1] + xi + 1e-12)
             checked = has & (t >= t_j + m_c * dt - 1e-12) & (t - t_j <= xi + 1e-12)
+    e_m = np.broadcast_to(np.asarray(e_m, float), lb.shape[1:])  # [n]
     fails = checked[:, None] & ((lb - e_m > 0) | (ub + e_m < 0))
     return {
         "t": t,
@@ -215,7 +216,7 @@ def fig6a_data(
 def fig6a(
     cases: Sequence[dict[str, Any]],
     *,
-    e_m: float,
+    e_m: float | Sequence[float],
     m_c: int,
     xi: float,
     names: Sequence[str] | None = None,
@@ -226,7 +227,8 @@ def fig6a(
     Args:
         cases: one dict per column with keys ``t``, ``qd``, ``qd_d``, ``lb``, ``ub``,
             ``detected`` (as :func:`fig6a_data` takes them) and ``title``.
-        e_m, m_c, xi: the tuning's margin, classification delay and final time (eq. 17-18).
+        e_m, m_c, xi: the tuning's margin (one number, or one per joint), classification delay
+            and final time (eq. 17-18).
         names: joint names (default: the planar Panda's joints 2, 4, 6).
         pad: time shown before the first impact and after the final classification [s].
 
@@ -241,6 +243,7 @@ def fig6a(
         for c in cases
     ]
     n = data[0]["e_vel"].shape[1]
+    e_ms = np.broadcast_to(np.asarray(e_m, float), (n,))
     labels = joint_labels(n, names)
     ncol = len(cases)
     with plt.rc_context(_rcparams()):
@@ -261,6 +264,7 @@ def fig6a(
                 view = np.ones(t.shape, bool)
             for i in range(n):
                 ax = axes[i, j]
+                e_mi = e_ms[i]
                 sh = d["shown"]
                 lo, hi = d["lb"][:, i], d["ub"][:, i]
                 ax.fill_between(
@@ -279,12 +283,12 @@ def fig6a(
                     t,
                     0.0,
                     lo,
-                    where=f & (lo - e_m > 0),
+                    where=f & (lo - e_mi > 0),
                     color=SHADE_RED,
                     lw=0,
                     label="(17) violated",
                 )
-                ax.fill_between(t, hi, 0.0, where=f & (hi + e_m < 0), color=SHADE_RED, lw=0)
+                ax.fill_between(t, hi, 0.0, where=f & (hi + e_mi < 0), color=SHADE_RED, lw=0)
                 lo_m = np.where(sh, lo, np.nan)
                 hi_m = np.where(sh, hi, np.nan)
                 ax.plot(t, lo_m, color=ENVELOPE, lw=0.9, label="envelope")

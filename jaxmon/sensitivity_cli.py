@@ -64,7 +64,8 @@ DERIVATIVES = (
     ("dmu_dk_contact_scale", "scenario", "k_contact_scale"),
 )
 #: Columns of ``sensitivity.csv``. Units: per deg (beta, alpha), per m (x_imp), per rad/s (e_m),
-#: per rad (epsilon), per 1/s (a), per unit of the stiffness scales.
+#: per rad (epsilon), per 1/s (a), per unit of the stiffness scales. For a per-joint e_m,
+#: ``dmu_de_m`` is the sum over joints of d mu / d e_m,i (every e_m,i moved together).
 CSV_COLUMNS = ("alpha_deg", "x_imp", "beta_deg", "tuning", "mu", "verdict",
                *(c for c, _, _ in DERIVATIVES), "status")
 #: Columns of ``boundary.csv``: the flips below / above ``beta_start`` and their final brackets
@@ -197,6 +198,7 @@ def grid_sensitivity(tunings: list[tuple[str, Tuning]], grid: Grid, temperature:
         mu, ds, dt, dp, sim, decided = jax.tree_util.tree_map(lambda *xs: np.concatenate(xs), *res)
         dpl = leaves(dp)
         grads = np.stack([(ds if kind == "scenario" else dt)[f].astype(np.float64)
+                          .reshape(B, -1).sum(axis=1)  # a per-joint e_m: [B, n] summed
                           for _, kind, f in DERIVATIVES]
                          + [np.asarray(dpl[path], np.float64).reshape(B, -1)[:, idx or 0]
                             for _, path, idx in extra], axis=1)

@@ -600,7 +600,7 @@ def sweep(
     named = resolve_tunings(tunings)
     for name, t in named:
         try:
-            t.validate(dt=config.dt)
+            t.validate(dt=config.dt, n=3)  # a per-joint e_m: one value per planar joint
         except ValueError as exc:
             raise SweepInputError(f"tuning {name}: {exc}") from None
     if isinstance(seeds, bool) or not isinstance(seeds, (int, np.integer)) or seeds < 1:

@@ -28,6 +28,13 @@ first 0 % one, summed over the two sides; then fewest Expected scenarios outside
 The result is verified by classifying every stored log with the found tuning
 (:func:`jaxmon.run_monitor`), which must give exactly the predicted verdicts.
 
+Per-joint e_m (``per_joint_e_m=True``, ``jaxmon tune --per-joint-e-m``): (17) holds at k iff
+``e_m,i >= max(lb_k,i, -ub_k,i)`` for EVERY joint i, so the verdict is monotone in each e_m,i
+and the same argument gives one threshold per joint, ``need_e_m,i`` = the maximum over j*'s
+window of ``max(lb_k,i, -ub_k,i)``; e_m,i = its in-band maximum. The per-joint Expected set is
+then contained in the scalar one of the same (a, m_max, m_c, xi) (whose e_m is the largest of
+the e_m,i), so the curve can only get sharper; the search and score are otherwise unchanged.
+
 Thresholds are set a hair above the in-band maxima (relative 1e-9, absolute 1e-12; zeta,
 epsilon, iota at least 1e-9 as Tuning requires them > 0), so that last-bit differences between
 the feature pass and the classifier, or between two compilations of the simulation, cannot
@@ -215,7 +222,8 @@ class Needs(NamedTuple):
     """Per-scenario verdict thresholds (leading axis: scenarios; see the module docstring).
 
     Attributes:
-        need_e_m: [N, Cx, Ca, Cm, Cc] smallest e_m passing (17) (-inf: empty window).
+        need_e_m: [N, Cx, Ca, Cm, Cc] smallest e_m passing (17) (-inf: empty window);
+            per joint ``[N, Cx, Ca, Cm, Cc, n]`` (:func:`compute_needs` with ``per_joint``).
         need_zeta, need_epsilon, need_iota: [N, Cx] smallest zeta / epsilon / iota.
         decided: [N, Cx] bool, some impact reached its decision (else YetUnknown).
         bad: [N] bool, non-finite sample or non-ok status: never Expected.
@@ -229,10 +237,10 @@ class Needs(NamedTuple):
     bad: Any
 
 
-def _needs_one(t, t_d, r_b, r, q, e_vel, q_d, status, A, M, MC, XI, W):
+def _needs_one(t, t_d, r_b, r, q, e_vel, q_d, status, A, M, MC, XI, W, per_joint=False):
     """:class:`Needs` of one scenario for every (xi, a, m_max, m_c) (the classifier's exact
     arithmetic: detector eq. 8-9, envelope eq. 15-16 with Algorithm 1's resets and window,
-    (18) and xi as :mod:`jaxmon.margin` reads them)."""
+    (18) and xi as :mod:`jaxmon.margin` reads them); ``per_joint``: need_e_m per joint."""
     nT, n = r.shape
     k = jnp.arange(nT)
     t_prev = jnp.concatenate([t[:1], t[:-1]])
@@ -277,14 +285,16 @@ def _needs_one(t, t_d, r_b, r, q, e_vel, q_d, status, A, M, MC, XI, W):
             ub = jnp.maximum(mx, _rounded(wk * ub) + _rounded(ak * mx))
             lb = jnp.where(fr, x, lb)
             ub = jnp.where(fr, x, ub)
-            return (lb, ub), jnp.max(jnp.maximum(lb, -ub))
+            need = jnp.maximum(lb, -ub)  # [n]: (17) holds on joint i iff e_m,i >= need_i
+            return (lb, ub), (need if per_joint else jnp.max(need))
 
         z = jnp.zeros((n,), e_vel.dtype)
         _, g = lax.scan(step, (z, z), (e_vel, xmn, xmx, fresh, w, adt))
         return g
 
     g = jax.vmap(lambda a: jax.vmap(lambda mn, mx: env(a, mn, mx))(xmin, xmax))(A)
-    # g: [Ca, Cm, T] = max_i max(lb, -ub): (17) holds at k iff e_m >= g_k
+    # g: [Ca, Cm, T] = max_i max(lb, -ub): (17) holds at k iff e_m >= g_k; per joint
+    # [Ca, Cm, T, n], (17) holds at k iff e_m,i >= g_k,i for every i
 
     dev10 = jnp.abs(t - t_d)
     dev11 = _safe_norm(q - q_d)
@@ -304,9 +314,11 @@ def _needs_one(t, t_d, r_b, r, q, e_vel, q_d, status, A, M, MC, XI, W):
         def per_mc(m_c):
             c18 = t >= _rounded(m_c * dt) + tj  # eq. (18) as the classifier evaluates it
             win = win0 & c18
+            if per_joint:
+                return jnp.max(jnp.where(win[:, None], g, -jnp.inf), axis=-2)  # [Ca, Cm, n]
             return jnp.max(jnp.where(win, g, -jnp.inf), axis=-1)  # [Ca, Cm]
 
-        ne = jnp.moveaxis(lax.map(per_mc, MC), 0, -1)  # [Ca, Cm, Cc]; lax.map: small memory
+        ne = jnp.moveaxis(lax.map(per_mc, MC), 0, 2)  # [Ca, Cm, Cc(, n)]; lax.map: small memory
         return (ne, jnp.max(jnp.where(imp, dev10, 0.0)), jnp.max(jnp.where(imp, dev11, 0.0)),
                 jnp.max(jnp.where(imp & has12, dev12, 0.0)), decided)
 
@@ -325,11 +337,12 @@ def _safe_norm(x: jax.Array) -> jax.Array:
 
 
 def _needs_block(static: tuple, **b) -> Needs:
-    W, t, t_d, r_b, A, M, MC, XI = static
+    W, t, t_d, r_b, A, M, MC, XI, per_joint = static
     t, t_d, r_b = jnp.asarray(np.asarray(t)), jnp.asarray(t_d), jnp.asarray(np.asarray(r_b))
     A, XI = jnp.asarray(np.asarray(A, float)), jnp.asarray(np.asarray(XI, float))
     M, MC = jnp.asarray(np.asarray(M, np.int32)), jnp.asarray(np.asarray(MC, np.int32))
-    f = functools.partial(_needs_one, t, t_d, r_b, A=A, M=M, MC=MC, XI=XI, W=W)
+    f = functools.partial(_needs_one, t, t_d, r_b, A=A, M=M, MC=MC, XI=XI, W=W,
+                          per_joint=per_joint)
     return jax.vmap(lambda r, q, e, qd, s: f(r, q, e, qd, s))(
         b["r"], b["q"], b["e_vel"], b["q_d"], b["status"])
 
@@ -339,12 +352,13 @@ def _freeze(x: np.ndarray) -> tuple:
 
 
 def compute_needs(logs: Logs, a: Sequence[float], m_max: Sequence[int], m_c: Sequence[int],
-                  xi: Sequence[float], *, block: int = BLOCK) -> Needs:
+                  xi: Sequence[float], *, block: int = BLOCK, per_joint: bool = False) -> Needs:
     """Per-scenario thresholds for every combination of the structural fields (one pass).
 
     Args:
         logs: from :func:`simulate_logs`.
         a, m_max, m_c, xi: the values to combine (axes Ca, Cm, Cc, Cx of :class:`Needs`).
+        per_joint: need_e_m per joint (a last axis n).
 
     Returns:
         :class:`Needs` as host arrays.
@@ -352,7 +366,7 @@ def compute_needs(logs: Logs, a: Sequence[float], m_max: Sequence[int], m_c: Seq
     W = int(max(m_max)) + 1
     static = (W, _freeze(logs.t), float(logs.t_d), _freeze(logs.r_b),
               tuple(float(v) for v in a), tuple(int(v) for v in m_max),
-              tuple(int(v) for v in m_c), tuple(float(v) for v in xi))
+              tuple(int(v) for v in m_c), tuple(float(v) for v in xi), bool(per_joint))
     arrays = {"r": logs.r, "q": logs.q, "e_vel": logs.e_vel, "q_d": logs.q_d,
               "status": logs.status}
     out = _run_blocks(_needs_block, arrays, len(logs.status), block, static)
@@ -385,9 +399,18 @@ def classify_logs(tunings: Tuning | Sequence[Tuning], logs: Logs, *, block: int 
     """
     single = isinstance(tunings, Tuning)
     ts = [tunings] if single else list(tunings)
+    n = logs.r.shape[-1]
     for t in ts:
-        t.validate(dt=np.diff(logs.t))
-    cols = tuple(tuple(d[f] for d in (t.as_dict() for t in ts))
+        t.validate(dt=np.diff(logs.t), n=n)
+    per_joint = any(t.per_joint_e_m for t in ts)
+
+    def value(t, f):  # hashable (static); a scalar e_m repeated per joint if any is per joint
+        v = t.as_dict()[f]
+        if f == "e_m" and per_joint:
+            return tuple(np.broadcast_to(np.asarray(v, float), (n,)).tolist())
+        return v
+
+    cols = tuple(tuple(value(t, f) for t in ts)
                  for f in ("m_max", "m_c", "a", "epsilon", "zeta", "xi", "e_m", "iota"))
     mw = max(int(t.m_max) for t in ts)
     static = (cols, _freeze(logs.t), float(logs.t_d), _freeze(logs.r_b), mw)
@@ -572,6 +595,7 @@ def tune(
     xi: Sequence[float] | None = None,
     logs: Logs | None = None,
     progress: bool = False,
+    per_joint_e_m: bool = False,
 ) -> TuneResult:
     """Find a tuning that is 100 % Expected for |beta| <= ``band`` and 0 % as soon as possible beyond.
 
@@ -592,6 +616,8 @@ def tune(
         logs: stored logs from :func:`simulate_logs` (the grid / seeds / config arguments are
             then taken from them), e.g. to tune several bands with one simulation.
         progress: print progress to stderr.
+        per_joint_e_m: find one e_m per joint (``[n]``, each the in-band maximum of that
+            joint's threshold) instead of one for every joint (see the module docstring).
 
     Returns:
         :class:`TuneResult`.
@@ -626,11 +652,12 @@ def tune(
         n_c = len(A) * len(M) * len(MC) * len(XI)
         print(f"jaxmon tune: thresholds of {len(logs.status)} scenarios x {n_c} candidates ...",
               file=sys.stderr, flush=True)
-    key = (id(logs), tuple(A), tuple(M), tuple(MC), tuple(XI))
+    per_joint = bool(per_joint_e_m)
+    key = (id(logs), tuple(A), tuple(M), tuple(MC), tuple(XI), per_joint)
     if _NEEDS_CACHE.get("key") == key:  # several bands over the same logs: one pass
         needs = _NEEDS_CACHE["needs"]
     else:
-        needs = compute_needs(logs, A, M, MC, XI)
+        needs = compute_needs(logs, A, M, MC, XI, per_joint=per_joint)
         _NEEDS_CACHE.update(key=key, needs=needs, logs=logs)  # logs held: id stays unique
     needs_s = time.perf_counter() - t0
 
@@ -645,7 +672,7 @@ def tune(
     best = None
     for ix, ia, im, ic in itertools.product(range(len(XI)), range(len(A)), range(len(M)),
                                            range(len(MC))):
-        ne = needs.need_e_m[:, ix, ia, im, ic]
+        ne = needs.need_e_m[:, ix, ia, im, ic]  # [N] or [N, n] (per joint)
         nz, neps, nio = (x[:, ix] for x in (needs.need_zeta, needs.need_epsilon, needs.need_iota))
         can = needs.decided[:, ix] & ~needs.bad
         cand = {"a": A[ia], "m_max": M[im], "m_c": MC[ic], "xi": XI[ix]}
@@ -654,12 +681,14 @@ def tune(
             record.append({**cand, "feasible": False, "in_band_never_decided": n_never})
             continue
         thr = {
-            "e_m": _pad(float(np.max(ne[inb])), 0.0),
+            "e_m": ([_pad(float(x), 0.0) for x in np.max(ne[inb], axis=0)] if per_joint
+                    else _pad(float(np.max(ne[inb])), 0.0)),
             "epsilon": _pad(float(np.max(neps[inb])), FLOOR),
             "zeta": _pad(float(np.max(nz[inb])), FLOOR),
             "iota": _pad(float(np.max(nio[inb])), FLOOR),
         }
-        exp = (can & ok & (ne <= thr["e_m"]) & (neps <= thr["epsilon"]) & (nz <= thr["zeta"])
+        ok17 = np.all(ne <= np.asarray(thr["e_m"]), axis=-1) if per_joint else ne <= thr["e_m"]
+        exp = (can & ok & ok17 & (neps <= thr["epsilon"]) & (nz <= thr["zeta"])
                & (nio <= thr["iota"]))
         pct = _pct(exp, ok, beta, betas)
         st = band_stats(betas, pct, band)
@@ -701,6 +730,7 @@ def tune(
         "scenarios": int(len(ok)),
         "scenarios_ok": int(ok.sum()),
         "base": base_name,
+        "per_joint_e_m": per_joint,
         "tuning": found.as_dict(),
         "in_band_ok": stats["in_band_ok"],
         "always_expected_deg": stats["always_expected"],
@@ -708,6 +738,7 @@ def tune(
         "expected_vs_beta": [{"beta_deg": float(b), "expected_percent": float(p)}
                              for b, p in zip(evb["beta_deg"], evb["expected_percent"], strict=True)],
         "verify_mismatches": mismatch,
+        **({"e_m_per_joint": _e_m_rows(found)} if per_joint else {}),
         "search": {"a": A, "m_max": M, "m_c": MC, "xi": XI, "candidates": len(record),
                    "feasible": sum(r["feasible"] for r in record),
                    "score": "spill_neg + spill_pos, then max, then n_expected_outside_band",
@@ -719,6 +750,13 @@ def tune(
         print(f"jaxmon tune: warning: {mismatch} verdict(s) differ from the threshold prediction",
               file=sys.stderr)
     return TuneResult(found, band, evb_named, stats, report)
+
+
+def _e_m_rows(t: Tuning) -> list[dict[str, Any]]:
+    from jaxmon.plots import joint_labels
+
+    e_m = [float(x) for x in np.atleast_1d(np.asarray(t.e_m, float))]
+    return [{"joint": name, "e_m": v} for name, v in zip(joint_labels(len(e_m)), e_m, strict=True)]
 
 
 def _pct(exp: np.ndarray, ok: np.ndarray, beta: np.ndarray, betas: np.ndarray) -> np.ndarray:
@@ -748,7 +786,8 @@ def _values(name, values, kind, extra, pred, allowed) -> list:
 
 
 def write_outputs(result: TuneResult, out_dir: str | os.PathLike) -> pathlib.Path:
-    """Write ``tuning.toml``, ``fig7.png``, ``expected_vs_beta.csv`` and ``tune.json`` into ``out_dir``."""
+    """Write ``tuning.toml``, ``fig7.png``, ``expected_vs_beta.csv`` and ``tune.json`` into
+    ``out_dir`` (and ``e_m_per_joint.csv``, joint / e_m [rad/s], for a per-joint e_m)."""
     import tomli_w
 
     out = pathlib.Path(out_dir)
@@ -764,6 +803,10 @@ def write_outputs(result: TuneResult, out_dir: str | os.PathLike) -> pathlib.Pat
                                 f"strip {r['strip']['neg']['strip_width_deg']:g} / "
                                 f"{r['strip']['pos']['strip_width_deg']:g} deg")
     write_atomic(out / "tune.json", (json.dumps(r, indent=1) + "\n").encode())
+    if "e_m_per_joint" in r:
+        rows = r["e_m_per_joint"]
+        write_atomic(out / "e_m_per_joint.csv", ("joint,e_m\n" + "".join(
+            f"{row['joint']},{row['e_m']!r}\n" for row in rows)).encode())
     return out
 
 
@@ -785,11 +828,30 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--m-max", type=_ints, metavar="LIST", help="search values of m_max")
     parser.add_argument("--m-c", type=_ints, metavar="LIST", help="search values of m_c")
     parser.add_argument("--xi", type=_floats, metavar="LIST", help="search values of xi [s]")
+    parser.add_argument("--per-joint-e-m", action="store_true",
+                        help="find one e_m per joint (a TOML list in tuning.toml) instead of one "
+                             "for every joint; the rest of the search is unchanged")
     parser.add_argument("--duration", type=float, metavar="S", help="simulated time per scenario [s]")
     parser.add_argument("--cpu-devices", type=int, metavar="N",
                         help="split the CPU into N XLA devices (default: one per core)")
     parser.add_argument("--no-cache", action="store_true", help="no persistent compilation cache")
     parser.add_argument("--no-progress", action="store_true", help="no progress messages")
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, list):
+        return "[" + ", ".join(f"{x:.6g}" for x in v) + "]"
+    return f"{v:.6g}"
+
+
+def e_m_table(rows: Sequence[dict[str, Any]]) -> str:
+    """The per-joint e_m of ``tune.json``'s ``e_m_per_joint`` as a small text table."""
+    lines = ["per-joint e_m (eq. 17):", f"  {'joint':<10} {'e_m [rad/s]':>12} {'/ max':>7}"]
+    top = max((row["e_m"] for row in rows), default=0.0)
+    for row in rows:
+        rel = row["e_m"] / top if top > 0 else float("nan")
+        lines.append(f"  {row['joint']:<10} {row['e_m']:>12.6g} {rel:>7.3f}")
+    return "\n".join(lines)
 
 
 def _floats(s: str) -> list[float]:
@@ -837,7 +899,8 @@ def run(args: argparse.Namespace) -> int:
     setup_runtime(x64=True, cpu_devices=args.cpu_devices, cache=not args.no_cache)
     try:
         res = tune(band, grid, args.seeds, config=config, base=args.base, a=args.a,
-                   m_max=args.m_max, m_c=args.m_c, xi=args.xi, progress=not args.no_progress)
+                   m_max=args.m_max, m_c=args.m_c, xi=args.xi, progress=not args.no_progress,
+                   per_joint_e_m=args.per_joint_e_m)
     except TuneError as exc:
         raise UsageError(str(exc)) from None
     write_outputs(res, out)
@@ -854,6 +917,9 @@ def run(args: argparse.Namespace) -> int:
           f"{r['search']['feasible']} of {r['search']['candidates']} candidates feasible): "
           f"always Expected for beta {ae[0]:g} .. {ae[1]:g} deg; negative side: {side(neg)}; "
           f"positive side: {side(pos)}; verified ({r['verify_mismatches']} mismatches)")
-    print("tuning: " + ", ".join(f"{k} = {v:.6g}" for k, v in r["tuning"].items()))
-    print(f"wrote {out}/: tuning.toml, fig7.png, expected_vs_beta.csv, tune.json")
+    print("tuning: " + ", ".join(f"{k} = {_fmt(v)}" for k, v in r["tuning"].items()))
+    if "e_m_per_joint" in r:
+        print(e_m_table(r["e_m_per_joint"]))
+    print(f"wrote {out}/: tuning.toml, fig7.png, expected_vs_beta.csv, tune.json"
+          + (", e_m_per_joint.csv" if "e_m_per_joint" in r else ""))
     return 0

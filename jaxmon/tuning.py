@@ -5,6 +5,13 @@ A :class:`Tuning` is a frozen pytree whose EIGHT fields are all leaves, the inte
 be ``jax.vmap``-ed, e.g. to classify one simulation with many tunings or to grid-search
 ``m_max`` / ``m_c``. Because ``m_max`` may be traced, the envelope's ring buffer capacity is a
 separate static argument (``max_window`` of :func:`jaxmon.run_monitor`).
+
+Per-joint e_m (issue 15): ``e_m`` is one number for every joint, or ``[n]``, one per joint
+(a TOML list ``e_m = [0.1, 0.1, 0.2]``; a Python list or tuple is turned into a float array).
+Eq. (17) then reads lb_k,i - e_m,i <= 0 <= ub_k,i + e_m,i for every joint i. A tuning is
+per-joint when ``e_m`` has one axis more than ``m_max`` (``[n]`` alone, ``[B, n]`` in a batch);
+the number of joints is checked where it is known (:meth:`Tuning.validate` with ``n``,
+:func:`jaxmon.run_monitor`, :func:`jaxmon.margin_parts`, the sweep and the tuner).
 """
 
 from __future__ import annotations
@@ -35,13 +42,56 @@ _RULES = {
     "epsilon": (lambda v: v > 0, "a number > 0 [rad]"),
     "zeta": (lambda v: v > 0, "a number > 0 [s]"),
     "xi": (lambda v: v > 0, "a number > 0 [s]"),
-    "e_m": (lambda v: v >= 0, "a number >= 0 [rad/s]"),
+    "e_m": (lambda v: v >= 0, "a number >= 0 [rad/s] (every joint) or a list of such numbers, "
+                              "one per joint"),
     "iota": (lambda v: v > 0, "a number > 0 [s]"),
 }
 
 
 def _is_traced(x: Any) -> bool:
     return isinstance(x, jax.core.Tracer)
+
+
+_E_M_ALLOWED = "one number >= 0 [rad/s] for every joint, or a list of numbers >= 0, one per joint"
+
+
+def _as_e_m(x: Any) -> Any:
+    """A per-joint e_m given as a list / tuple (a TOML list) as one float array (or a traced
+    stack); anything else unchanged. A list must not stay a list: it would be a pytree of n
+    leaves instead of one ``[n]`` leaf."""
+    if not isinstance(x, (list, tuple)):
+        return x
+    if any(_is_traced(v) for v in x):
+        return jnp.stack([jnp.asarray(v) for v in x])
+    if len(x) == 0 or any(
+        isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, float, np.integer, np.floating))
+        for v in x
+    ):
+        raise ValueError(f"Tuning.e_m = {list(x)!r}: must be {_E_M_ALLOWED}")
+    return np.asarray(x, dtype=float)
+
+
+def _fmt_e_m(v: np.ndarray) -> str:
+    return repr(v.item()) if v.ndim == 0 else repr(v.tolist())
+
+
+def check_e_m_joints(e_m: Any, n: int, where: str = "Tuning") -> None:
+    """Check that an (unbatched) e_m is a scalar or ``[n]`` (its shape is static, so this works
+    on traced values too).
+
+    Raises:
+        ValueError: naming the value, the joint count and what is allowed.
+    """
+    shape = np.shape(e_m)
+    if shape in ((), (n,)):
+        return
+    c = _concrete(e_m)
+    shown = _fmt_e_m(c) if c is not None else f"<traced, shape {shape}>"
+    got = f"{shape[0]} values" if len(shape) == 1 else f"shape {shape}"
+    raise ValueError(
+        f"{where}.e_m = {shown}: {got} for {n} joints; allowed: one number >= 0 [rad/s] "
+        f"(every joint) or a list of {n} numbers >= 0, one per joint"
+    )
 
 
 def _concrete(x: Any) -> np.ndarray | None:
@@ -78,9 +128,11 @@ class Tuning:
         epsilon: impact configuration error threshold [rad] (> 0), eq. (11).
         zeta: impact time error threshold [s] (> 0), eq. (10).
         xi: time until final classification [s] (> 0), t_end = t_j + xi.
-        e_m: envelope margin [rad/s] (>= 0), eq. (17).
+        e_m: envelope margin [rad/s] (>= 0), eq. (17): a scalar (every joint) or ``[n]`` (per
+            joint; a list / tuple is converted to a float array).
         iota: admissible time between consecutive impacts [s] (> 0), eq. (12).
-        Each field is a scalar, or ``[B]`` for a batch of tunings (:func:`stack_tunings`).
+        Each field is a scalar, or ``[B]`` for a batch of tunings (:func:`stack_tunings`);
+        a per-joint e_m is ``[n]``, or ``[B, n]`` in a batch.
     """
 
     m_max: Any
@@ -93,21 +145,44 @@ class Tuning:
     iota: Any
 
     def __post_init__(self) -> None:
+        if isinstance(self.e_m, (list, tuple)):
+            object.__setattr__(self, "e_m", _as_e_m(self.e_m))
         values = [getattr(self, f) for f in TUNING_FIELDS]
         if all(_concrete(v) is not None for v in values):
             self.validate()
 
-    def validate(self, dt: float | None = None) -> Tuning:
+    def validate(self, dt: float | None = None, n: int | None = None) -> Tuning:
         """Check every concrete field (traced fields are skipped); return ``self``.
 
         Args:
             dt: the sampling time [s] the tuning will be used with (a float or an array of
                 step sizes); when given, a * dt < 1 is checked too (eq. 16 is a convex
                 combination only then).
+            n: the number of joints the tuning will be used with; when given, a per-joint e_m
+                must have n values (checked on traced values too: the shape is static).
 
         Raises:
             ValueError: naming the field, the bad value and what is allowed.
         """
+        nb = np.ndim(self.m_max)
+        e_shape = np.shape(self.e_m)
+        if len(e_shape) not in (nb, nb + 1) or e_shape[:nb] != np.shape(self.m_max) or (
+            len(e_shape) == nb + 1 and e_shape[-1] == 0
+        ):
+            c = _concrete(self.e_m)
+            raise ValueError(
+                f"Tuning.e_m = {_fmt_e_m(c) if c is not None else '<traced>'} (shape {e_shape}): "
+                f"must be {_E_M_ALLOWED}"
+                + (f" (a batch of {np.shape(self.m_max)} tunings: shape {np.shape(self.m_max)} "
+                   f"or {np.shape(self.m_max)} + (n,))" if nb else "")
+            )
+        if n is not None and nb == 0:
+            check_e_m_joints(self.e_m, n)
+        elif n is not None and len(e_shape) == nb + 1 and e_shape[-1] != n:
+            raise ValueError(
+                f"Tuning.e_m has {e_shape[-1]} values per tuning for {n} joints; allowed: one "
+                f"number >= 0 [rad/s] (every joint) or a list of {n} numbers >= 0, one per joint"
+            )
         for name in TUNING_FIELDS:
             v = _concrete(getattr(self, name))
             if v is None:
@@ -128,6 +203,12 @@ class Tuning:
             bad = ~ok(v) | (~np.isfinite(v) if v.dtype.kind == "f" else False)
             if np.any(bad):
                 shown = (v[bad].flat[0] if v.ndim else v).item()
+                if name == "e_m" and v.ndim == nb + 1 and nb == 0:  # one per-joint e_m
+                    i = int(np.flatnonzero(bad)[0])
+                    raise ValueError(
+                        f"Tuning.e_m = {v.tolist()!r}: joint {i + 1}'s value {shown!r} is not "
+                        f"allowed; each entry must be a number >= 0 [rad/s]"
+                    )
                 raise ValueError(f"Tuning.{name} = {shown!r}: must be {allowed}")
         if dt is not None:
             a = _concrete(self.a)
@@ -146,17 +227,27 @@ class Tuning:
         """Leading (batch) shape of the fields: () for one tuning, (B,) for a stacked batch."""
         return tuple(np.shape(self.m_max))
 
-    def as_dict(self) -> dict[str, int | float]:
-        """The (unbatched, concrete) tuning as ``{field: Python number}``."""
-        out: dict[str, int | float] = {}
+    @property
+    def per_joint_e_m(self) -> bool:
+        """Whether e_m gives one value per joint (one axis more than m_max)."""
+        return np.ndim(self.e_m) > np.ndim(self.m_max)
+
+    def as_dict(self) -> dict[str, int | float | list[float]]:
+        """The (unbatched, concrete) tuning as ``{field: Python number}`` (a per-joint e_m as a
+        list of floats)."""
+        out: dict[str, int | float | list[float]] = {}
         for name in TUNING_FIELDS:
             v = _concrete(getattr(self, name))
-            if v is None or v.ndim != 0:
+            vector_ok = name == "e_m" and v is not None and v.ndim == 1
+            if v is None or (v.ndim != 0 and not vector_ok):
                 raise ValueError(
                     f"Tuning.{name}: as_dict / save_tuning need one concrete tuning "
                     f"(scalar fields), got {'a traced value' if v is None else f'shape {v.shape}'}"
                 )
-            out[name] = int(v) if name in _INT_FIELDS else float(v)
+            if vector_ok:
+                out[name] = [float(x) for x in v]
+            else:
+                out[name] = int(v) if name in _INT_FIELDS else float(v)
         return out
 
 
@@ -220,13 +311,24 @@ def stack_tunings(tunings: Sequence[Tuning]) -> Tuning:
     """Stack tunings into one batched :class:`Tuning` (every field ``[B]``) for ``jax.vmap``.
 
     ``m_max`` / ``m_c`` become integer arrays, the other fields float arrays (the default JAX
-    float: float64 with x64 enabled).
+    float: float64 with x64 enabled). If any tuning has a per-joint e_m (``[n]``), e_m becomes
+    ``[B, n]`` with the scalar ones repeated on every joint (the same verdicts, eq. 17).
+
+    Raises:
+        ValueError: no tuning, or per-joint e_m of different lengths.
     """
     if len(tunings) == 0:
         raise ValueError("stack_tunings: need at least one tuning")
+    lengths = sorted({np.shape(t.e_m)[0] for t in tunings if np.ndim(t.e_m) == 1})
+    if len(lengths) > 1:
+        raise ValueError(f"stack_tunings: per-joint e_m of different lengths {lengths}; "
+                         "allowed: the same number of joints in every tuning")
     fields = {}
     for name in TUNING_FIELDS:
         vals = [getattr(t, name) for t in tunings]
         dtype = jnp.int32 if name in _INT_FIELDS else float
-        fields[name] = jnp.stack([jnp.asarray(v, dtype=dtype) for v in vals])
+        arrs = [jnp.asarray(v, dtype=dtype) for v in vals]
+        if name == "e_m" and lengths:
+            arrs = [jnp.broadcast_to(a, (lengths[0],)) for a in arrs]
+        fields[name] = jnp.stack(arrs)
     return Tuning(**fields)

@@ -20,8 +20,9 @@ Exactly this reading of the paper (issue 3), sample index k = 0, 1, ..., T - 1:
      recorded so far (a violation at an earlier impact makes every later one Unexpected), then
      Inst = Expected, Post = YetUnknown, else Inst = Post = Unexpected; lb_k = ub_k = e_vel,k.
      Else (k >= 1) lb_k, ub_k by eq. (15)-(16) with window m, from lb_{k-1}, ub_{k-1}.
-  2. if Post = YetUnknown: if NOT (17) [for all joints lb_k - e_m <= 0 <= ub_k + e_m] and (18)
-     [t_k >= m_c dt + t_j] then Post = Unexpected, else if t_k - t_j > xi then Post = Expected.
+  2. if Post = YetUnknown: if NOT (17) [for all joints i lb_k,i - e_m,i <= 0 <= ub_k,i + e_m,i]
+     and (18) [t_k >= m_c dt + t_j] then Post = Unexpected, else if t_k - t_j > xi then
+     Post = Expected. e_m,i = e_m for every joint, or the tuning gives one e_m per joint.
   3. if Post is neither YetUnknown nor Off and t_k - t_j > xi: Impact = Expected if Inst and
      Post are both Expected, else Unexpected. (Impact keeps its value across a later impact
      until this rule fires again.)
@@ -34,10 +35,10 @@ Floating-point forms, exactly as evaluated (the JAX side uses the same so that t
 outputs agree bit for bit): ``abs((r_k - r_p) / (t_k - t_p)) >= r_b``;
 ``abs(t_j - t_d) <= zeta``; ``sqrt(sum((q_j - q_d) ** 2)) <= epsilon``;
 ``abs(t_j - t_prev_impact) <= iota``; ``adt = a * dt``; ``(1 - adt) * lb + adt * x_min``;
-``not (lb - e_m <= 0 and 0 <= ub + e_m)``; ``t_k >= m_c * dt + t_j``; ``t_k - t_j > xi``.
+``not (lb_i - e_m,i <= 0 and 0 <= ub_i + e_m,i)``; ``t_k >= m_c * dt + t_j``; ``t_k - t_j > xi``.
 
 The ``margin`` of a run: the minimum, over the steps where rule 2 evaluated (17) with (18) true
-while Post was YetUnknown, of min over joints of min(ub + e_m, e_m - lb); +inf if never. It is
+while Post was YetUnknown, of min over joints of min(ub_i + e_m,i, e_m,i - lb_i); +inf if never. It is
 negative exactly when some such step violated (17).
 """
 
@@ -63,6 +64,7 @@ __all__ = [
     "TuningParams",
     "as_tuning",
     "detect_impacts",
+    "e_m_per_joint",
     "envelope",
     "load_tuning",
     "momentum_observer",
@@ -107,7 +109,8 @@ class TuningParams:
         epsilon: impact-configuration threshold (11) [rad], > 0.
         zeta: impact-time threshold (10) [s], > 0.
         xi: time until final classification (13) [s], > 0.
-        e_m: envelope margin (17) [rad/s], >= 0.
+        e_m: envelope margin (17) [rad/s], >= 0: a float (every joint) or a tuple of floats,
+            one per joint (its length is checked against the joints by :class:`Monitor`).
         iota: admissible time between consecutive impacts (12) [s], > 0.
     """
 
@@ -117,7 +120,7 @@ class TuningParams:
     epsilon: float
     zeta: float
     xi: float
-    e_m: float
+    e_m: float | tuple[float, ...]
     iota: float
 
 
@@ -136,6 +139,9 @@ def as_tuning(tuning: Any) -> TuningParams:
             x = get(f)
         except (KeyError, AttributeError):
             raise ValueError(f"tuning lacks field {f!r}; needs {', '.join(_FIELDS)}") from None
+        if f == "e_m" and np.ndim(x) == 1:  # one per joint (a TOML list, an [n] array)
+            vals[f] = _per_joint_e_m(x)
+            continue
         try:
             vals[f] = float(np.asarray(x))
         except (TypeError, ValueError):
@@ -149,9 +155,49 @@ def as_tuning(tuning: Any) -> TuningParams:
     for f in ("a", "epsilon", "zeta", "xi", "iota"):
         if not (math.isfinite(vals[f]) and vals[f] > 0):
             raise ValueError(f"tuning.{f} = {vals[f]!r}; allowed: a finite value > 0")
-    if not (math.isfinite(vals["e_m"]) and vals["e_m"] >= 0):
-        raise ValueError(f"tuning.e_m = {vals['e_m']!r}; allowed: a finite value >= 0")
+    if isinstance(vals["e_m"], float) and not (math.isfinite(vals["e_m"]) and vals["e_m"] >= 0):
+        raise ValueError(
+            f"tuning.e_m = {vals['e_m']!r}; allowed: a finite value >= 0 (every joint) or a list "
+            "of such values, one per joint"
+        )
     return TuningParams(**vals)
+
+
+def _per_joint_e_m(x: Any) -> tuple[float, ...]:
+    """A per-joint e_m as a tuple of finite floats >= 0 (ValueError naming the entry)."""
+    items = list(x) if isinstance(x, (list, tuple)) else np.asarray(x).tolist()
+    if not items or any(
+        isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, float, np.integer, np.floating))
+        for v in items
+    ):
+        raise ValueError(
+            f"tuning.e_m = {items!r}; allowed: a finite value >= 0 (every joint) or a non-empty "
+            "list of such values, one per joint"
+        )
+    out = tuple(float(v) for v in items)
+    for i, v in enumerate(out):
+        if not (math.isfinite(v) and v >= 0):
+            raise ValueError(
+                f"tuning.e_m = {list(out)!r}: entry {i + 1} (joint {i + 1}) = {v!r}; allowed: "
+                "finite values >= 0"
+            )
+    return out
+
+
+def e_m_per_joint(tuning: TuningParams, n: int) -> list[float]:
+    """The tuning's e_m as n floats (a scalar repeated on every joint).
+
+    Raises:
+        ValueError: a per-joint e_m whose length is not n.
+    """
+    if isinstance(tuning.e_m, tuple):
+        if len(tuning.e_m) != n:
+            raise ValueError(
+                f"tuning.e_m = {list(tuning.e_m)!r}: {len(tuning.e_m)} values for {n} joints; "
+                f"allowed: one value >= 0 (every joint) or a list of {n} values >= 0"
+            )
+        return list(tuning.e_m)
+    return [tuning.e_m] * n
 
 
 def load_tuning(name_or_path: str | pathlib.Path) -> TuningParams:
@@ -501,7 +547,7 @@ class Monitor:
         # the tuning as plain floats (attribute access in the hot path)
         self._m_max, self._m_c, self._a = tp.m_max, tp.m_c, tp.a
         self._epsilon, self._zeta, self._xi = tp.epsilon, tp.zeta, tp.xi
-        self._e_m, self._iota = tp.e_m, tp.iota
+        self._e_m, self._iota = e_m_per_joint(tp, n), tp.iota  # e_m: n floats
         self.reset()
 
     def reset(self) -> None:
@@ -628,7 +674,6 @@ class Monitor:
         self._over_prev = over
         self.detected = detected
         post = self._post
-        e_m = self._e_m
         # --- Algorithm 1
         if detected:
             self.m = 1
@@ -670,7 +715,7 @@ class Monitor:
             c18 = t >= self._m_c * dt + t_j  # (18)
             ok17 = True  # (17)
             mg = math.inf
-            for lo, hi in zip(lb, ub):
+            for lo, hi, e_m in zip(lb, ub, self._e_m):
                 if not (lo - e_m <= 0.0 <= hi + e_m):
                     ok17 = False
                 mg = min(mg, hi + e_m, e_m - lo)

@@ -235,10 +235,10 @@ class OnlineMonitor:
         return self._all_ok
 
     def _on_envelope(self, t: float) -> None:
-        """Record the joints whose envelope excluded 0 by more than e_m (17)."""
-        e_m = self.tuning.e_m
+        """Record the joints whose envelope excluded 0 by more than e_m (17) (e_m,i per joint)."""
         j = len(self.impact_times)
-        for i, (lo, hi) in enumerate(zip(self.monitor._lb, self.monitor._ub)):
+        for i, (lo, hi, e_m) in enumerate(zip(self.monitor._lb, self.monitor._ub,
+                                               self.monitor._e_m)):
             name = self.joint_names[i]
             if lo - e_m > 0.0:
                 v, side = lo - e_m, f"lb - e_m = {lo - e_m:.4g} rad/s > 0"
