@@ -75,7 +75,7 @@ def _tuning(jm, spec: str):
 
     try:
         if spec.endswith(".toml") or pathlib.Path(spec).is_file():
-            return jm.load_tuning(spec)
+            return jm.load_tuning(spec).validate(n=3)  # a per-joint e_m: one per planar joint
         return jm.tuning(spec)
     except (ValueError, KeyError, OSError) as exc:
         msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
@@ -260,7 +260,7 @@ def _plots(jm, args, log, out, tuning, verdict: str, say=print) -> list[str]:
     plt.close(fig)
     fig = plots.fig6a(
         [plots.monitor_case(log, out, title=label)],
-        e_m=float(tuning.e_m),
+        e_m=np.asarray(tuning.e_m, float),  # one number, or one per joint
         m_c=int(tuning.m_c),
         xi=float(tuning.xi),
     )
