@@ -21,7 +21,6 @@ from __future__ import annotations
 import functools
 import importlib.metadata
 import pathlib
-import tomllib
 import xml.etree.ElementTree as ET
 from typing import Any
 
@@ -29,20 +28,18 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxmon import models
 from jaxmon._pytree import pytree_dataclass, static_field
 
 ROBOT_NAMES = ("panda", "panda_planar")
 END_EFFECTORS = ("flat", None)
-MODELS_DIR = pathlib.Path(__file__).resolve().parent.parent / "models"
+#: the model files (package data, ``jaxmon/models/``)
+MODELS_DIR = models.path()
 GRAVITY = np.array([0.0, 0.0, -9.81])
 
 #: Lock value of panda_joint7 for the planar model: pi/4 aligns the hand (and the plate's x axis)
 #: with the base x axis, so the plate's corners lie in the x-z motion plane.
 PLANAR_Q7 = float(np.pi / 4)
-
-
-def _models_dir() -> pathlib.Path:
-    return MODELS_DIR
 
 
 def panda_urdf_path() -> pathlib.Path:
@@ -143,8 +140,7 @@ def _link_inertia(link: ET.Element) -> _Inertia:
 
 
 def _read_toml(name: str) -> dict:
-    with open(_models_dir() / name, "rb") as f:
-        return tomllib.load(f)
+    return models.read_toml(name)
 
 
 # --------------------------------------------------------------------------------------------
@@ -219,7 +215,7 @@ def load_robot(name: str = "panda_planar", end_effector: str | None = "flat") ->
         name: "panda" (7 arm joints active, fingers locked at 0) or "panda_planar" (joints 2, 4,
             6 active; 1, 3, 5 locked at 0; 7 locked at pi/4; fingers at 0), so that the plate
             moves in the vertical x-z plane of the base.
-        end_effector: "flat" adds the flat plate of ``models/flat_end_effector.toml`` (2 corner
+        end_effector: "flat" adds the flat plate of ``flat_end_effector.toml`` (2 corner
             contact points for the planar model, 4 for the full one); None keeps exactly the
             URDF's inertias (contact points: none; the end-effector frame is the flange).
 

@@ -4,24 +4,23 @@ A ``Scenario`` is ONE impact experiment: a frozen pytree whose float fields are 
 them for a sweep, differentiate with respect to them). ``SimConfig`` holds what is static
 (robot, rates, duration, dtype, switches): it is hashable and passed to jit as a static
 argument. The physical numbers are ``jm.Params`` (jaxmon/params.py). Defaults live in
-``models/closed_loop.toml``.
+``jaxmon/models/closed_loop.toml``.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-import pathlib
-import tomllib
 from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxmon import models
 from jaxmon._pytree import pytree_dataclass
 
-CONFIG_FILE = pathlib.Path(__file__).resolve().parent.parent / "models" / "closed_loop.toml"
+CONFIG_FILE = models.path("closed_loop.toml")
 
 
 @pytree_dataclass
@@ -88,8 +87,7 @@ class Scenario:
 
 
 def _defaults() -> dict:
-    with open(CONFIG_FILE, "rb") as f:
-        return tomllib.load(f)
+    return models.read_toml("closed_loop.toml")
 
 
 _D = _defaults()

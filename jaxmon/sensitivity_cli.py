@@ -427,7 +427,7 @@ def register(parser: argparse.ArgumentParser) -> None:
                         help="also find, per (alpha, x_imp), the beta where mu = 0 on each side "
                              "(boundary.csv, boundary.png; about 25 s per point, mostly compile)")
     parser.add_argument("--duration", type=float, metavar="S",
-                        help="simulated time per scenario [s] (default from models/closed_loop.toml)")
+                        help="simulated time per scenario [s] (default from closed_loop.toml)")
     parser.add_argument("--wrt", action="append", default=[], metavar="NAME",
                         help="also write d mu / d(a jm.Params leaf), by its dotted name, e.g. "
                              "world.robot.K[1], world.k_c, control.f_press, believed.K "

@@ -25,6 +25,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxmon import models
 from jaxmon._pytree import pytree_dataclass
 
 #: Field order of :class:`Tuning` (also the TOML keys).
@@ -32,7 +33,7 @@ TUNING_FIELDS = ("m_max", "m_c", "a", "epsilon", "zeta", "xi", "e_m", "iota")
 _INT_FIELDS = ("m_max", "m_c")
 #: The paper's tunings by name: Tab. 1 (Fig. 7 a-c) and Tab. 2 (Fig. 8 a-b).
 TUNING_NAMES = ("fig7a", "fig7b", "fig7c", "fig8a", "fig8b")
-_TUNINGS_TOML = pathlib.Path(__file__).resolve().parent.parent / "models" / "tunings.toml"
+_TUNINGS_TOML = models.path("tunings.toml")
 
 # field -> (predicate on a numpy array, what is allowed)
 _RULES = {
@@ -271,15 +272,14 @@ def _from_mapping(d: dict[str, Any], where: str) -> Tuning:
 def tuning(name: str) -> Tuning:
     """The paper's tuning by name: "fig7a", "fig7b", "fig7c" (Tab. 1), "fig8a", "fig8b" (Tab. 2).
 
-    The numbers are read from ``models/tunings.toml``.
+    The numbers are read from ``jaxmon/models/tunings.toml``.
 
     Raises:
         ValueError: for an unknown name (the message lists the allowed ones).
     """
     if name not in TUNING_NAMES:
         raise ValueError(f"unknown tuning {name!r}; allowed: {', '.join(TUNING_NAMES)}")
-    with open(_TUNINGS_TOML, "rb") as f:
-        table = tomllib.load(f)
+    table = models.read_toml("tunings.toml")
     return _from_mapping(table[name], f"{_TUNINGS_TOML} [{name}]")
 
 

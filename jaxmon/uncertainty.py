@@ -1,7 +1,7 @@
 """Model-uncertainty Monte Carlo: draws of ``jm.Params`` leaves, one set per sweep seed.
 
-A spec (a TOML file; ``"default"`` is ``models/uncertainty.toml``) names Params leaves by their
-dotted path, each with a distribution::
+A spec (a TOML file; ``"default"`` is ``jaxmon/models/uncertainty.toml``) names Params leaves by
+their dotted path, each with a distribution::
 
     ["world.robot.K"]        # all entries of the array leaf scaled together
     dist = "normal"          # relative: value = nominal * max(1 + spread * z, 0.01)
@@ -47,11 +47,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxmon.params import MODELS, Params, default_params, get_leaf, parse_name, set_leaf
+from jaxmon import models
+from jaxmon.params import Params, default_params, get_leaf, parse_name, set_leaf
 
 #: fold_in constant of the model-uncertainty stream (the sensor noise uses PRNGKey(seed) itself)
 STREAM = 0x6D6F64  # "mod"
-DEFAULT_FILE = MODELS / "uncertainty.toml"
+DEFAULT_FILE = models.path("uncertainty.toml")
 RELATIVE = ("normal", "lognormal", "uniform")
 ABSOLUTE = ("normal_abs", "uniform_abs")
 DISTRIBUTIONS = RELATIVE + ABSOLUTE

@@ -9,11 +9,12 @@ import pytest
 from jaxmon import crosscheck as cc
 from jaxmon.cli import main
 from jaxmon.mjcf import SCENE_FILES, SCENE_KINDS, scene_mjmodel, scene_xml
+from jaxmon.models import read_toml
 
 
 @pytest.mark.parametrize("kind", SCENE_KINDS)
 def test_scene_files_up_to_date(kind):
-    """models/*.xml are exactly what the generator writes (regenerate: python -m jaxmon.mjcf)."""
+    """jaxmon/models/*.xml are what the generator writes (regenerate: python -m jaxmon.mjcf)."""
     assert SCENE_FILES[kind].read_text() == scene_xml(kind)
 
 
@@ -29,7 +30,8 @@ def test_scene_mass_matrix_matches_jaxmon(planar):
     mujoco.mj_forward(m, d)
     M = np.zeros((m.nv, m.nv))
     mujoco.mj_fullM(m, d, M)
-    np.testing.assert_allclose(M, Mj + np.diag(B / 4.0), atol=1e-12)  # k_T = 3
+    k_T = read_toml("closed_loop.toml")["control"]["k_T"]
+    np.testing.assert_allclose(M, Mj + np.diag(B / (1.0 + k_T)), atol=1e-12)  # apparent B
     m, info = scene_mjmodel("flexible", from_file=True)
     d = mujoco.MjData(m)
     info.set(d, q, np.zeros(3), q, np.zeros(3))

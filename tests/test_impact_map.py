@@ -195,7 +195,7 @@ def test_face_down_plate_moving_down_gives_nonnegative_impulses(planar):
 
     Both corners approach at the same speed. eq. (4) is an equality, not a complementarity
     problem, so lambda >= 0 is not guaranteed by it: with the plate offset from joint 6's axis
-    (the plate of models/flat_end_effector.toml before it was centred under joint 6), 134 of 183
+    (the plate of flat_end_effector.toml before it was centred under joint 6), 134 of 183
     such configurations gave one negative impulse. With the centred plate, none does.
     """
 

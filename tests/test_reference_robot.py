@@ -38,10 +38,9 @@ def pair(request):
     model = pin.buildReducedModel(full, lock, q_ref)
     assert [model.names[i] for i in range(1, model.njoints)] == list(robot.joint_names)
     if ee == "flat":
-        import tomllib
+        from jaxmon.models import read_toml
 
-        with open(ROOT / "models" / "flat_end_effector.toml", "rb") as f:
-            plate = tomllib.load(f)
+        plate = read_toml("flat_end_effector.toml")
         fr = model.frames[model.getFrameId(plate["parent"])]
         inertia = pin.Inertia(plate["mass"], np.array(plate["center"]), np.diag(plate["inertia"]))
         model.inertias[fr.parentJoint] = model.inertias[fr.parentJoint] + fr.placement.act(inertia)
@@ -193,8 +192,10 @@ def test_fast_terms_speed_shape():
 
 
 def test_reference_imports_no_jax():
-    """Static: no module under jaxmon/reference imports jax or non-reference jaxmon code."""
-    for path in (ROOT / "jaxmon" / "reference").glob("*.py"):
+    """Static: no module under jaxmon/reference imports jax or non-reference jaxmon code (but
+    jaxmon.models, the standard-library reader of the shared model files)."""
+    paths = [*(ROOT / "jaxmon" / "reference").glob("*.py"), ROOT / "jaxmon" / "models" / "__init__.py"]
+    for path in paths:
         for node in ast.walk(ast.parse(path.read_text())):
             names = []
             if isinstance(node, ast.Import):
@@ -204,7 +205,7 @@ def test_reference_imports_no_jax():
             for m in names:
                 assert m.split(".")[0] not in ("jax", "jaxlib", "equinox"), (path, m)
                 if m.split(".")[0] == "jaxmon":
-                    assert m.startswith("jaxmon.reference"), (path, m)
+                    assert m.startswith(("jaxmon.reference", "jaxmon.models")), (path, m)
 
 
 def test_reference_runs_without_jax():

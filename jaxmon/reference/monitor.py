@@ -54,6 +54,8 @@ from typing import Any
 
 import numpy as np
 
+from jaxmon.models import path as _model_path
+from jaxmon.models import read_toml as _read_model_toml
 from jaxmon.reference.robot import RobotModel, fast_momentum_terms, load_robot
 
 __all__ = [
@@ -71,7 +73,7 @@ __all__ = [
     "run_monitor",
 ]
 
-_TUNINGS = pathlib.Path(__file__).resolve().parents[2] / "models" / "tunings.toml"
+_TUNINGS = _model_path("tunings.toml")
 _FIELDS = ("m_max", "m_c", "a", "epsilon", "zeta", "xi", "e_m", "iota")
 
 
@@ -202,9 +204,8 @@ def e_m_per_joint(tuning: TuningParams, n: int) -> list[float]:
 
 def load_tuning(name_or_path: str | pathlib.Path) -> TuningParams:
     """A tuning by name ("fig7a", "fig7b", "fig7c", "fig8a", "fig8b": the paper's Tab. 1 / 2,
-    from ``models/tunings.toml``) or from a TOML file with one key per field."""
-    with open(_TUNINGS, "rb") as f:
-        tables = tomllib.load(f)
+    from ``jaxmon/models/tunings.toml``) or from a TOML file with one key per field."""
+    tables = _read_model_toml("tunings.toml")
     if str(name_or_path) in tables:
         return as_tuning(tables[str(name_or_path)])
     path = pathlib.Path(name_or_path)

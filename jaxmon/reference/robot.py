@@ -2,17 +2,17 @@
 
 This module shares no code with :mod:`jaxmon.robot` (the JAX model); it reads the same URDF
 (example-robot-data's ``panda.urdf``, found through the installed cmeel distribution) and the same
-parameter files in ``models/``, and must give the same numbers.
+parameter files in ``jaxmon/models/``, and must give the same numbers.
 
 Model (identical to the JAX model's documented one):
 
 - ``"panda"``: the 7 arm joints active, the finger joints locked at 0.
 - ``"panda_planar"``: joints 2, 4, 6 active; 1, 3, 5 locked at 0; 7 locked at pi/4; fingers at 0,
   so the plate moves in the base x-z plane.
-- ``end_effector="flat"`` adds the plate of ``models/flat_end_effector.toml`` rigidly to
+- ``end_effector="flat"`` adds the plate of ``jaxmon/models/flat_end_effector.toml`` rigidly to
   ``panda_hand``; ``None`` keeps exactly the URDF's inertias (end-effector frame: the flange
   ``panda_link8``; no contact points).
-- ``B``, ``K``, ``D`` from ``models/panda_flexible.toml``.
+- ``B``, ``K``, ``D`` from ``jaxmon/models/panda_flexible.toml``.
 
 Formulation (deliberately different from the JAX model's Jacobian sums):
 
@@ -46,10 +46,11 @@ import dataclasses
 import importlib.metadata
 import math
 import pathlib
-import tomllib
 import xml.etree.ElementTree as ET
 
 import numpy as np
+
+from jaxmon.models import read_toml as _read_model_toml
 
 __all__ = [
     "RobotModel",
@@ -73,7 +74,6 @@ __all__ = [
 ]
 
 NAMES = ("panda", "panda_planar")
-_MODELS = pathlib.Path(__file__).resolve().parents[2] / "models"
 _G = 9.81
 #: panda_joint7's lock value in the planar model (aligns the plate's x axis with the base x axis).
 Q7_PLANAR = math.pi / 4
@@ -234,8 +234,7 @@ class RobotModel:
 
 
 def _read_toml(name: str) -> dict:
-    with open(_MODELS / name, "rb") as f:
-        return tomllib.load(f)
+    return _read_model_toml(name)
 
 
 _CACHE: dict = {}
@@ -250,7 +249,7 @@ def load_robot(
     Args:
         name: "panda" (7 arm joints) or "panda_planar" (joints 2, 4, 6; 1, 3, 5 locked at 0;
             7 locked at pi/4; fingers at 0).
-        end_effector: "flat" (the plate of ``models/flat_end_effector.toml``: 2 contact corners
+        end_effector: "flat" (the plate of ``flat_end_effector.toml``: 2 contact corners
             for the planar model, 4 for the full one) or None (the URDF's inertias only).
         plate_mass: the plate's mass [kg] instead of the TOML's (at the same centre).
         plate_inertia: the plate's inertia about the last joint's axis through its centre

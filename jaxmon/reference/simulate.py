@@ -44,7 +44,7 @@ plant steps with the motor torque held. At step k, t_k = k dt (k = 0 .. n_steps 
 
 The plant starts at rest at q0 = IK(P0) with the springs pre-loaded by gravity,
 theta0 = q0 + g(q0) / K (true K). Plan and references: :mod:`jaxmon.reference.trajectory`.
-The defaults are read from ``models/closed_loop.toml`` (the same data file as the JAX side).
+The defaults are read from ``jaxmon/models/closed_loop.toml`` (the same data file as the JAX side).
 
 Noise: NumPy cannot reproduce JAX's PRNG. ``simulate(..., noise=z)`` takes standard-normal draws
 z of shape [T, 4, n] (rows: q, qd, theta, tau_J) and adds z * (noise_q, noise_qd, noise_q,
@@ -63,13 +63,13 @@ from __future__ import annotations
 import dataclasses
 import enum
 import math
-import pathlib
-import tomllib
 from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
+from jaxmon.models import path as _model_path
+from jaxmon.models import read_toml as _read_model_toml
 from jaxmon.reference.monitor import MomentumObserver, MonitorResult, as_tuning, load_tuning
 from jaxmon.reference.monitor import run_monitor as _run_monitor
 from jaxmon.reference.plant import (
@@ -99,7 +99,7 @@ __all__ = [
     "simulate",
 ]
 
-CONFIG_FILE = pathlib.Path(__file__).resolve().parents[2] / "models" / "closed_loop.toml"
+CONFIG_FILE = _model_path("closed_loop.toml")
 STATUS_OK, STATUS_DIVERGED, STATUS_INVALID = 0, 1, 2
 STATUS_NAMES = ("ok", "diverged", "invalid")
 #: true joint speed above which a run counts as diverged [rad/s]
@@ -152,8 +152,7 @@ _MODE_CONSTANTS = (
 
 
 def _read_defaults() -> dict:
-    with open(CONFIG_FILE, "rb") as f:
-        d = tomllib.load(f)
+    d = _read_model_toml("closed_loop.toml")
     t, c, k, m, z = d["task"], d["control"], d["contact"], d["monitor"], d["noise"]
     return {
         "robot": "panda_planar",
@@ -185,7 +184,7 @@ _D = _read_defaults()
 class SimConfig:
     """Settings of the closed loop (the fields of ``jaxmon.SimConfig``).
 
-    Attributes: see ``models/closed_loop.toml``, where each default is documented.
+    Attributes: see ``jaxmon/models/closed_loop.toml``, where each default is documented.
     """
 
     robot: str = _D["robot"]
@@ -537,7 +536,7 @@ def simulate(
         scenario: a :class:`Scenario`, a mapping, or any object with its attribute names
             (e.g. ``jaxmon.Scenario``); None: the defaults.
         config: a :class:`SimConfig`, a mapping, any object with its attribute names (e.g.
-            ``jaxmon.SimConfig``), or None (``models/closed_loop.toml``).
+            ``jaxmon.SimConfig``), or None (``jaxmon/models/closed_loop.toml``).
         params: a ``jaxmon.Params`` (or a tree with its names) read as plain numbers
             (:func:`as_params`): its task, control, contact, monitor and noise numbers replace
             the config's; ``believed`` is the arm of the planner, controller and observer,
