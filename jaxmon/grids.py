@@ -23,6 +23,9 @@ import numpy as np
 AXES = ("alpha_deg", "x_imp", "beta_deg")
 #: Named grids.
 GRID_NAMES = ("paper", "small")
+_AXIS_FORMS = "a number, a non-empty list of numbers or a table {start, stop, step}"
+#: most values one axis of a grid file may have
+MAX_AXIS_VALUES = 1_000_000
 # axis -> (open lower bound, open upper bound, unit), the values jaxmon.Scenario accepts
 _BOUNDS = {"alpha_deg": (0.0, 180.0, "deg"), "x_imp": (-math.inf, math.inf, "m"),
            "beta_deg": (-60.0, 60.0, "deg")}
@@ -33,8 +36,14 @@ def inclusive_range(start: float, stop: float, step: float) -> tuple[float, ...]
 
     Rounding makes e.g. 0.2 + 7 * 0.02 exactly the float 0.34 a user would type.
     """
-    n = math.floor((stop - start) / step * (1 + 1e-12) + 1e-9) + 1
+    n = math.floor(_range_steps(start, stop, step)) + 1
     return tuple(round(start + k * step, 12) + 0.0 for k in range(n))
+
+
+def _range_steps(start: float, stop: float, step: float) -> float:
+    """(stop - start) / step with ``inclusive_range``'s slack: its length is floor(this) + 1
+    (may be inf: counted before anything is built)."""
+    return (stop - start) / step * (1 + 1e-12) + 1e-9
 
 
 @dataclasses.dataclass(frozen=True)
@@ -59,13 +68,15 @@ class Grid:
             object.__setattr__(self, axis, values)
             lo, hi, unit = _BOUNDS[axis]
             if not values:
-                raise ValueError(f"grid {self.name}: axis {axis} is empty")
+                raise ValueError(f"grid {self.name}: axis {axis} is empty; allowed: {_AXIS_FORMS}")
             for v in values:
                 if not (math.isfinite(v) and lo < v < hi):
                     allowed = "a finite number" if math.isinf(lo) else f"{lo:g} < {axis} < {hi:g} {unit}"
                     raise ValueError(f"grid {self.name}: {axis} = {v!r}; allowed: {allowed}")
             if len(set(values)) != len(values):
-                raise ValueError(f"grid {self.name}: axis {axis} repeats a value")
+                dup = next(v for i, v in enumerate(values) if v in values[:i])
+                raise ValueError(f"grid {self.name}: axis {axis} repeats {dup!r}; allowed: "
+                                 "distinct values")  # fmt: skip
 
     @property
     def shape(self) -> tuple[int, int, int]:
@@ -101,7 +112,7 @@ def small_grid() -> Grid:
 def _axis_values(value: Any, axis: str, where: str) -> tuple[float, ...]:
     def number(v: Any, what: str) -> float:
         if isinstance(v, bool) or not isinstance(v, (int, float)):
-            raise ValueError(f"{where}: {what} = {v!r} must be a number")  # noqa: TRY004 - user input
+            raise ValueError(f"{where}: {what} = {v!r}; allowed: a number")  # noqa: TRY004
         return float(v)
 
     if isinstance(value, dict):
@@ -112,14 +123,20 @@ def _axis_values(value: Any, axis: str, where: str) -> tuple[float, ...]:
                 f"(got {sorted(keys)})"
             )
         start, stop, step = (number(value[k], f"{axis}.{k}") for k in ("start", "stop", "step"))
+        for k, v in (("start", start), ("stop", stop), ("step", step)):
+            if not math.isfinite(v):
+                raise ValueError(f"{where}: {axis}.{k} = {v!r}; allowed: a finite number")
         if not step > 0:
             raise ValueError(f"{where}: {axis}.step = {step!r}; allowed: a number > 0")
         if not stop >= start:
-            raise ValueError(f"{where}: {axis}.stop = {stop!r} < start = {start!r}")
-        values = inclusive_range(start, stop, step)
-        if len(values) > 1_000_000:
-            raise ValueError(f"{where}: {axis} has {len(values)} values; at most 1e6 allowed")
-        return values
+            raise ValueError(f"{where}: {axis}.stop = {stop!r} < start = {start!r}; "
+                             "allowed: stop >= start")  # fmt: skip
+        steps = _range_steps(start, stop, step)  # counted first: a tiny step would fill memory
+        if not steps < MAX_AXIS_VALUES:
+            n = f"{math.floor(steps) + 1:.3g}" if math.isfinite(steps) else "too many"
+            raise ValueError(f"{where}: {axis} = {{start = {start:g}, stop = {stop:g}, step = "
+                             f"{step:g}}} has {n} values; allowed: at most {MAX_AXIS_VALUES}")
+        return inclusive_range(start, stop, step)
     if isinstance(value, list):
         return tuple(number(v, f"{axis}[{i}]") for i, v in enumerate(value))
     return (number(value, axis),)
@@ -137,9 +154,11 @@ def load_grid(path: str | pathlib.Path) -> Grid:
     if not path.is_file():
         raise FileNotFoundError(f"grid file {str(path)!r} not found")
     try:
-        d = tomllib.loads(path.read_text())
+        d = tomllib.loads(path.read_text(encoding="utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise ValueError(f"grid file {path}: not valid TOML: {exc}") from None
+    except OSError as exc:
+        raise ValueError(f"grid file {path}: not readable ({exc.strerror or exc})") from None
     missing = [a for a in AXES if a not in d]
     unknown = sorted(set(d) - set(AXES))
     if missing or unknown:

@@ -49,6 +49,11 @@ _RULES = {
 }
 
 
+def _is_number(x: Any) -> bool:
+    """An int or float as TOML gives them (not a bool, a string, a date, a list or a table)."""
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
 def _is_traced(x: Any) -> bool:
     return isinstance(x, jax.core.Tracer)
 
@@ -263,6 +268,10 @@ def _from_mapping(d: dict[str, Any], where: str) -> Tuning:
         if unknown:
             parts.append(f"unknown keys {unknown}")
         raise ValueError(f"{where}: {'; '.join(parts)}; expected exactly {list(TUNING_FIELDS)}")
+    for f in TUNING_FIELDS:  # Tuning() skips values that are not numbers (pytree placeholders)
+        v = d[f]
+        if not (_is_number(v) or (f == "e_m" and isinstance(v, list))):
+            raise ValueError(f"{where}: {f} = {v!r}; allowed: {_RULES[f][1]}")
     try:
         return Tuning(**{f: d[f] for f in TUNING_FIELDS})
     except ValueError as exc:
@@ -291,11 +300,17 @@ def load_tuning(path: str | pathlib.Path) -> Tuning:
         FileNotFoundError: if ``path`` does not exist.
     """
     path = pathlib.Path(path)
-    with open(path, "rb") as f:
-        try:
-            d = tomllib.load(f)
-        except tomllib.TOMLDecodeError as exc:
-            raise ValueError(f"{path}: not valid TOML: {exc}") from None
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise
+    except (OSError, UnicodeDecodeError) as exc:
+        why = getattr(exc, "strerror", None) or exc
+        raise ValueError(f"{path}: not readable TOML ({why})") from None
+    try:
+        d = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"{path}: not valid TOML: {exc}") from None
     return _from_mapping(d, str(path))
 
 

@@ -167,9 +167,10 @@ def _spread(name: str, body: Any, params: Params, where: str) -> Spread:
         s = Spread(name, dist, spread=num["spread"])
     else:
         if "low" in num or "high" in num:
-            if not ("low" in num and "high" in num) or not num["low"] < num["high"]:
-                raise ValueError(f"{where}: [{name}] needs both low and high, low < high")
-            low, high = num["low"], num["high"]
+            low, high = num.get("low"), num.get("high")
+            if low is None or high is None or not low < high or not math.isfinite(high - low):
+                raise ValueError(f"{where}: [{name}] low = {low!r}, high = {high!r}; allowed: "
+                                 "both given, low < high (a finite range)")  # fmt: skip
         elif dist == "uniform" and "spread" in num and 0 < num["spread"] < 1:
             low, high = 1.0 - num["spread"], 1.0 + num["spread"]
         else:
@@ -210,7 +211,7 @@ def load_uncertainty(spec: Any, params: Params | None = None) -> Uncertainty | N
         except FileNotFoundError:
             raise ValueError(f"uncertainty file {s!r} not found; allowed: default, none or a "
                              "TOML file") from None  # fmt: skip
-        except (OSError, tomllib.TOMLDecodeError) as exc:
+        except (OSError, tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
             raise ValueError(f"{where}: not readable TOML ({exc})") from None
     spreads = tuple(_spread(k, v, params, where) for k, v in data.items())
     if not spreads:

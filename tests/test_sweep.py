@@ -62,8 +62,8 @@ def test_grid_file(tmp_path):
         ("alpha_deg = [0, 90]\nx_imp = 0.3\nbeta_deg = 0\n", r"alpha_deg = 0.0; allowed: 0 < alpha_deg < 180"),
         ("alpha_deg = 90\nx_imp = 0.3\nbeta_deg = {start = 0, stop = 1, step = 0}\n", r"step = 0.0; allowed"),
         ("alpha_deg = 90\nx_imp = 0.3\nbeta_deg = {start = 2, stop = 1, step = 1}\n", r"stop = 1.0 < start"),
-        ("alpha_deg = 90\nx_imp = 'a'\nbeta_deg = 0\n", r"x_imp = 'a' must be a number"),
-        ("alpha_deg = [90, 90]\nx_imp = 0.3\nbeta_deg = 0\n", r"repeats a value"),
+        ("alpha_deg = 90\nx_imp = 'a'\nbeta_deg = 0\n", r"x_imp = 'a'; allowed: a number"),
+        ("alpha_deg = [90, 90]\nx_imp = 0.3\nbeta_deg = 0\n", r"repeats 90.0; allowed: distinct values"),
         ("alpha_deg = = 1", r"not valid TOML"),
     ],
 )

@@ -202,6 +202,10 @@ def e_m_per_joint(tuning: TuningParams, n: int) -> list[float]:
     return [tuning.e_m] * n
 
 
+def _is_number(x: Any) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
 def load_tuning(name_or_path: str | pathlib.Path) -> TuningParams:
     """A tuning by name ("fig7a", "fig7b", "fig7c", "fig8a", "fig8b": the paper's Tab. 1 / 2,
     from ``jaxmon/models/tunings.toml``) or from a TOML file with one key per field."""
@@ -214,8 +218,22 @@ def load_tuning(name_or_path: str | pathlib.Path) -> TuningParams:
             f"unknown tuning {str(name_or_path)!r}; allowed: {', '.join(tables)} "
             "or the path of a TOML file with keys " + ", ".join(_FIELDS)
         )
-    with open(path, "rb") as f:
-        return as_tuning(tomllib.load(f))
+    where = f"tuning file {path}"
+    try:
+        d = tomllib.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise ValueError(f"{where}: not readable TOML ({exc})") from None
+    unknown = sorted(set(d) - set(_FIELDS))
+    if unknown:
+        raise ValueError(f"{where}: unknown keys {unknown}; allowed: {', '.join(_FIELDS)}")
+    for f, v in d.items():  # as_tuning is lenient with Python objects ("10" -> 10); a file is not
+        if not (_is_number(v) or (f == "e_m" and isinstance(v, list) and all(map(_is_number, v)))):
+            allowed = "a number (e_m: or a list of numbers, one per joint)"
+            raise ValueError(f"{where}: {f} = {v!r}; allowed: {allowed}")
+    try:
+        return as_tuning(d)
+    except ValueError as exc:
+        raise ValueError(f"{where}: {exc}") from None
 
 
 # ------------------------------------------------------------------------------------------
