@@ -201,9 +201,11 @@ def _reference_files(plots, ref, logs, good, first, out):
     cols = ["tau_s"] + [f"{p}_{j + 1}" for p in ("dq_mean", "dq_std", "dq_d_model") for j in range(ref.n)]
     data = np.column_stack([ref.tau, ref.dq, ref.dq_std, model])
     np.savetxt(out / "reference.csv", data, delimiter=",", header=",".join(cols), comments="", fmt="%.10g")
-    plt = plots._plt()
+    from matplotlib.figure import Figure
+
     names = plots.joint_labels(ref.n, ref.joint_names)
-    fig, axes = plt.subplots(ref.n, 1, figsize=(6.0, 1.9 * ref.n + 0.6), sharex=True, squeeze=False)
+    fig = Figure(figsize=(6.0, 1.9 * ref.n + 0.6))
+    axes = fig.subplots(ref.n, 1, sharex=True, squeeze=False)
     for j, ax in enumerate(axes[:, 0]):
         ms = ref.tau * 1e3
         ax.fill_between(ms, ref.dq[:, j] - ref.dq_std[:, j], ref.dq[:, j] + ref.dq_std[:, j],
@@ -218,7 +220,6 @@ def _reference_files(plots, ref, logs, good, first, out):
     axes[0, 0].set_title(f"post-impact reference from {ref.n_runs} nominal runs", fontsize=9)
     fig.tight_layout()
     fig.savefig(out / "reference.png", dpi=150)
-    plt.close(fig)
 
 
 if __name__ == "__main__":

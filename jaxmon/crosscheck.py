@@ -748,16 +748,14 @@ def write_csv(rows: Sequence[Row], path: pathlib.Path) -> None:
 
 def plot_impact(label: str, traces: dict, path: pathlib.Path) -> None:
     """Joint velocities through the impact: jaxmon (Hunt-Crossley), MuJoCo C, MJX (rigid plant)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure  # no pyplot: no backend chosen for the caller
 
     tr = traces["impact"]
     t0 = tr["k_contact"] * H
     t = (tr["t"] - t0) * 1e3
     w = (t > -3) & (t < IMPACT_AFTER * 1e3)
-    fig, axes = plt.subplots(3, 1, figsize=(6.5, 6.5), sharex=True)
+    fig = Figure(figsize=(6.5, 6.5))
+    axes = fig.subplots(3, 1, sharex=True)
     for i, ax in enumerate(axes):
         ax.plot(t[w], tr["jaxmon"][w, i], "k-", lw=1.5, label="jaxmon (Hunt-Crossley)")
         ax.plot(t[w], tr["mujoco"][w, i], "C0--", lw=1.2, label="MuJoCo C")
@@ -772,7 +770,6 @@ def plot_impact(label: str, traces: dict, path: pathlib.Path) -> None:
     axes[-1].set_xlabel("time from first contact [ms]")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
 
 
 def register(parser: argparse.ArgumentParser) -> None:

@@ -224,7 +224,6 @@ def _plot(args, log, trace, tuning, verdict: str) -> None:
     from jaxmon import plots
     from jaxmon.cli import UsageError
 
-    plt = plots._plt()
     case = {
         "t": log.t,
         "qd": log.dq,
@@ -242,5 +241,3 @@ def _plot(args, log, trace, tuning, verdict: str) -> None:
         fig.savefig(args.plot, dpi=150)
     except OSError as exc:
         raise UsageError(f"--plot {str(args.plot)!r}: {exc.strerror or exc}") from None
-    finally:
-        plt.close(fig)

@@ -10,8 +10,10 @@
   red. One column per scenario, so expected and unexpected cases sit side by side as in Fig. 6a.
 
 The data behind each figure is available as plain arrays (:func:`fig4_data`,
-:func:`fig6a_data`) for CSV export. matplotlib is imported lazily, with the Agg backend when no
-display is set, so importing this module is cheap.
+:func:`fig6a_data`) for CSV export. Each function returns a ``matplotlib.figure.Figure`` built
+without pyplot: no global figure state and no backend chosen for the caller (``fig.savefig``
+renders files without one; nothing is registered with pyplot, so nothing needs closing).
+matplotlib is imported lazily, so importing this module is cheap.
 """
 
 from __future__ import annotations
@@ -40,16 +42,11 @@ def joint_labels(n: int, names: Sequence[str] | None = None) -> list[str]:
     return [f"joint {str(s).rsplit('joint', 1)[-1]}" for s in names]
 
 
-def _plt():
-    import os
+def _new_figure(figsize: tuple[float, float]):
+    """A pyplot-free ``matplotlib.figure.Figure`` with the constrained layout."""
+    from matplotlib.figure import Figure
 
-    import matplotlib
-
-    if not os.environ.get("DISPLAY") and matplotlib.get_backend().lower() != "agg":
-        matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+    return Figure(figsize=figsize, layout="constrained")
 
 
 def _rcparams() -> dict[str, Any]:
@@ -100,16 +97,16 @@ def fig4(
     Returns:
         The matplotlib ``Figure``.
     """
-    plt = _plt()
     t, r = np.asarray(t, float), np.asarray(r, float)
     n = r.shape[1]
     dr = fig4_data(t, r)
     rb = np.broadcast_to(np.asarray(r_b, float), (n,))
     labels = joint_labels(n, names)
-    with plt.rc_context(_rcparams()):
-        fig, (ax_r, ax_d) = plt.subplots(
-            2, 1, sharex=True, figsize=(6.0, 4.6), layout="constrained"
-        )
+    import matplotlib
+
+    with matplotlib.rc_context(_rcparams()):
+        fig = _new_figure(figsize=(6.0, 4.6))
+        ax_r, ax_d = fig.subplots(2, 1, sharex=True)
         for i in range(n):
             c = JOINT_COLOURS[i % len(JOINT_COLOURS)]
             ax_r.plot(t, r[:, i], color=c, lw=1.2, label=labels[i])
@@ -235,7 +232,8 @@ def fig6a(
     Returns:
         The matplotlib ``Figure``.
     """
-    plt = _plt()
+    import matplotlib
+
     data = [
         fig6a_data(
             c["t"], c["qd"], c["qd_d"], c["lb"], c["ub"], c["detected"], e_m=e_m, m_c=m_c, xi=xi
@@ -246,15 +244,9 @@ def fig6a(
     e_ms = np.broadcast_to(np.asarray(e_m, float), (n,))
     labels = joint_labels(n, names)
     ncol = len(cases)
-    with plt.rc_context(_rcparams()):
-        fig, axes = plt.subplots(
-            n,
-            ncol,
-            sharex="col",
-            figsize=(max(3.4 * ncol + 0.6, 6.0), 1.5 * n + 1.0),
-            layout="constrained",
-            squeeze=False,
-        )
+    with matplotlib.rc_context(_rcparams()):
+        fig = _new_figure(figsize=(max(3.4 * ncol + 0.6, 6.0), 1.5 * n + 1.0))
+        axes = fig.subplots(n, ncol, sharex="col", squeeze=False)
         for j, (case, d) in enumerate(zip(cases, data)):
             t = d["t"]
             if d["shown"].any():

@@ -87,6 +87,23 @@ class Table:
         for i in range(len(self)):
             yield {k: v[i].item() for k, v in self._data.items()}
 
+    def to_pandas(self):
+        """The table as a ``pandas.DataFrame``: the same columns in the same order, numeric and
+        bool columns with their dtype, text columns as pandas strings; each column a copy.
+        pandas is imported only here: jaxmon does not depend on it.
+
+        Raises:
+            ImportError: pandas is not installed (the message says how to install it).
+        """
+        try:
+            import pandas as pd
+        except ImportError as exc:
+            raise ImportError(
+                "Table.to_pandas needs pandas, which jaxmon does not install: "
+                "pip install pandas (or read the columns as NumPy arrays: table[name])"
+            ) from exc
+        return pd.DataFrame({k: v.copy() for k, v in self._data.items()}, columns=list(self.columns))
+
     def to_csv(self, path: str | pathlib.Path | None = None) -> str:
         """The table as CSV text (NaN as blank, floats as their shortest exact repr); written
         atomically to ``path`` if given."""
@@ -197,17 +214,15 @@ def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
     return runs
 
 
-def plot_expected_vs_beta(evb: Table, path: str | pathlib.Path, title: str | None = None) -> None:
-    """Fig. 7 of the paper: expected-classification percentage against beta, one panel per
+def expected_vs_beta_figure(evb: Table, title: str | None = None):
+    """Fig. 7 of the paper as a ``matplotlib.figure.Figure`` (built without pyplot, so no backend
+    is chosen for the caller): expected-classification percentage against beta, one panel per
     tuning, the range of inclinations that is ALWAYS classified Expected (100 %) shaded."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
 
     names = list(dict.fromkeys(evb["tuning"].tolist()))
-    fig, axes = plt.subplots(1, len(names), figsize=(max(5.0, 3.6 * len(names) + 0.6), 3.4),
-                             sharey=True, squeeze=False)
+    fig = Figure(figsize=(max(5.0, 3.6 * len(names) + 0.6), 3.4))
+    axes = fig.subplots(1, len(names), sharey=True, squeeze=False)
     for k, (ax, name) in enumerate(zip(axes[0], names, strict=True)):
         t = evb.where(evb["tuning"] == name)
         beta, pct = t["beta_deg"], t["expected_percent"]
@@ -229,7 +244,11 @@ def plot_expected_vs_beta(evb: Table, path: str | pathlib.Path, title: str | Non
     if title:
         fig.suptitle(title, fontsize=8)
     fig.tight_layout()
+    return fig
+
+
+def plot_expected_vs_beta(evb: Table, path: str | pathlib.Path, title: str | None = None) -> None:
+    """Write :func:`expected_vs_beta_figure` to ``path`` as a PNG (atomically, 150 dpi)."""
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=150)
-    plt.close(fig)
+    expected_vs_beta_figure(evb, title).savefig(buf, format="png", dpi=150)
     write_atomic(path, buf.getvalue())

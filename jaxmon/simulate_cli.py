@@ -246,7 +246,6 @@ def _plots(jm, args, log, out, tuning, verdict: str, say=print) -> list[str]:
     from jaxmon import plots
     from jaxmon.cli import UsageError
 
-    plt = plots._plt()
     try:
         args.out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -257,7 +256,6 @@ def _plots(jm, args, log, out, tuning, verdict: str, say=print) -> list[str]:
     )
     fig = plots.fig4(log.t, log.r, log.r_b, out.detected, t_d=float(log.t_d), title=label)
     fig.savefig(args.out / "fig4.png", dpi=150)
-    plt.close(fig)
     fig = plots.fig6a(
         [plots.monitor_case(log, out, title=label)],
         e_m=np.asarray(tuning.e_m, float),  # one number, or one per joint
@@ -265,6 +263,5 @@ def _plots(jm, args, log, out, tuning, verdict: str, say=print) -> list[str]:
         xi=float(tuning.xi),
     )
     fig.savefig(args.out / "fig6a.png", dpi=150)
-    plt.close(fig)
     say(f"wrote {args.out / 'fig4.png'} and {args.out / 'fig6a.png'}")
     return [str(args.out / "fig4.png"), str(args.out / "fig6a.png")]
