@@ -2,8 +2,10 @@
 
 Each subcommand lives in its own module, which defines ``register(parser)`` (add the
 subcommand's arguments to an ``argparse`` parser) and ``run(args) -> int`` (the exit code).
-Bad input exits with code 2 and ONE line on stderr (``UsageError`` or argparse's own errors),
-never a traceback.
+Only the module of the command being run is imported (its arguments registered): ``jaxmon
+--help`` imports no command module, ``jaxmon monitor LOG`` only :mod:`jaxmon.monitor_cli`, and so
+neither loads JAX or MuJoCo. Bad input exits with code 2 and ONE line on stderr
+(``UsageError`` or argparse's own errors), never a traceback.
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+from collections.abc import Sequence
 
 #: subcommand -> (module, one-line help). Modules are imported lazily (fast --help).
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -37,32 +40,44 @@ class _Parser(argparse.ArgumentParser):
         raise SystemExit(2)
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(commands: Sequence[str] | None = None) -> argparse.ArgumentParser:
+    """The ``jaxmon`` parser: every command listed, the arguments of ``commands`` registered
+    (their modules imported; default all of them, [] none)."""
     parser = _Parser(prog="jaxmon", description=__doc__.splitlines()[0])
     parser.add_argument("--version", action="store_true", help="print the version and exit")
     sub = parser.add_subparsers(dest="command", parser_class=_Parser, metavar="COMMAND")
+    wanted = set(COMMANDS if commands is None else commands)
     for name, (module, help_) in COMMANDS.items():
         p = sub.add_parser(name, help=help_, description=help_)
-        importlib.import_module(module).register(p)
+        if name in wanted:
+            importlib.import_module(module).register(p)
     return parser
+
+
+def _command(argv: Sequence[str]) -> str | None:
+    """The command word of ``argv``: its first argument that is not an option (``jaxmon`` itself
+    has only flags, --help and --version)."""
+    return next((a for a in argv if not a.startswith("-")), None)
 
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
-    if argv and argv[0] not in COMMANDS and not argv[0].startswith("-"):
+    command = _command(argv)
+    if command is not None and command not in COMMANDS:
         print(
-            f"jaxmon: error: unknown command {argv[0]!r}; allowed: {', '.join(COMMANDS)}",
+            f"jaxmon: error: unknown command {command!r}; allowed: {', '.join(COMMANDS)}",
             file=sys.stderr,
         )
         return 2
-    args = build_parser().parse_args(argv)
+    parser = build_parser([] if command is None else [command])
+    args = parser.parse_args(argv)
     if args.version:
         from jaxmon import __version__
 
         print(__version__)
         return 0
     if args.command is None:
-        build_parser().print_help()
+        parser.print_help()
         return 0
     try:
         return int(importlib.import_module(COMMANDS[args.command][0]).run(args) or 0)
