@@ -44,11 +44,20 @@ def test_bench_bad_input_one_line(capsys):
     assert len(err) == 1 and "--cpu-devices" in err[0]
 
 
+#: bench --quick took 97 s wall (64 s CPU) on 2 cores at load average 6, well under a minute idle
+#: (README: < 1 min); 3x that is the most a default (not slow-marked) test may take
+QUICK_TIMEOUT_S = 300
+
+
 def test_bench_quick_smoke(tmp_path):
+    """Everything --quick measures runs and is reported (no timing is asserted); bounded by
+    QUICK_TIMEOUT_S, so a hang or a slowdown of the quick mode fails here instead of
+    holding the default test run for 10 minutes."""
     out = tmp_path / "bench.json"
     env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
     r = subprocess.run([sys.executable, "-m", "jaxmon.cli", "bench", "--quick", "--out", str(out)],
-                       capture_output=True, text=True, env=env, timeout=600, check=False)
+                       capture_output=True, text=True, env=env, timeout=QUICK_TIMEOUT_S,
+                       check=False)
     assert r.returncode == 0, r.stderr[-2000:]
     for what in ("jaxmon float64", "MuJoCo C", "NumPy reference", "MJX", "ratios", "FLOPs"):
         assert what in r.stdout

@@ -68,8 +68,28 @@ def test_mujoco_c_quantities_inside_tolerance(tilted):
 
 
 def test_rollout_rate_runs():
-    out = cc.mujoco_rollout_rate(n_scenarios=4, duration=0.002, nthread=2)
-    assert out["rate"] > 0 and out["nstep"] == 20 and out["final_state_finite"]
+    """mujoco.rollout (2 threads) steps every scenario exactly as a plain mj_step loop on that
+    scenario's own model does (the independent reference: platform pose, initial state), the
+    scenarios differ and move, and the rate is the timed run's scenario-steps per second."""
+    n = 3
+    out = cc.mujoco_rollout_rate(n_scenarios=n, duration=0.002, nthread=2, return_states=True)
+    st, models, s0 = out["states"], out["models"], out["initial_states"]
+    assert out["nstep"] == 20 and out["final_state_finite"] and st.shape[:2] == (n, 20)
+    assert out["rate"] == pytest.approx(n * out["nstep"] / out["wall_s"])
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    assert len({tuple(s) for s in s0}) == n  # three different scenarios
+    for i in range(n):
+        m = models[i]
+        d = mujoco.MjData(m)
+        mujoco.mj_resetData(m, d)
+        mujoco.mj_setState(m, d, s0[i], spec)
+        ref = np.empty_like(st[i])
+        for k in range(out["nstep"]):
+            mujoco.mj_step(m, d)
+            mujoco.mj_getState(m, d, ref[k], spec)
+        np.testing.assert_array_equal(st[i], ref)
+        assert d.time == pytest.approx(out["nstep"] * m.opt.timestep)
+        assert np.abs(d.qvel).max() > 0.05 and not np.allclose(d.qpos, s0[i][1 : 1 + m.nq])
 
 
 @pytest.mark.parametrize(

@@ -13,10 +13,7 @@ import numpy as np
 import pytest
 
 import jaxmon as jm
-
-reference = pytest.importorskip("jaxmon.reference")
-if not hasattr(reference, "run_monitor"):  # pragma: no cover - while it is being written
-    pytest.skip("jaxmon.reference.run_monitor does not exist yet", allow_module_level=True)
+from jaxmon import reference  # never skipped: the reference is part of the package
 
 MAX_WINDOW = 16
 KINDS = ("none", "one", "two_close", "two_far")

@@ -26,7 +26,7 @@ from jaxmon.cli import main
 from jaxmon.margin import margin_parts
 from jaxmon.monitor import run_monitor
 
-reference = pytest.importorskip("jaxmon.reference")
+reference = importlib.import_module("jaxmon.reference")
 tune_mod = importlib.import_module("jaxmon.tune")
 
 N = 3

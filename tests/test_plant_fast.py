@@ -1,5 +1,7 @@
 """The fast scalar (structure-of-arrays) plant and model terms equal the array formulation."""
 
+import re
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -60,11 +62,28 @@ def test_model_terms_match_robot_functions(planar, rng):
         np.testing.assert_allclose(t.Jdot_qd, Jdq, atol=TOL)
 
 
-def test_fusion_barrier_survives_compilation(planar):
-    """The identity conditional must stay in the optimised HLO (else XLA duplicates sin/cos)."""
+def test_fusion_barrier_survives_compilation(planar, monkeypatch):
+    """Every fusion barrier of the plant stays in the optimised HLO, and does its job.
+
+    As the closed loop calls it: vmapped over a block, the predicate unbatched and traced (a
+    loop counter). Each substep has two barriers (after the kinematics, before the solve): the
+    first substep's and the fori_loop body's give 4 conditionals. The control is the same
+    function with ``fusion_barrier`` an identity: no conditional at all (so the 4 are the
+    barriers), and XLA duplicates sin / cos into the consumer fusions (here 78 against 22 with
+    the barriers, jax 0.10.2); at least twice as many is required.
+    """
     cc = rfj.chain_consts(planar.pp)
     p, s = _setup(planar, 0.0)
-    tau = jnp.zeros(3)
-    f = jax.jit(jax.vmap(lambda b: rfj.integrate(cc, p, s, tau + b, 1e-4, 4, jnp.asarray(True))))
-    hlo = f.lower(jnp.zeros((8, 3))).compile().as_text()
-    assert "conditional(" in hlo
+
+    def counts():
+        f = jax.jit(jax.vmap(lambda b, k: rfj.integrate(cc, p, s, jnp.zeros(3) + b, 1e-4, 4, k >= 0),
+                             in_axes=(0, None)))
+        hlo = f.lower(jnp.zeros((8, 3)), jnp.int32(0)).compile().as_text()
+        return hlo.count("conditional("), len(re.findall(r"\b(?:sine|cosine)\(", hlo))
+
+    n_cond, n_trig = counts()
+    monkeypatch.setattr(rfj, "fusion_barrier", lambda tree, pred: tree)
+    n_cond0, n_trig0 = counts()
+    assert n_cond0 == 0, n_cond0
+    assert n_cond == 4, n_cond
+    assert 2 * n_trig <= n_trig0, (n_trig, n_trig0)

@@ -318,8 +318,6 @@ def test_tuning_from_toml(tmp_path):
 def test_jax_tuning_duck_typed():
     import jaxmon as jm
 
-    if not hasattr(jm, "tuning"):
-        pytest.skip("jm.tuning not available yet")
     assert ref.as_tuning(jm.tuning("fig7b")) == ref.load_tuning("fig7b")
 
 
@@ -533,8 +531,6 @@ def test_observer_trapezoid_matches_jax_observer():
     jax.config.update("jax_enable_x64", True)
     import jaxmon as jm
 
-    if not hasattr(jm, "observer_step"):
-        pytest.skip("jm.observer_step not available")
     robot = ref.load_robot("panda_planar")
     J = jm.load_robot("panda_planar")
     rng = np.random.default_rng(4)

@@ -56,7 +56,13 @@ def test_validation_names_field_value_and_rule(field, value, allowed):
 
 
 def test_e_m_zero_and_m_c_zero_are_allowed():
-    jm.Tuning(**{**GOOD, "e_m": 0.0, "m_c": 0, "m_max": 1})
+    """The closed ends of the ranges are accepted (and kept), the values just outside refused."""
+    t = jm.Tuning(**{**GOOD, "e_m": 0.0, "m_c": 0, "m_max": 1})
+    assert t.validate(dt=1e-3, n=3) is t
+    assert t.as_dict() == {**GOOD, "e_m": 0.0, "m_c": 0, "m_max": 1}
+    for field, value in (("e_m", -1e-12), ("m_c", -1), ("m_max", 0)):
+        with pytest.raises(ValueError, match=f"Tuning.{field}"):
+            jm.Tuning(**{**GOOD, "e_m": 0.0, "m_c": 0, "m_max": 1, field: value})
 
 
 def test_a_dt_check():
