@@ -220,6 +220,57 @@ def hlo_flops(text: str, trip_counts: bool = True) -> dict[str, Any]:
     return dict(flops=fl, transcendentals=tr, loops=loops, unknown_trips=unknown[0])
 
 
+def loop_fusions(text: str) -> dict[str, dict[str, int]]:
+    """Fusions in the bodies of an optimised HLO module's while loops.
+
+    Returns ``{op_name of the loop: {"fusions": fusion instructions in its body, nested loops
+    apart, "trips": known trip count (0 if unknown), "sine" / "cosine": transcendentals in the
+    body's fusions}}``; loops sharing an op_name are told apart by a `` #k`` suffix.
+    """
+    comps, entry = _parse_hlo(text)
+    out: dict[str, dict[str, int]] = {}
+
+    def ops(comp: str, seen: frozenset = frozenset()) -> dict[str, int]:
+        """Opcode counts of comp and the fusions / calls it makes (not its nested loops)."""
+        counts: dict[str, int] = {}
+        for ins in comps.get(comp, []):
+            counts[ins["op"]] = counts.get(ins["op"], 0) + 1
+            if ins["op"] in ("fusion", "call"):
+                for c in re.findall(r"(?:calls|to_apply)=%([\w.\-]+)", ins["rest"]):
+                    if c not in seen:
+                        for k, v in ops(c, seen | {c}).items():
+                            if k != "fusion" or ins["op"] == "call":
+                                counts[k] = counts.get(k, 0) + v
+        return counts
+
+    def walk(comp: str, seen: frozenset) -> None:
+        for ins in comps.get(comp, []):
+            rest = ins["rest"]
+            if ins["op"] == "while":
+                body = re.search(r"body=%([\w.\-]+)", rest).group(1)
+                m = re.search(r'"known_trip_count":\{"n":"(\d+)"\}', rest)
+                name = re.search(r'op_name="([^"]+)"', rest)
+                label = name.group(1) if name else ins["name"]
+                k, base = 1, label
+                while label in out:
+                    k += 1
+                    label = f"{base} #{k}"
+                c = ops(body)
+                out[label] = dict(fusions=c.get("fusion", 0), trips=int(m.group(1)) if m else 0,
+                                  sine=c.get("sine", 0), cosine=c.get("cosine", 0))
+                if body not in seen:
+                    walk(body, seen | {body})
+            elif ins["op"] in ("call", "conditional", "fusion"):
+                for c in re.findall(r"(?:to_apply|calls)=%([\w.\-]+)|branch_computations=\{([^}]*)\}",
+                                    rest):
+                    for name in re.findall(r"[\w.\-]+", " ".join(c)):
+                        if name in comps and name not in seen:
+                            walk(name, seen | {name})
+
+    walk(entry, frozenset({entry}))
+    return out
+
+
 # ---------------------------------------------------------------------------------------------
 # worker: one jaxmon sweep in a fresh process
 
@@ -231,18 +282,21 @@ def _worker(spec: dict) -> dict:
     (analyse the chunk program), hlo_out (write its HLO text) and sensor_noise (False: the
     what-if of a sweep that skips the noise draws of noise-free scenarios).
     """
+    from jaxmon import runtime
+
+    runtime.apply_xla_flags()  # as `jaxmon sweep` (inherited from the bench process already)
     import jax
 
     jax.config.update("jax_enable_x64", spec["dtype"] == "float64")
     import numpy as np
-    
+
     import jaxmon as jm
     # the module (``jaxmon.sweep`` the attribute is the function)
     sw = importlib.import_module("jaxmon.sweep")
     from jaxmon.grids import get_grid
     from jaxmon.scenario import Scenario, SimConfig
 
-    sw.enable_compilation_cache(spec["cache_dir"])
+    runtime.enable_compilation_cache(spec["cache_dir"])
     config = SimConfig(dtype=spec["dtype"], sensor_noise=spec.get("sensor_noise", True))
     load0 = os.getloadavg()[0]
     t0 = time.perf_counter()
@@ -256,7 +310,8 @@ def _worker(spec: dict) -> dict:
     steps = info["scenarios"] * config.duration / config.plant_dt
     out = dict(
         dtype=spec["dtype"], grid=spec["grid"], scenarios=info["scenarios"],
-        tunings=list(TUNINGS), devices=n_dev, block=info["block"], chunk=info["chunk"],
+        tunings=list(TUNINGS), devices=n_dev, devices_used=info["devices"].get("used", n_dev),
+        block=info["block"], chunk=info["chunk"], xla_flags=os.environ.get("XLA_FLAGS", ""),
         chunks=info["chunks"], duration_s=config.duration, plant_dt=config.plant_dt,
         plant_steps=steps, total_s=total, compile_s=compile_s, compute_s=compute_s,
         rate=steps / compute_s, rate_with_compile=steps / total, counts=info["counts"],
@@ -298,6 +353,7 @@ def _worker(spec: dict) -> dict:
             hlo_counts={op: len(re.findall(rf"\s{op}\(", text))
                         for op in ("fusion", "conditional", "while", "sine", "cosine", "custom-call")},
             temp_mb=getattr(mem, "temp_size_in_bytes", 0) / 2**20 if mem else None,
+            loop_fusions=loop_fusions(text),
         )
         out["flop_rate"] = out["flops_total"] / compute_s
         if spec.get("hlo_out"):
@@ -511,6 +567,16 @@ def report(r: dict) -> str:
         lines.append("  share of the flops (loop: trip count): " + "; ".join(
             f"{_short(k)} x{v[0]}: {100 * v[1] / j['flops_total']:.0f} %" for k, v in big))
         lines.append(f"  transcendentals per plant scenario-step: {j['transcendentals_total'] / steps:.0f}")
+        lf = j.get("loop_fusions") or {}
+        step = next((v for k, v in lf.items() if k.endswith("vmap(jit(_simulate))/while")), None)
+        sub = next((v for k, v in lf.items()
+                    if k.endswith("vmap(jit(_simulate))/while/body/closed_call/while")), None)
+        if step and sub:
+            lines.append(
+                f"  fusions per 1 kHz step: {step['fusions']} in the step + {sub['fusions']} x "
+                f"{sub['trips']} substeps = {step['fusions'] + sub['trips'] * sub['fusions']}; "
+                f"sin / cos per substep: {sub['sine']} / {sub['cosine']}; XLA_FLAGS: "
+                f"{j.get('xla_flags') or '(none)'}")
     if f32 and "disagreement" in r:
         for k, d in r["disagreement"].items():
             lines.append(f"float32 vs float64 verdicts ({k}): {d['differ']} of {d['rows']} rows differ "
@@ -549,14 +615,11 @@ def run(args: argparse.Namespace) -> int:
     n_cpu = args.cpu_devices or os.cpu_count() or 1
     do_f32 = not (args.quick or args.no_float32)
 
-    # entry point: x64 and CPU devices for the in-process parts (MuJoCo set-up, MJX)
-    import jax
+    # entry point: the runtime of `jaxmon sweep` (XLA flags, inherited by the worker processes),
+    # x64 and CPU devices for the in-process parts (MuJoCo set-up, MJX)
+    from jaxmon.runtime import setup_runtime
 
-    jax.config.update("jax_enable_x64", True)
-    try:
-        jax.config.update("jax_num_cpu_devices", n_cpu)
-    except RuntimeError:
-        pass
+    setup_runtime(x64=True, cpu_devices=n_cpu, cache=False)
 
     load_before = os.getloadavg()[0]
     result: dict[str, Any] = dict(jaxmon={})

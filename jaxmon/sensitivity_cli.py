@@ -40,16 +40,11 @@ import numpy as np
 from jaxmon.grids import GRID_NAMES, Grid, get_grid
 from jaxmon.margin import _max_window, margin_parts
 from jaxmon.results import Table, write_atomic
+from jaxmon.runtime import DEFAULT_CACHE_DIR, setup_runtime
 from jaxmon.scenario import Scenario, SimConfig
 from jaxmon.sensitivity import _split, boundary
 from jaxmon.simulate import STATUS_NAMES, simulate
-from jaxmon.sweep import (
-    DEFAULT_CACHE_DIR,
-    SweepInputError,
-    check_out_dir,
-    resolve_tunings,
-    setup_runtime,
-)
+from jaxmon.sweep import SweepInputError, check_out_dir, resolve_tunings
 from jaxmon.tuning import TUNING_NAMES, Tuning
 
 #: (CSV column, "scenario" | "tuning", field) of every derivative written, in CSV order.

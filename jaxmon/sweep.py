@@ -7,10 +7,12 @@ log with EVERY given tuning inside the same jitted function (the tunings are sta
 verdict margin of :mod:`jaxmon.margin` and the margin of (17)) so no log ever travels back to
 the host.
 
-Scenarios are processed in chunks of a fixed size; the last chunk is padded (with copies of its
-last scenario, dropped afterwards). A chunk is split into blocks of ``block`` scenarios; ONE
-single-device program (a vmapped block) is traced and compiled once per device, and the blocks
-go to the devices round-robin, dispatched asynchronously. The program, and with it every result
+Scenarios are processed in chunks of a fixed size (at most the sweep's, rounded up to a block);
+a chunk is split into blocks of ``block`` scenarios, the last chunk into as many as hold its rows,
+its last block padded (with copies of its last scenario, dropped afterwards). ONE single-device
+program (a vmapped block) is traced once and compiled once per device used (as many as get at
+least :data:`jaxmon.runtime.MIN_BLOCKS_PER_DEVICE` blocks each), and the blocks go to the
+devices round-robin, dispatched asynchronously. The program, and with it every result
 bit, is the same for any device count (an SPMD ``shard_map`` program is compiled differently for
 1 and N devices, which showed in the last bits once the physical numbers became traced inputs).
 
@@ -59,6 +61,13 @@ from jaxmon.results import (
     plot_expected_vs_beta,
     write_atomic,
 )
+from jaxmon.runtime import (
+    DEFAULT_CACHE_DIR,
+    check_sweep_memory,
+    enable_compilation_cache,  # noqa: F401  (jaxmon.sweep.enable_compilation_cache, as before)
+    setup_runtime,
+    sweep_devices,
+)
 from jaxmon.scenario import Scenario, SimConfig
 from jaxmon.simulate import STATUS_NAMES, STATUS_OK, _simulate, classify
 from jaxmon.tuning import TUNING_FIELDS, TUNING_NAMES, Tuning, load_tuning, stack_tunings, tuning
@@ -81,8 +90,6 @@ def default_block(n_scenarios: int) -> int:
     device count), so results stay bit-identical on any number of devices."""
     b = 1 << max(0, math.ceil(math.log2(max(1, math.ceil(n_scenarios / CHUNK_BLOCKS)))))
     return int(min(BLOCK, max(MIN_BLOCK, b)))
-#: Default persistent compilation cache of the command line (``$JAXMON_CACHE_DIR`` overrides).
-DEFAULT_CACHE_DIR = "~/.cache/jaxmon/jax"
 _FORMAT = 2  # version of the on-disk chunk / manifest layout
 _OUTPUTS = ("results.csv", "expected_vs_beta.csv", "fig7.png", "run.json")
 _TRACES = {"chunk": 0}  # incremented when _sweep_block is traced (once per device and sweep)
@@ -472,46 +479,6 @@ def _table(grid_points: dict[str, np.ndarray], seeds: int, names: Sequence[str],
     return Table(cols)
 
 
-def setup_runtime(
-    *, x64: bool = True, cpu_devices: int | None = None, split_cpu: bool = True,
-    cache: bool = True, cache_dir: str | os.PathLike | None = None,
-) -> None:
-    """Entry-point settings of the command line (never on import).
-
-    x64 on or off; on a CPU-only machine, one XLA device per core (or ``cpu_devices``) unless
-    ``XLA_FLAGS`` already forces a count or ``split_cpu`` is False; and the persistent
-    compilation cache in ``cache_dir`` (default ``$JAXMON_CACHE_DIR`` or DEFAULT_CACHE_DIR).
-    """
-    jax.config.update("jax_enable_x64", bool(x64))
-    if split_cpu or cpu_devices:
-        forced = "xla_force_host_platform_device_count" in os.environ.get("XLA_FLAGS", "")
-        n_cpu = cpu_devices or (os.cpu_count() or 1 if _cpu_only() and not forced else None)
-        if n_cpu:
-            try:
-                jax.config.update("jax_num_cpu_devices", int(n_cpu))
-            except RuntimeError:  # a backend is already running (e.g. called from Python)
-                pass
-    if cache:
-        enable_compilation_cache(cache_dir or os.environ.get("JAXMON_CACHE_DIR") or DEFAULT_CACHE_DIR)
-
-
-def enable_compilation_cache(path: str | os.PathLike = DEFAULT_CACHE_DIR) -> pathlib.Path | None:
-    """Switch on JAX's persistent compilation cache in ``path`` (for entry points, not on import).
-
-    Returns the folder, or None (with a warning on stderr) if it cannot be created.
-    """
-    p = pathlib.Path(path).expanduser()
-    try:
-        p.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        print(f"jaxmon: warning: no compilation cache ({p}: {exc.strerror or exc})", file=sys.stderr)
-        return None
-    jax.config.update("jax_compilation_cache_dir", str(p))
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
-    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
-    return p
-
-
 def sweep(
     tunings: str | Tuning | Sequence[str | Tuning] | Mapping[str, Tuning] = "fig7b",
     grid: str | os.PathLike | Grid = "small",
@@ -552,8 +519,9 @@ def sweep(
             them as traced inputs (the program before ``jm.Params`` existed: a benchmark
             baseline, ``jaxmon bench``; a changed value then recompiles). Not with
             ``uncertainty``.
-        chunk: scenarios per chunk (the unit of resume); rounded up to a multiple of ``block``.
-            The last chunk is padded with copies of its last scenario. Default
+        chunk: scenarios per chunk (the unit of resume); clamped to the number of scenarios,
+            then rounded up to a multiple of ``block``. The last chunk computes the blocks that
+            hold its rows, its last block padded with copies of its last scenario. Default
             ``CHUNK_BLOCKS * block``.
         block: scenarios vmapped together on one device; each device loops over its blocks.
             Results are bit-identical across device counts for the same ``block``. Default
@@ -562,7 +530,9 @@ def sweep(
             ``results.csv``, ``expected_vs_beta.csv``, ``fig7.png`` and ``run.json``.
         overwrite: replace an ``out_dir`` that holds a sweep with other settings.
         progress: show a tqdm bar (chunks, scenarios/s, ETA) on stderr.
-        devices: devices to shard the scenario axis over (default: this process's local devices).
+        devices: devices to shard the scenario axis over, all of them (default: of this
+            process's local devices as many as get >= ``jaxmon.runtime.MIN_BLOCKS_PER_DEVICE``
+            blocks each, :func:`jaxmon.runtime.sweep_devices`; at least one).
         process_index, process_count: this process's share of the chunks (default
             ``jax.process_index()`` / ``jax.process_count()``, i.e. from ``jax.distributed``);
             with several processes ``out_dir`` must be a folder all of them see.
@@ -573,7 +543,8 @@ def sweep(
         order seed, alpha_deg, x_imp, beta_deg (outermost first), tunings in the given order.
 
     Raises:
-        SweepInputError: bad grid, tunings, seeds, chunk, dtype or output folder.
+        SweepInputError: bad grid, tunings, seeds, chunk, dtype or output folder, or a sweep
+            whose size does not fit in memory (:func:`jaxmon.runtime.check_sweep_memory`).
     """
     t_start = time.perf_counter()
     config = config or SimConfig()
@@ -616,11 +587,21 @@ def sweep(
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
             raise SweepInputError(f"{what} = {v!r}; allowed: an integer >= 1")
     block = int(block)
-    devices = list(devices) if devices is not None else jax.local_devices()
+    explicit_devices = devices is not None
+    devices = list(devices) if explicit_devices else jax.local_devices()
     n_dev = len(devices)
-    chunk = int(math.ceil(int(chunk) / block) * block)
-    # the chunk, and with it the chunk files, do not depend on the devices: a run can resume on
-    # another device count
+    n_scen = len(grid) * int(seeds)
+    # a chunk larger than the sweep is clamped to the sweep (rounded up to a block): the blocks
+    # it drops held padding only. The chunk, and with it the chunk files, do not depend on the
+    # devices: a run can resume on another device count
+    chunk = int(math.ceil(min(int(chunk), n_scen) / block) * block)
+    n_blocks = math.ceil(n_scen / block)  # the last chunk computes its blocks with rows only
+    try:  # refused before anything is allocated (the grid's points, the chunks, the compile)
+        check_sweep_memory(len(grid), int(seeds), len(named), block, chunk,
+                           n_dev if explicit_devices else len(sweep_devices(devices, n_blocks)),
+                           config.n_steps, np.dtype(config.jdtype).itemsize)
+    except ValueError as exc:
+        raise SweepInputError(str(exc)) from None
     p_idx = jax.process_index() if process_index is None else int(process_index)
     p_cnt = jax.process_count() if process_count is None else int(process_count)
     if not 0 <= p_idx < p_cnt:
@@ -631,7 +612,6 @@ def sweep(
     names = tuple(n for n, _ in named)
     seeds = int(seeds)
     points = grid.points()
-    n_scen = len(grid) * seeds
     n_chunks = math.ceil(n_scen / chunk)
     settings = _settings(grid, seeds, named, config, chunk, block, params, uncertainty, sensor_noise)
     out_path = pathlib.Path(out_dir) if out_dir is not None else None
@@ -652,7 +632,10 @@ def sweep(
     max_window = max(int(t.m_max) for _, t in named)
     tun_host = _stacked(named, config)
     folded = _Folded(params) if fold_params else None
-    blocks_per_chunk = chunk // block
+
+    def blocks_in(i: int) -> int:
+        """Blocks of chunk i: the last chunk computes only the blocks that hold its rows."""
+        return math.ceil(rows(i) / block)
 
     def block_of(i: int, j: int) -> Scenario:
         """Block j of chunk i on the host (the last chunk padded with copies of its last row)."""
@@ -661,17 +644,22 @@ def sweep(
         return Scenario(**_scenario_arrays(points, seeds, idx, config, params, sensor_noise))
 
     compile_s = 0.0
+    jobs = [(i, j) for i in todo for j in range(blocks_in(i))]
+    # the devices compiled for: all given ones, else as many as the blocks pay for (each
+    # device compiles the program itself; jaxmon.runtime.sweep_devices)
+    used = devices if explicit_devices else sweep_devices(devices, len(jobs))
+    n_used = len(used)
     if todo:
         if progress:
-            print(f"jaxmon sweep: compiling for {n_dev} device(s), chunk {chunk} ...",
+            print(f"jaxmon sweep: compiling for {n_used} device(s), chunk {chunk} ...",
                   file=sys.stderr, flush=True)
         t0 = time.perf_counter()
         first = block_of(todo[0], 0)
-        tun_d = [jax.device_put(tun_host, d) for d in devices]
-        par_d = [None if fold_params else jax.device_put(params, d) for d in devices]
+        tun_d = [jax.device_put(tun_host, d) for d in used]
+        par_d = [None if fold_params else jax.device_put(params, d) for d in used]
 
         def compile_for(k: int):
-            b = jax.device_put(first, devices[k])
+            b = jax.device_put(first, used[k])
             return _sweep_block.lower(b, tun_d[k], par_d[k], config=config,
                                       max_window=max_window, uncertainty=uncertainty,
                                       folded=folded).compile()
@@ -680,8 +668,8 @@ def sweep(
         # XLA compiles outside the GIL; the persistent cache serves reruns)
         from concurrent.futures import ThreadPoolExecutor
 
-        with ThreadPoolExecutor(max_workers=n_dev) as ex:
-            exes = list(ex.map(compile_for, range(n_dev)))
+        with ThreadPoolExecutor(max_workers=n_used) as ex:
+            exes = list(ex.map(compile_for, range(n_used)))
         compile_s = time.perf_counter() - t0
 
         from tqdm import tqdm
@@ -704,18 +692,17 @@ def sweep(
         # the blocks go to the devices round-robin; each device has one worker thread that runs
         # its blocks in order (XLA runs outside the GIL, so the devices compute concurrently);
         # the main thread collects the chunks in order and saves each as soon as it is complete
-        jobs = [(i, j) for i in todo for j in range(blocks_per_chunk)]
-        workers = [ThreadPoolExecutor(max_workers=1) for _ in devices]
+        workers = [ThreadPoolExecutor(max_workers=1) for _ in used]
 
         def run_block(i: int, j: int, d: int) -> Summary:
-            out = exes[d](jax.device_put(block_of(i, j), devices[d]), tun_d[d], par_d[d])
+            out = exes[d](jax.device_put(block_of(i, j), used[d]), tun_d[d], par_d[d])
             return Summary(*(np.asarray(x) for x in jax.device_get(out)))
 
         try:
-            futs = {(i, j): workers[k % n_dev].submit(run_block, i, j, k % n_dev)
+            futs = {(i, j): workers[k % n_used].submit(run_block, i, j, k % n_used)
                     for k, (i, j) in enumerate(jobs)}
             for i in todo:
-                finish(i, [futs[(i, j)].result() for j in range(blocks_per_chunk)])
+                finish(i, [futs[(i, j)].result() for j in range(blocks_in(i))])
         finally:
             for w in workers:
                 w.shutdown(wait=True, cancel_futures=True)
@@ -751,8 +738,8 @@ def sweep(
         "dtype": config.dtype,
         "uncertainty": uncertainty.as_dict() if uncertainty is not None else None,
         "sensor_noise": sensor_noise,
-        "devices": {"count": n_dev, "platform": dev0.platform, "kind": dev0.device_kind,
-                    "processes": p_cnt},
+        "devices": {"count": n_dev, "used": n_used, "platform": dev0.platform,
+                    "kind": dev0.device_kind, "processes": p_cnt},
         "chunk": chunk,
         "block": block,
         "chunks": n_chunks,
@@ -765,6 +752,7 @@ def sweep(
         "git_commit": _git_commit(),
         "counts": {name: int((status == code).sum()) for code, name in enumerate(STATUS_NAMES)},
         "jax_version": jax.__version__,
+        "xla_flags": os.environ.get("XLA_FLAGS", ""),
     }
     result = SweepResult(table, info, names)
     if out_path is not None and write_outputs and p_idx == 0:
@@ -820,8 +808,8 @@ def register(parser: argparse.ArgumentParser) -> None:
                         help="seeds per grid point: 0 = noise-free, 1.. = sensor noise (default 1)")
     parser.add_argument("--out", metavar="DIR", help="output folder (default out/sweep-GRID)")
     parser.add_argument("--chunk", type=int, default=None,
-                        help=f"scenarios per chunk (the unit of resume), rounded up to a multiple "
-                             f"of the block (default {CHUNK_BLOCKS} blocks)")
+                        help=f"scenarios per chunk (the unit of resume; at most the sweep's), "
+                             f"rounded up to a multiple of the block (default {CHUNK_BLOCKS} blocks)")
     parser.add_argument("--block", type=int, default=None,
                         help=f"scenarios vmapped together per device ({MIN_BLOCK} .. {BLOCK} "
                              "by default, from the sweep's size); results are bit-identical "
@@ -879,17 +867,6 @@ def params_from_args(args: argparse.Namespace, config: SimConfig) -> Params:
     except ValueError as exc:
         raise UsageError(f"--param: {exc}") from None
     return params
-
-
-def _cpu_only() -> bool:
-    """Whether JAX will run on the CPU only (decided without starting a backend)."""
-    plats = os.environ.get("JAX_PLATFORMS", "") or str(jax.config.jax_platforms or "")
-    if plats:
-        return plats.split(",")[0].strip() == "cpu"
-    import importlib.util
-
-    return not any(importlib.util.find_spec(m) for m in ("jax_cuda12_plugin", "jax_cuda13_plugin",
-                                                         "jax_rocm60_plugin", "libtpu"))
 
 
 def run(args: argparse.Namespace) -> int:

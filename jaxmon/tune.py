@@ -872,7 +872,8 @@ def run(args: argparse.Namespace) -> int:
     """``jaxmon tune``: validate, simulate once, search, verify, write the outputs."""
     from jaxmon.cli import UsageError
     from jaxmon.params import default_t_d
-    from jaxmon.sweep import check_out_dir, setup_runtime
+    from jaxmon.runtime import setup_runtime
+    from jaxmon.sweep import check_out_dir
 
     try:
         grid = get_grid(args.grid)

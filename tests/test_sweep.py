@@ -112,6 +112,16 @@ def test_one_compile_for_all_chunks(result):
     assert again.table == result.table  # reruns are bit-identical
 
 
+def test_chunk_larger_than_the_sweep_is_clamped(result):
+    """A chunk larger than the sweep is clamped to it (rounded up to a block): one chunk, the
+    same blocks as the chunked run (the same program, no retrace), the same rows bit for bit."""
+    before = sweep_mod._TRACES["chunk"]
+    big = jm.sweep(TUNINGS, GRID, seeds=2, config=CONFIG, chunk=10**9, block=2)
+    assert big.info["chunk"] == 16 and big.info["chunks"] == 1
+    assert sweep_mod._TRACES["chunk"] == before
+    assert big.table == result.table
+
+
 def test_invalid_scenarios_are_flagged_not_classified(result):
     t = result.table
     far = t["x_imp"] == 0.9

@@ -1,0 +1,215 @@
+"""Runtime set-up of the command line: the one place for its settings and performance devices.
+
+Called from the entry points only (``jaxmon sweep | tune | sensitivity | bench`` and the
+experiments), never on import: importing jaxmon changes no global state, and the physics
+(:mod:`jaxmon.simulate`, :mod:`jaxmon.rfj`, ...) never sees any of it.
+
+- x64 on or off (``jax_enable_x64``);
+- the XLA CPU flags of :data:`XLA_CPU_FLAGS`, appended to the user's ``XLA_FLAGS`` before the
+  backend starts (a flag the user set keeps the user's value);
+- on a CPU-only machine, one XLA device per core (``jax_num_cpu_devices``);
+- the persistent compilation cache;
+- how many of its devices a sweep compiles for (:func:`sweep_devices`) and whether a sweep's
+  size fits in memory (:func:`sweep_memory`).
+"""
+
+from __future__ import annotations
+
+import os
+import pathlib
+import sys
+from collections.abc import Sequence
+
+#: Default persistent compilation cache of the command line (``$JAXMON_CACHE_DIR`` overrides).
+DEFAULT_CACHE_DIR = "~/.cache/jaxmon/jax"
+
+#: XLA flags the entry points add to ``XLA_FLAGS`` (a flag already there keeps its value).
+#: ``--xla_cpu_use_fusion_emitters=false``: XLA's older CPU loop emitter for fusions. Measured on
+#: this 2-core machine (issue 14, runs back to back, load 3-5): the paper sweep (3 tunings,
+#: float64) compiles in 20 s instead of 57 s on an empty cache and computes 1.5x faster (warm
+#: process 37 s instead of 55 s), peak RSS 1.35 GB instead of 2.3 GB; every verdict, impact
+#: count and impact time identical, the margins within 7e-10 (relative 9e-11: the rounding of
+#: another instruction order). ``XLA_FLAGS=--xla_cpu_use_fusion_emitters=true`` restores the
+#: default emitters (and the bits of a sweep run without this flag).
+XLA_CPU_FLAGS: tuple[str, ...] = ("--xla_cpu_use_fusion_emitters=false",)
+
+#: A sweep compiles its program for one more device only if every device it uses then gets at
+#: least this many blocks: each device compiles the program itself (an XLA CPU executable is
+#: bound to its device, and the persistent cache keys it by device), a cold compile costs ~5-10 s
+#: of a core and ~0.5 GB, a block of 32-256 scenarios ~0.1-1 s. The README's first sweep (99
+#: scenarios, 4 blocks of 32) thus compiles once; the paper sweep (28 blocks of 256) for 2.
+MIN_BLOCKS_PER_DEVICE = 4
+
+
+def _flag_name(token: str) -> str:
+    return token.lstrip("-").split("=", 1)[0]
+
+
+def with_xla_flags(current: str | None, flags: Sequence[str] = XLA_CPU_FLAGS) -> str:
+    """``current`` (an ``XLA_FLAGS`` value) with each of ``flags`` appended whose name it does
+    not already set: a user's explicit setting of the same flag wins."""
+    tokens = (current or "").split()
+    have = {_flag_name(t) for t in tokens}
+    return " ".join(tokens + [f for f in flags if _flag_name(f) not in have])
+
+
+def backend_started() -> bool:
+    """Whether a JAX backend is running (XLA_FLAGS and the device count are read when it starts)."""
+    if "jax" not in sys.modules:
+        return False
+    try:
+        from jax._src import xla_bridge
+
+        return bool(xla_bridge.backends_are_initialized())
+    except (ImportError, AttributeError):  # another jax: assume the worst
+        return True
+
+
+def apply_xla_flags(flags: Sequence[str] = XLA_CPU_FLAGS) -> bool:
+    """Add ``flags`` to ``os.environ["XLA_FLAGS"]`` (see :func:`with_xla_flags`) if no backend
+    has started yet (XLA reads the variable once, when the backend starts; the persistent
+    cache's key reads it on every compile, so it is left alone after that). Child processes
+    inherit it. Returns whether the variable was set."""
+    if backend_started():
+        return False
+    os.environ["XLA_FLAGS"] = with_xla_flags(os.environ.get("XLA_FLAGS"), flags)
+    return True
+
+
+def cpu_only() -> bool:
+    """Whether JAX will run on the CPU only (decided without starting a backend)."""
+    import jax
+
+    plats = os.environ.get("JAX_PLATFORMS", "") or str(jax.config.jax_platforms or "")
+    if plats:
+        return plats.split(",")[0].strip() == "cpu"
+    import importlib.util
+
+    return not any(importlib.util.find_spec(m) for m in ("jax_cuda12_plugin", "jax_cuda13_plugin",
+                                                         "jax_rocm60_plugin", "libtpu"))
+
+
+def setup_runtime(
+    *, x64: bool = True, cpu_devices: int | None = None, split_cpu: bool = True,
+    cache: bool = True, cache_dir: str | os.PathLike | None = None, xla_flags: bool = True,
+) -> None:
+    """Entry-point settings of the command line (never on import).
+
+    The XLA flags of :data:`XLA_CPU_FLAGS` (unless ``xla_flags`` is False); x64 on or off; on a
+    CPU-only machine, one XLA device per core (or ``cpu_devices``) unless ``XLA_FLAGS`` already
+    forces a count or ``split_cpu`` is False; and the persistent compilation cache in
+    ``cache_dir`` (default ``$JAXMON_CACHE_DIR`` or DEFAULT_CACHE_DIR).
+    """
+    if xla_flags:
+        apply_xla_flags()
+    import jax
+
+    jax.config.update("jax_enable_x64", bool(x64))
+    if split_cpu or cpu_devices:
+        forced = "xla_force_host_platform_device_count" in os.environ.get("XLA_FLAGS", "")
+        n_cpu = cpu_devices or (os.cpu_count() or 1 if cpu_only() and not forced else None)
+        if n_cpu:
+            try:
+                jax.config.update("jax_num_cpu_devices", int(n_cpu))
+            except RuntimeError:  # a backend is already running (e.g. called from Python)
+                pass
+    if cache:
+        enable_compilation_cache(cache_dir or os.environ.get("JAXMON_CACHE_DIR") or DEFAULT_CACHE_DIR)
+
+
+def enable_compilation_cache(path: str | os.PathLike = DEFAULT_CACHE_DIR) -> pathlib.Path | None:
+    """Switch on JAX's persistent compilation cache in ``path`` (for entry points, not on import).
+
+    Returns the folder, or None (with a warning on stderr) if it cannot be created.
+    """
+    import jax
+
+    p = pathlib.Path(path).expanduser()
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        print(f"jaxmon: warning: no compilation cache ({p}: {exc.strerror or exc})", file=sys.stderr)
+        return None
+    jax.config.update("jax_compilation_cache_dir", str(p))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    return p
+
+
+def sweep_devices(devices: Sequence, n_blocks: int) -> list:
+    """The first of ``devices`` a sweep of ``n_blocks`` blocks compiles for: as many as give
+    each at least MIN_BLOCKS_PER_DEVICE blocks, at least one. Results do not depend on it (the
+    same single-device program runs every block)."""
+    k = max(1, min(len(devices), int(n_blocks) // MIN_BLOCKS_PER_DEVICE))
+    return list(devices)[:k]
+
+
+# ---------------------------------------------------------------------------------------------
+# memory: a sweep's size, refused before anything is allocated
+
+#: XLA's temporaries of one block program per scenario and 1 kHz step [bytes], float64, rounded
+#: up from ``compiled.memory_analysis()`` (issue 14: 915 B with 1 tuning, 2950 B with 3, for
+#: blocks of 8 .. 256 and 600 or 1200 steps; the paper sweep's block of 256: 431 MB): a part
+#: for the closed loop and one per tuning (its monitor); float32 about half.
+TEMP_BYTES_PER_STEP = 200.0
+TEMP_BYTES_PER_STEP_PER_TUNING = 1000.0
+#: host memory per result row (scenario x tuning): the summary, the table's columns, the CSV
+HOST_BYTES_PER_ROW = 600.0
+#: the process without any block: Python, jax, XLA, a compile (the README's first sweep peaks at
+#: ~0.55 GB from a warm cache)
+BASE_BYTES = 1.0 * 2**30
+
+
+def available_memory() -> float | None:
+    """Bytes this process may still allocate: ``MemAvailable`` of /proc/meminfo (Linux), else
+    the physical memory, else None (unknown: nothing is refused)."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return float(line.split()[1]) * 1024.0
+    except OSError:
+        pass
+    try:
+        return float(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def sweep_memory(n_scenarios: int, n_tunings: int, block: int, chunk: int, n_devices: int,
+                 n_steps: int, itemsize: int = 8) -> float:
+    """Estimated peak bytes of a sweep: BASE_BYTES + one block program's temporaries per device
+    used + the chunk being assembled + the whole result table on the host."""
+    per_scen = n_steps * (TEMP_BYTES_PER_STEP + TEMP_BYTES_PER_STEP_PER_TUNING * n_tunings)
+    temp = n_devices * block * per_scen * itemsize / 8.0
+    rows = float(n_scenarios) * n_tunings
+    chunk_host = 2.0 * chunk * (2 + 8 * n_tunings) * 8.0
+    return BASE_BYTES + temp + chunk_host + rows * HOST_BYTES_PER_ROW
+
+
+def format_bytes(n: float) -> str:
+    """``n`` bytes as a short string (MB below 1 GB, else GB or TB)."""
+    if n >= 2**40:
+        return f"{n / 2**40:.1f} TB"
+    if n >= 2**30:
+        return f"{n / 2**30:.1f} GB"
+    return f"{n / 2**20:.0f} MB"
+
+
+def check_sweep_memory(n_points: int, seeds: int, n_tunings: int, block: int, chunk: int,
+                       n_devices: int, n_steps: int, itemsize: int = 8,
+                       available: float | None = None) -> None:
+    """Raise ValueError (one line, with the sweep's size) if :func:`sweep_memory` exceeds the
+    available memory (``available`` or :func:`available_memory`)."""
+    avail = available_memory() if available is None else available
+    if avail is None:
+        return
+    need = sweep_memory(n_points * seeds, n_tunings, block, chunk, n_devices, n_steps, itemsize)
+    if need > avail:
+        n_scen = n_points * seeds
+        raise ValueError(
+            f"the sweep needs about {format_bytes(need)} ({n_points} grid points x {seeds} "
+            f"seed(s) = {n_scen} scenarios x {n_tunings} tuning(s), {n_steps} steps, block "
+            f"{block} on {n_devices} device(s), chunk {chunk}), more than the "
+            f"{format_bytes(avail)} available; allowed: fewer grid points, seeds or tunings, "
+            "a smaller --block")
