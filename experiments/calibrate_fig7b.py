@@ -1,7 +1,7 @@
 """Calibration of the simulator's free constants against the paper's Fig. 7(b) ONLY (issue 12).
 
     python experiments/calibrate_fig7b.py [--samples N] [--seed S] [--top K] [--out DIR]
-                                          [--candidates FILE.json]
+        [--local SPREAD [--around JSON] [--only NAME,NAME]] [--candidates FILE.json] [--robust]
 
 The constants the paper leaves open (controller gains and modes, contact constants, joint
 damping, detection threshold, approach speed, post-impact reference) are ``jm.Params`` leaves,
@@ -25,7 +25,12 @@ on alpha 60 / 90 / 120 x x_imp 0.2 / 0.3 x beta -10 .. 10, plus beta +-3 and x_i
 to the end, lift-offs <= 2 ms) within 100 ms of the first detection for |beta| <= 4 and 250 ms
 for any |beta| <= 10 (item 1); at beta 0 one detection (no rebound), the plate never leaves the
 surface, and the mean post-impact velocity over t_d + 0.1 .. 0.3 s is within 5 % of eq. (4)'s
-(carried on by the post-impact reference).
+(carried on by the post-impact reference). With ``--robust`` also ROBUST: under two model
+errors of 1-2 sigma of jaxmon/models/uncertainty.toml in the destabilising directions (true joint damping x 0.6 with the
+stiffness x 1.1; and damping x 1.5, stiffness x 0.8, motor inertia x 1.1, a plate 1.5 times
+heavier, a contact 2.7 times softer with half the damping), every run of
+:data:`ROBUST_CASES` stays ok and settles (max |qd - qd_d| over the last 0.1 s at most 0.2 rad/s
+above the same case's without model error).
 Inadmissible candidates are reported and never chosen.
 
 fig7a and fig7c are classified too and written next to fig7b, never scored: they are the
@@ -69,8 +74,17 @@ RANGES = (
     ("control.k_T", "log", 1.0, 25.0),
     ("control.D_t_post", "log", 60.0, 1000.0),
 )
+#: drawn too with --robust: the joint torque loop's derivative gain, which robustness needs
+RANGES_ROBUST = (("control.k_S", "log", 0.003, 0.1),)
 TUNINGS = ("fig7b", "fig7a", "fig7c")  # fig7b scored; fig7a, fig7c held out
 EXPECTED = 1  # jm.Mode.Expected (checked in main)
+
+
+_ROBUST = False  # set by --robust
+
+
+def _active_ranges() -> tuple:
+    return RANGES + (RANGES_ROBUST if _ROBUST else ())
 
 
 def score_fig7b(betas: np.ndarray, pct: np.ndarray) -> float:
@@ -80,12 +94,17 @@ def score_fig7b(betas: np.ndarray, pct: np.ndarray) -> float:
     return float(np.sum(100.0 - pct[inside]) + np.sum(pct[outside]))
 
 
-def sample(rng: np.random.Generator, around: dict | None = None, spread: float = 0.0) -> dict:
+def sample(rng: np.random.Generator, around: dict | None = None, spread: float = 0.0,
+           only: frozenset | None = None) -> dict:
     """One random candidate: {name in RANGES: value}, uniform (log-uniform for "log") in the
     range, or with ``around`` (the defaults' values) a local draw: value x exp(spread z) for
     "log" leaves, value + spread (high - low) z / 2 for "lin" ones, clipped to the range."""
     out = {}
-    for name, kind, lo, hi in RANGES:
+    for name, kind, lo, hi in _active_ranges():
+        if only is not None and name not in only:
+            if around is not None:
+                out[name] = around[name]
+            continue
         if around is None:
             u = rng.uniform()
             out[name] = (lo + (hi - lo) * u if kind == "lin"
@@ -102,7 +121,7 @@ def default_values(params) -> dict:
     from jaxmon.params import get_leaf
 
     out = {}
-    for name, _, _, _ in RANGES:
+    for name, _, _, _ in _active_ranges():
         if name == "K_xz":
             out[name] = float(get_leaf(params, "control.K_x[0]"))
         elif name == "D_xz":
@@ -181,6 +200,70 @@ def make_fidelity_runner(config):
         return jax.lax.map(one, sc, batch_size=n)
 
     return run
+
+
+#: robustness: the closed loop must stay stable under model errors of 1-2 sigma of
+#: jaxmon/models/uncertainty.toml in the destabilising directions (the world only; believed nominal)
+ROBUST_CASES = [(60.0, 0.3, 0.0), (90.0, 0.3, -4.0), (120.0, 0.3, 4.0), (90.0, 0.2, 10.0),
+                (90.0, 0.4, -10.0), (60.0, 0.2, -2.0)]
+ROBUST_VARIANTS = (
+    {"world.robot.D": 0.6, "world.robot.K": 1.1},
+    {"world.robot.D": 1.5, "world.robot.K": 0.8, "world.robot.B": 1.1,
+     "world.robot.plate_mass": 1.5, "world.k_c": 0.37, "world.c_hc": 0.5},
+)
+#: largest growth [rad/s] of max |qd - qd_d| over the last 0.1 s against the same case without
+#: model error that still counts as settled (a tilted surface leaves a tail error of its own)
+ROBUST_TAIL = 0.2
+
+
+def make_robust_runner(config):
+    """jit(params -> (status [N], max |qd - qd_d| over the last 0.1 s [N])) over ROBUST_CASES."""
+    import jax
+    import jax.numpy as jnp
+
+    import jaxmon as jm
+    from jaxmon.simulate import _simulate
+
+    n = len(ROBUST_CASES)
+    z, o = jnp.zeros(n), jnp.ones(n)
+    sc = jm.Scenario(alpha_deg=jnp.array([a for a, _, _ in ROBUST_CASES]),
+                     x_imp=jnp.array([x for _, x, _ in ROBUST_CASES]),
+                     beta_deg=jnp.array([b for _, _, b in ROBUST_CASES]),
+                     seed=jnp.zeros(n, jnp.uint32), noise_q=z, noise_qd=z, noise_tau=z,
+                     z_offset=z, K_scale=o, k_contact_scale=o)  # fmt: skip
+
+    @jax.jit
+    def run(p):
+        def one(s):
+            lg = _simulate(s, config, p)
+            tail = lg.t >= lg.t[-1] - 0.1 + 1e-9
+            err = jnp.max(jnp.where(tail[:, None], jnp.abs(lg.qd - lg.qd_d), 0.0))
+            return lg.status, jnp.where(jnp.isfinite(err), err, jnp.inf)
+
+        return jax.lax.map(one, sc, batch_size=n)
+
+    return run
+
+
+def robust_violations(rrun, params, cand: dict) -> list[str]:
+    """Model-error variants under which a candidate's closed loop diverges or oscillates."""
+    import jax
+
+    from jaxmon.params import get_leaf, set_leaf
+
+    base = apply(params, cand)
+    _, err0 = jax.tree_util.tree_map(np.asarray, rrun(base))  # the same cases, no model error
+    bad = []
+    for j, var in enumerate(ROBUST_VARIANTS):
+        p = base
+        for leaf, f in var.items():
+            p = set_leaf(p, leaf, get_leaf(p, leaf) * f)
+        status, err = jax.tree_util.tree_map(np.asarray, rrun(p))
+        for (a, x, b), st, e, e0 in zip(ROBUST_CASES, status, err, err0):
+            if st != 0 or not e <= ROBUST_TAIL + e0:
+                bad.append(f"model error {j + 1}, alpha {a:g} x_imp {x:g} beta {b:g}: "
+                           f"status {int(st)}, tail |e_vel| {float(e):.3g} rad/s")
+    return bad
 
 
 def fidelity_violations(frun, params, cand: dict) -> list[str]:
@@ -262,9 +345,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--around", default=None, metavar="JSON",
                    help="with --local: a {leaf: value} object that moves the centre of the local "
                         "draws away from today's defaults (e.g. '{\"control.k_T\": 10}')")
+    p.add_argument("--robust", action="store_true",
+                   help="also require stability under ROBUST_VARIANTS' model errors, and draw "
+                        "the torque loop's derivative gain control.k_S")
+    p.add_argument("--only", default=None, metavar="LEAF,LEAF",
+                   help="draw only these names of RANGES (the others stay at the centre)")
     p.add_argument("--candidates", default=None,
                    help="JSON list of {leaf: value} objects instead of random candidates")
     args = p.parse_args(argv)
+    global _ROBUST
+    _ROBUST = bool(args.robust)
     if args.samples < 1 or args.top < 1:
         print("calibrate_fig7b: --samples and --top must be >= 1", file=sys.stderr)
         return 2
@@ -308,7 +398,8 @@ def main(argv: list[str] | None = None) -> int:
                 return 2
             around.update(centre)
         cands = [{}] + ([dict(centre)] if centre else []) + [
-            sample(rng, around, args.local or 0.0)
+            sample(rng, around, args.local or 0.0,
+                   frozenset(args.only.split(",")) if args.only else None)
             for _ in range(args.samples - 1 - (1 if centre else 0))]
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -319,11 +410,14 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     run, B = make_runner(coarse, config)
     frun = make_fidelity_runner(config)
+    rrun = make_robust_runner(config) if args.robust else None
     betas = np.asarray(coarse.beta_deg)
     rows = []
     for i, c in enumerate(cands):
         r = evaluate(run, params, c, betas, B)
         r["violations"] = fidelity_violations(frun, params, c)
+        if not r["violations"] and rrun is not None:
+            r["violations"] = robust_violations(rrun, params, c)
         rows.append(r)
         print(f"search {i}: score {r['score']:.0f}  fig7b "
               + " ".join(f"{q:.0f}" for q in r["pct"]["fig7b"])

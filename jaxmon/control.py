@@ -55,9 +55,10 @@ In every mode
 with the feedforward acceleration a_ref = a_a (ante-impact reference) in ANTE and a_ref = a_p
 (post-impact reference) in INTERIM and POST.
 
-The joint torque controller is a proportional feedback on the measured spring torque,
+The joint torque controller is a proportional feedback on the measured spring torque, with a
+derivative term on its rate,
 
-      tau_act = tau_cmd + k_T (tau_cmd - tau_J),
+      tau_act = tau_cmd + k_T (tau_cmd - tau_J) - k_S dtau_J,
 
 which makes the motors' reflected inertia appear (1 + k_T) times smaller to the link side.
 """
@@ -165,9 +166,16 @@ def lies_flat(f_n: jax.Array, m: jax.Array, half_length, rho, f_min) -> jax.Arra
     return (f_n > f_min) & (jnp.abs(m) < rho * half_length * f_n)
 
 
-def torque_control(tau_cmd: jax.Array, tau_J: jax.Array, k_T) -> jax.Array:
-    """tau_act = tau_cmd + k_T (tau_cmd - tau_J)."""
-    return tau_cmd + k_T * (tau_cmd - tau_J)
+def torque_control(tau_cmd: jax.Array, tau_J: jax.Array, k_T, dtau_J=None, k_S=0.0) -> jax.Array:
+    """tau_act = tau_cmd + k_T (tau_cmd - tau_J) - k_S dtau_J.
+
+    The torque feedback k_T and the torque-derivative feedback k_S [s] of a torque-controlled
+    flexible joint (Albu-Schaeffer, Ott, Hirzinger, IJRR 2007: the motor-side controller
+    tau_m = ... + K_T (tau_d - tau_J) - D_S dtau_J); k_S damps the joints' elastic modes, which
+    the 1 kHz torque loop otherwise destabilises when the true joint damping is below the model's.
+    """
+    tau_act = tau_cmd + k_T * (tau_cmd - tau_J)
+    return tau_act if dtau_J is None else tau_act - k_S * dtau_J
 
 
 __all__ = ["Phase", "contact_wrench", "impedance", "lies_flat", "torque_control"]

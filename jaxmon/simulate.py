@@ -214,7 +214,7 @@ def _simulate(scenario: Scenario, config: SimConfig, params: Params | None = Non
             terms, phase, (ax, av, aa), (px, pv, pa), K_x, D_x, ctl.f_press,
             ctl.D_phi_free, ctl.D_int, m_ext, ctl.k_m, ctl.k_m_post, B_theta, ctl.D_t_post,
         )
-        tau_act = torque_control(tau_cmd, tau_J, ctl.k_T)
+        tau_act = torque_control(tau_cmd, tau_J, ctl.k_T, dtau_J, ctl.k_S)
         # 5. plant (and the contact forces at t_k)
         s_next, F_now = rfj.integrate(cc_true, pparams, s, tau_act, h, config.substeps, barrier)
         out = (q_m, qd_m, th_m, tau_J, dtau_J, r, F_now, dout.impact, post, phase, jnp.max(jnp.abs(s.qd)))

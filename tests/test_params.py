@@ -136,6 +136,8 @@ def _model_error_params(cfg):
         "believed.plate_mass": 0.3,
         "control.f_press": 30.0,
         "control.K_x[0]": 2500.0,
+        "control.k_S": 0.02,
+        "control.D_t_post": 200.0,
         "monitor.K_O": 80.0,
         "task.speed": 0.25,
     }

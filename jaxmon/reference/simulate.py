@@ -37,7 +37,7 @@ plant steps with the motor torque held. At step k, t_k = k dt (k = 0 .. n_steps 
 
    tau_cmd = J^T F + M_r J^-1 (a_ref - Jdot qd) + C qd + g with M_r = M + B / (1 + k_T) and
    a_ref = a_a in ANTE, a_p otherwise (INTERIM and POST); joint torque control
-   tau_act = tau_cmd + k_T (tau_cmd - tau_J) (measured tau_J);
+   tau_act = tau_cmd + k_T (tau_cmd - tau_J) - k_S dtau_J (measured tau_J, dtau_J);
 5. the contact forces at the true state of t_k are logged; then ``substeps`` semi-implicit
    Euler steps of eq. (1) with Hunt-Crossley contact (:mod:`jaxmon.reference.plant`) from t_k
    to t_{k+1}.
@@ -166,6 +166,7 @@ def _read_defaults() -> dict:
         "f_press": float(c["f_press"]),
         **{f: float(c[f]) for f in _MODE_CONSTANTS},
         "k_T": float(c["k_T"]),
+        "k_S": float(c["k_S"]),
         "k_c": float(k["k_c"]),
         "c_hc": float(k["c_hc"]),
         "delta0": float(k["delta0"]),
@@ -211,6 +212,7 @@ class SimConfig:
     rho_flat: float = _D["rho_flat"]
     f_flat: float = _D["f_flat"]
     k_T: float = _D["k_T"]
+    k_S: float = _D["k_S"]
     k_c: float = _D["k_c"]
     c_hc: float = _D["c_hc"]
     delta0: float = _D["delta0"]
@@ -294,7 +296,7 @@ def as_config(config: Any = None) -> SimConfig:
 _PARAM_FIELDS = {
     **{f: f"task.{f}" for f in ("x_origin", "z_imp", "speed", "t_d", "t_f", "approach",
                                 "post_slide")},
-    **{f: f"control.{f}" for f in ("K_x", "D_x", "f_press", "k_T", *_MODE_CONSTANTS)},
+    **{f: f"control.{f}" for f in ("K_x", "D_x", "f_press", "k_T", "k_S", *_MODE_CONSTANTS)},
     "k_c": "world.k_c", "c_hc": "world.c_hc", "delta0": "world.delta0",
     "K_O": "monitor.K_O", "r_b": "monitor.r_b",
     "noise_q": "noise.q", "noise_qd": "noise.qd", "noise_tau": "noise.tau_J",
@@ -635,6 +637,7 @@ def _run(robot, ch, sc, cfg, pl, refs, t, q0, z, true_robot=None, surface_dz=0.0
     r_b = [float(cfg.r_b)] * n
     K_x, D_x = cfg.K_x, cfg.D_x
     k_T, f_press, h, subs = cfg.k_T, cfg.f_press, cfg.plant_dt, cfg.substeps
+    k_S = cfg.k_S
     B_theta = [float(robot.B[i]) / (1.0 + k_T) for i in rn]  # motors as the torque loop shows them
     D_int, D_phi_free, k_m, k_m_post = cfg.D_int, cfg.D_phi_free, cfg.k_m, cfg.k_m_post
     D_t_post = cfg.D_t_post
@@ -736,7 +739,7 @@ def _run(robot, ch, sc, cfg, pl, refs, t, q0, z, true_robot=None, surface_dz=0.0
                 + hb[j]
                 for j in rn
             ]
-            tau_act = [tau_cmd[i] + k_T * (tau_cmd[i] - tau_J[i]) for i in rn]
+            tau_act = [tau_cmd[i] + k_T * (tau_cmd[i] - tau_J[i]) - k_S * dtau_J[i] for i in rn]
             # 5. contact force at t_k, then the plant from t_k to t_{k+1}
             F_log[k] = contact_forces(ch_true, p, q, qd)
             qd_max = max(qd_max, max(abs(v) for v in qd))
