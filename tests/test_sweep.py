@@ -280,18 +280,33 @@ def test_uncertainty_rows_reproduce_from_their_columns(tmp_path):
         rows = t.where(t["seed"] == sd)
         assert len(np.unique(rows["scale_world.robot.K"])) == 1
     t_csv = read_csv(tmp_path / "a" / "results.csv")
-    r = next(row for row in t_csv.rows() if row["seed"] == 2 and row["beta_deg"] == 3.0)
-    p = jm.default_params(CONFIG)
-    for s in unc.spreads:
-        v = get_leaf(p, s.leaf)
-        p = set_leaf(p, s.leaf, v * r[s.column] if s.relative else v + r[s.column])
-    sc = scenario_with_noise(jm.Scenario(alpha_deg=r["alpha_deg"], x_imp=r["x_imp"],
-                                         beta_deg=r["beta_deg"], seed=2), CONFIG)
-    log = jm.simulate(sc, CONFIG, p)
-    out = jm.classify(jm.tuning("fig7b"), log)
-    assert jm.Mode(int(out.verdict)).name == r["verdict"]
-    mu = float(jm.margin_parts(jm.tuning("fig7b"), log).mu)
-    np.testing.assert_allclose(mu, r["margin"], rtol=1e-9, atol=1e-12)
+
+    def rebuilt(r):
+        p = jm.default_params(CONFIG)
+        for s in unc.spreads:
+            v = get_leaf(p, s.leaf)
+            p = set_leaf(p, s.leaf, v * r[s.column] if s.relative else v + r[s.column])
+        sc = scenario_with_noise(jm.Scenario(alpha_deg=r["alpha_deg"], x_imp=r["x_imp"],
+                                             beta_deg=r["beta_deg"], seed=int(r["seed"])), CONFIG)
+        return jm.simulate(sc, CONFIG, p)
+
+    # every row with a model draw: its status is the rebuilt run's (a draw that makes the loop
+    # diverge -- the calibrated loop tolerates ~20 % less joint damping, README "Known limits"
+    # -- is flagged diverged by both); an ok row gives its verdict and margin
+    n_ok = 0
+    for r in t_csv.rows():
+        if r["seed"] == 0 or r["beta_deg"] != 3.0:
+            continue
+        log = rebuilt(r)
+        assert (int(log.status) == 0) == (r["status"] == "ok"), (r, int(log.status))
+        if r["status"] != "ok":
+            continue
+        n_ok += 1
+        out = jm.classify(jm.tuning("fig7b"), log)
+        assert jm.Mode(int(out.verdict)).name == r["verdict"]
+        mu = float(jm.margin_parts(jm.tuning("fig7b"), log).mu)
+        np.testing.assert_allclose(mu, r["margin"], rtol=1e-9, atol=1e-12)
+    assert n_ok >= 1
     # a rerun is identical; a resumed run (one chunk lost) too
     again = jm.sweep(["fig7b"], grid, seeds=3, **kw)
     assert again.table == res.table
