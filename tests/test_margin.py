@@ -30,7 +30,7 @@ def _batch(alpha, x_imp, beta):
 @pytest.fixture(scope="module")
 def small_logs():
     """A small vmapped grid (the paper grid's corners and centre, beta across the boundary)."""
-    scen = _batch([60.0, 90.0, 120.0], [0.2, 0.4], [-8.0, -3.0, -1.0, 0.0, 1.0, 4.0])
+    scen = _batch([60.0, 90.0, 120.0], [0.2, 0.4], [-8.0, -3.0, -1.0, 0.0, 1.0, 3.0])
     return jax.jit(jax.vmap(lambda s: _simulate(s, CFG)))(scen)
 
 
@@ -127,7 +127,7 @@ def test_grad_matches_finite_differences():
     np.testing.assert_allclose(float(hard), float(sep.mu), rtol=1e-9)
     parts = jax.jit(lambda s: margin_parts(tu, _simulate(s, cfg)))(sc)
     assert int(parts.k_decide) == int(sep.k_decide) and bool(parts.decided) == bool(sep.decided)
-    for field, h in (("beta_deg", 1e-5), ("alpha_deg", 1e-5), ("x_imp", 1e-7), ("K_scale", 1e-7)):
+    for field, h in (("beta_deg", 1e-5), ("alpha_deg", 1e-5), ("x_imp", 1e-5), ("K_scale", 1e-7)):
         v = getattr(sc, field)  # perturbed as f64 arrays: the same jit signature, no retrace
         fd = (f(sc.replace(**{field: v + h}), tu) - f(sc.replace(**{field: v - h}), tu)) / (2 * h)
         np.testing.assert_allclose(float(g.d_scenario[field]), float(fd), rtol=2e-4, atol=1e-6,

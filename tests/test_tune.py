@@ -99,7 +99,9 @@ def test_verdict_flips_at_thresholds(logs):
             assert _verdict(logs, s, jm.Tuning(**{**loose, "e_m": v})) == int(jm.Mode.Expected)
             assert _verdict(logs, s, jm.Tuning(**{**loose, "e_m": float(np.nextafter(v, 0))})) \
                 == int(jm.Mode.Unexpected)
-    assert checked["e_m"] >= 10 and checked["epsilon"] >= 10 and checked["zeta"] >= 10
+    # with the calibrated physics the envelope holds 0 strictly (need_e_m <= 0, nothing to flip)
+    # in most of the tiny grid; 4 of 14 scenarios need e_m > 0 (measured)
+    assert checked["e_m"] >= 3 and checked["epsilon"] >= 10 and checked["zeta"] >= 10
 
 
 def test_found_tuning_reclassified_gives_reported_curve(logs, result):
