@@ -25,12 +25,13 @@ DEFAULT_CACHE_DIR = "~/.cache/jaxmon/jax"
 
 #: XLA flags the entry points add to ``XLA_FLAGS`` (a flag already there keeps its value).
 #: ``--xla_cpu_use_fusion_emitters=false``: XLA's older CPU loop emitter for fusions. Measured on
-#: this 2-core machine (issue 14, runs back to back, load 3-5): the paper sweep (3 tunings,
-#: float64) compiles in 20 s instead of 57 s on an empty cache and computes 1.5x faster (warm
-#: process 37 s instead of 55 s), peak RSS 1.35 GB instead of 2.3 GB; every verdict, impact
-#: count and impact time identical, the margins within 7e-10 (relative 9e-11: the rounding of
-#: another instruction order). ``XLA_FLAGS=--xla_cpu_use_fusion_emitters=true`` restores the
-#: default emitters (and the bits of a sweep run without this flag).
+#: this 2-core machine (issue 14, runs back to back): the paper sweep (3 tunings, float64)
+#: compiles on an empty cache in 20 s instead of 57 s at load 3-5 (13.6 instead of 17.0 s on a
+#: quieter machine), peak RSS 1.35 GB instead of 2.3 GB, and computes 1.1-1.5x faster; every
+#: verdict, inst / post mode, impact count and impact time identical, the margins within 7e-10
+#: (relative 9e-11: the rounding of another instruction order).
+#: ``XLA_FLAGS=--xla_cpu_use_fusion_emitters=true`` restores XLA's default emitters (and the
+#: bytes of a results.csv computed without this flag).
 XLA_CPU_FLAGS: tuple[str, ...] = ("--xla_cpu_use_fusion_emitters=false",)
 
 #: A sweep compiles its program for one more device only if every device it uses then gets at
