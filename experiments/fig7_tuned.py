@@ -25,7 +25,6 @@ import pathlib
 import sys
 import time
 
-import jax
 import numpy as np
 
 
@@ -39,17 +38,14 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     bands = [float(b) for b in args.bands.split(",")]
 
-    jax.config.update("jax_enable_x64", True)
-    try:
-        jax.config.update("jax_num_cpu_devices", os.cpu_count() or 1)
-    except RuntimeError:
-        pass
+    # the command line's runtime: XLA CPU flags, x64, one CPU device per core, compilation cache
+    from jaxmon.runtime import setup_runtime
+
+    setup_runtime(x64=True, cpu_devices=os.cpu_count() or 1)
     import jaxmon as jm
     from jaxmon.results import Table, plot_expected_vs_beta
-    from jaxmon.sweep import enable_compilation_cache
     from jaxmon.tune import band_stats, classify_logs, curve, simulate_logs, tune, widest_full_run
 
-    enable_compilation_cache(os.environ.get("JAXMON_CACHE_DIR") or "~/.cache/jaxmon/jax")
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     logs = simulate_logs(args.grid, args.seeds, progress=True)
