@@ -58,6 +58,7 @@ from jaxmon.logs import (
     _is_num,
     _read_csv,
     bridge_gaps,
+    parse_rows,
     read_sidecar,
     sidecar_path,
 )
@@ -199,31 +200,7 @@ def read_franka_log(
         raise LogError(f"{path}: only 1 sample (line {lines[0]}); at least 2 needed")
     used = ["time"] + sum(want.values(), []) + sum(groups.values(), [])
     idx = [seen[c] for c in used]
-    ncol = len(header)
-    data = np.empty((len(rows), len(used)))
-    for k, (line, row) in enumerate(zip(lines, rows)):
-        if len(row) != ncol:
-            raise LogError(
-                f"{path}: line {line} (sample {k}) has {len(row)} fields; the header has {ncol}"
-            )
-        try:
-            data[k] = [float(row[j]) for j in idx]
-        except ValueError:
-            for c, j in zip(used, idx):
-                try:
-                    float(row[j])
-                except ValueError:
-                    raise LogError(
-                        f"{path}: line {line} (sample {k}), column {c}: {row[j].strip()!r} "
-                        "is not a number"
-                    ) from None
-    bad = ~np.isfinite(data)
-    if bad.any():
-        k, jj = (int(v) for v in np.argwhere(bad)[0])
-        raise LogError(
-            f"{path}: line {lines[k]} (sample {k}), column {used[jj]}: value "
-            f"{float(data[k, jj])!r} is not finite"
-        )
+    data = parse_rows(path, len(header), lines, rows, used, idx)
     return assemble(
         path, meta, joints, src, data, used, want, groups, lines,
         max_gap=max_gap, rate_tol=rate_tol, source="libfranka log",

@@ -304,6 +304,42 @@ def _read_csv(path: pathlib.Path) -> tuple[list[str], list[int], list[list[str]]
     return header, lines, rows
 
 
+def parse_rows(path, ncol: int, lines: Sequence[int], rows: Sequence[Sequence[str]],
+               used: Sequence[str], idx: Sequence[int]) -> np.ndarray:
+    """The CSV fields ``idx`` (named ``used``) of every row as a finite float matrix [rows, used].
+
+    Raises:
+        LogError: one line naming the file, the line / sample and the column: a row with another
+            field count than the header's ``ncol``, a field that is not a number, or one that is
+            not finite.
+    """
+    data = np.empty((len(rows), len(used)))
+    for k, (line, row) in enumerate(zip(lines, rows)):
+        if len(row) != ncol:
+            raise LogError(
+                f"{path}: line {line} (sample {k}) has {len(row)} fields; the header has {ncol}"
+            )
+        try:
+            data[k] = [float(row[j]) for j in idx]
+        except ValueError:
+            for c, j in zip(used, idx):
+                try:
+                    float(row[j])
+                except ValueError:
+                    raise LogError(
+                        f"{path}: line {line} (sample {k}), column {c}: {row[j].strip()!r} "
+                        "is not a number"
+                    ) from None
+    bad = ~np.isfinite(data)
+    if bad.any():
+        k, jj = (int(v) for v in np.argwhere(bad)[0])
+        raise LogError(
+            f"{path}: line {lines[k]} (sample {k}), column {used[jj]}: value "
+            f"{float(data[k, jj])!r} is not finite"
+        )
+    return data
+
+
 def read_robot_log(
     path: str | pathlib.Path,
     sidecar: str | pathlib.Path | None = None,
@@ -380,31 +416,7 @@ def read_robot_log(
     ]
     col = {c: j for j, c in enumerate(used)}  # name -> column of `data`
     idx = [seen[c] for c in used]  # ... -> field of the CSV row; other columns are not parsed
-    ncol = len(header)
-    data = np.empty((len(rows), len(used)))
-    for k, (line, row) in enumerate(zip(lines, rows)):
-        if len(row) != ncol:
-            raise LogError(
-                f"{path}: line {line} (sample {k}) has {len(row)} fields; the header has {ncol}"
-            )
-        try:
-            data[k] = [float(row[j]) for j in idx]
-        except ValueError:
-            for c, j in zip(used, idx):
-                try:
-                    float(row[j])
-                except ValueError:
-                    raise LogError(
-                        f"{path}: line {line} (sample {k}), column {c}: {row[j].strip()!r} "
-                        "is not a number"
-                    ) from None
-    bad = ~np.isfinite(data)
-    if bad.any():
-        k, jj = (int(v) for v in np.argwhere(bad)[0])
-        raise LogError(
-            f"{path}: line {lines[k]} (sample {k}), column {used[jj]}: value "
-            f"{float(data[k, jj])!r} is not finite"
-        )
+    data = parse_rows(path, len(header), lines, rows, used, idx)
     t = data[:, col["time"]]
     d = np.diff(t)
     if (d <= 0).any():
