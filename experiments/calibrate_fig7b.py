@@ -169,22 +169,31 @@ FIDELITY_PAIRS = [(a, x, b) for a in (60.0, 90.0, 120.0) for x in (0.2, 0.3)
                       (70.0, 0.3, 3.0), (110.0, 0.3, -3.0), (90.0, 0.4, -10.0), (90.0, 0.4, 10.0)]
 
 
+def _batch(cases):
+    """A noise-free jm.Scenario batch of (alpha, x_imp, beta) cases."""
+    import jax.numpy as jnp
+
+    import jaxmon as jm
+
+    n = len(cases)
+    z, o = jnp.zeros(n), jnp.ones(n)
+    return jm.Scenario(alpha_deg=jnp.array([a for a, _, _ in cases]),
+                       x_imp=jnp.array([x for _, x, _ in cases]),
+                       beta_deg=jnp.array([b for _, _, b in cases]),
+                       seed=jnp.zeros(n, jnp.uint32), noise_q=z, noise_qd=z, noise_tau=z,
+                       z_offset=z, K_scale=o, k_contact_scale=o)  # fmt: skip
+
+
 def make_fidelity_runner(config):
     """jit(params -> (status, all-corners-loaded [N, T], detected [N, T], any-contact [N, T],
     post-impact velocity error [N])) over :data:`FIDELITY_PAIRS` (alpha, x_imp, beta)."""
     import jax
     import jax.numpy as jnp
 
-    import jaxmon as jm
     from jaxmon.simulate import _simulate
 
     n = len(FIDELITY_PAIRS)
-    z, o = jnp.zeros(n), jnp.ones(n)
-    sc = jm.Scenario(alpha_deg=jnp.array([a for a, _, _ in FIDELITY_PAIRS]),
-                     x_imp=jnp.array([x for _, x, _ in FIDELITY_PAIRS]),
-                     beta_deg=jnp.array([b for _, _, b in FIDELITY_PAIRS]),
-                     seed=jnp.zeros(n, jnp.uint32), noise_q=z, noise_qd=z, noise_tau=z,
-                     z_offset=z, K_scale=o, k_contact_scale=o)  # fmt: skip
+    sc = _batch(FIDELITY_PAIRS)
 
     @jax.jit
     def run(p):
@@ -221,16 +230,10 @@ def make_robust_runner(config):
     import jax
     import jax.numpy as jnp
 
-    import jaxmon as jm
     from jaxmon.simulate import _simulate
 
     n = len(ROBUST_CASES)
-    z, o = jnp.zeros(n), jnp.ones(n)
-    sc = jm.Scenario(alpha_deg=jnp.array([a for a, _, _ in ROBUST_CASES]),
-                     x_imp=jnp.array([x for _, x, _ in ROBUST_CASES]),
-                     beta_deg=jnp.array([b for _, _, b in ROBUST_CASES]),
-                     seed=jnp.zeros(n, jnp.uint32), noise_q=z, noise_qd=z, noise_tau=z,
-                     z_offset=z, K_scale=o, k_contact_scale=o)  # fmt: skip
+    sc = _batch(ROBUST_CASES)
 
     @jax.jit
     def run(p):
