@@ -6,24 +6,12 @@ nominal log cut 30 ms after its impacts (xi = 100 ms not yet elapsed).
 
 from __future__ import annotations
 
-import contextlib
-import io
 import json
 
 import pytest
+from _cli import run_cli as _run
 
-from jaxmon.cli import main
 from jaxmon.logs import sidecar_path
-
-
-def _run(argv: list[str]) -> tuple[int, str, str]:
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        try:
-            rc = main(argv)
-        except SystemExit as exc:
-            rc = exc.code
-    return rc, out.getvalue(), err.getvalue()
 
 
 @pytest.fixture(scope="module")

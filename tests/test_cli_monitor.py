@@ -8,8 +8,6 @@ impact times and margin must equal ``jm.classify`` on the same simulated scenari
 
 from __future__ import annotations
 
-import contextlib
-import io
 import json
 import math
 import pathlib
@@ -18,9 +16,9 @@ import sys
 
 import numpy as np
 import pytest
+from _cli import run_cli as _run
 
 import jaxmon as jm
-from jaxmon.cli import main
 from jaxmon.logs import read_robot_log, sidecar_path, write_log_csv
 from jaxmon.reference.monitor import Mode, load_tuning, momentum_observer
 from jaxmon.reference.online import MODE_NAMES, OnlineMonitor, Sample
@@ -38,14 +36,6 @@ TUNINGS = ("fig7a", "fig7b", "fig7c")
 R_ATOL = 1e-8  # Nm; observed ~1e-13 with |r| up to ~120 Nm
 
 
-def _run(argv: list[str]) -> tuple[int, str, str]:
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        try:
-            rc = main(argv)
-        except SystemExit as exc:  # argparse errors
-            rc = exc.code
-    return rc, out.getvalue(), err.getvalue()
 
 
 @pytest.fixture(scope="module")

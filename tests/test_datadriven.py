@@ -7,16 +7,14 @@ nominal runs (the "training" runs), a noisy nominal run of another seed and a be
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
-import io
 import json
 
 import numpy as np
 import pytest
+from _cli import run_cli as _run
 
 import jaxmon as jm
-from jaxmon.cli import main
 from jaxmon.datadriven import (
     apply_reference,
     biased,
@@ -37,14 +35,6 @@ RUNS = {  # name: (beta, noise seed or None)
 }
 
 
-def _run(argv: list[str]) -> tuple[int, str, str]:
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        try:
-            rc = main(argv)
-        except SystemExit as exc:
-            rc = exc.code
-    return rc, out.getvalue(), err.getvalue()
 
 
 @pytest.fixture(scope="module")

@@ -7,8 +7,6 @@ at 1 kHz, ``time`` the robot clock in s. Skipped where ``rosbags`` is not instal
 
 from __future__ import annotations
 
-import contextlib
-import io
 import json
 
 import numpy as np
@@ -16,7 +14,8 @@ import pytest
 
 pytest.importorskip("rosbags")
 
-from jaxmon.cli import main  # noqa: E402
+from _cli import run_cli as _run  # noqa: E402
+
 from jaxmon.franka_bag import MSGTYPE, read_franka_bag  # noqa: E402
 from jaxmon.logs import LogError, detect_format, read_robot_log, sidecar_path  # noqa: E402
 
@@ -36,14 +35,6 @@ TOPIC = "/franka_state_controller/franka_states"
 T0 = 4321.0  # robot clock at the first message [s]
 
 
-def _run(argv):
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        try:
-            rc = main(argv)
-        except SystemExit as exc:
-            rc = exc.code
-    return rc, out.getvalue(), err.getvalue()
 
 
 def to_bag(src, dst, *, drop=(), topics=(TOPIC,)):

@@ -10,14 +10,12 @@ impact times and margin as the jaxmon log with its dtau_J dropped (libfranka log
 
 from __future__ import annotations
 
-import contextlib
-import io
 import json
 
 import numpy as np
 import pytest
+from _cli import run_cli as _run
 
-from jaxmon.cli import main
 from jaxmon.franka_log import FRANKA_FORMAT, franka_header, read_franka_log
 from jaxmon.logs import (
     LogError,
@@ -32,14 +30,6 @@ PLANAR = (2, 4, 6)
 T0_MS = 1_234_567  # the robot clock at the log's first sample [ms]
 
 
-def _run(argv: list[str]) -> tuple[int, str, str]:
-    out, err = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        try:
-            rc = main(argv)
-        except SystemExit as exc:
-            rc = exc.code
-    return rc, out.getvalue(), err.getvalue()
 
 
 def to_libfranka(src, dst, *, drop=(), digits=6, dq_d=True, legacy=False):
