@@ -57,6 +57,7 @@ from jaxmon.logs import (
     RobotLog,
     _is_num,
     _read_csv,
+    backward_difference,
     bridge_gaps,
     parse_rows,
     read_sidecar,
@@ -261,8 +262,7 @@ def assemble(
     if "dtau_J" in groups:
         dtau_J = block("dtau_J", groups)
     else:
-        dtau_J = np.zeros_like(tau_J)
-        dtau_J[1:] = np.diff(tau_J, axis=0) / np.diff(t)[:, None]
+        dtau_J = backward_difference(t, tau_J)
         notes.append(f"no dtau_J in the {source}: dtau_J estimated by backward differences of tau_J")
     if "dq_d" in groups:
         dq_d = block("dq_d", groups)

@@ -304,6 +304,15 @@ def _read_csv(path: pathlib.Path) -> tuple[list[str], list[int], list[list[str]]
     return header, lines, rows
 
 
+def backward_difference(t: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """dx/dt [T, n] of samples x [T, n] at times t [T] by the CAUSAL backward difference (as an
+    online monitor can compute it): 0 at the first sample, (x_k - x_{k-1}) / (t_k - t_{k-1})
+    after it."""
+    dx = np.zeros_like(x)
+    dx[1:] = np.diff(x, axis=0) / np.diff(t)[:, None]
+    return dx
+
+
 def parse_rows(path, ncol: int, lines: Sequence[int], rows: Sequence[Sequence[str]],
                used: Sequence[str], idx: Sequence[int]) -> np.ndarray:
     """The CSV fields ``idx`` (named ``used``) of every row as a finite float matrix [rows, used].
@@ -429,7 +438,6 @@ def read_robot_log(
     t, data, gap_notes = bridge_gaps(
         t, data, dt, max_gap=max_gap, rate_tol=rate_tol, where=str(path), lines=lines
     )
-    d = np.diff(t)
 
     def block(p: str) -> np.ndarray:
         return data[:, [col[f"{p}_{i}"] for i in range(1, n + 1)]]
@@ -439,9 +447,7 @@ def read_robot_log(
     if groups["dtau_J"]:
         dtau_J = block("dtau_J")
     else:
-        # causal, so the online monitor can do the same: dtau_J,0 = 0, backward difference after
-        dtau_J = np.zeros_like(tau_J)
-        dtau_J[1:] = np.diff(tau_J, axis=0) / d[:, None]
+        dtau_J = backward_difference(t, tau_J)
         notes.append("no dtau_J_* columns: dtau_J estimated by backward differences of tau_J")
     if groups["dq_d"]:
         dq_d = block("dq_d")
