@@ -95,8 +95,8 @@ def impedance(
     m_ext: jax.Array,
     k_m: jax.Array,
     k_m_post: jax.Array,
-    B_theta: jax.Array | None = None,
-    D_t_post: jax.Array | None = None,
+    B_theta: jax.Array,
+    D_t_post: jax.Array,
 ) -> jax.Array:
     """tau_cmd [n] of the reference-spreading controller in mode ``phase`` (a ``Phase`` int).
 
@@ -105,7 +105,7 @@ def impedance(
     observer. ``ante`` / ``post``: (x, v, a) [3] each, the two references at t_k. ``m_ext``:
     the contact moment about the plate centre estimated from the observer (``contact_wrench``).
     ``B_theta`` [n]: the apparent motor inertia added to M in the feedforward. ``D_t_post``: the
-    tangential velocity gain of the post mode (None: ``D_x``'s x entry).
+    tangential velocity gain of the post mode.
     """
     xa, va, aa = ante
     xp, vp, ap = post
@@ -127,8 +127,7 @@ def impedance(
     F_int = jnp.concatenate([F_t + n_hat * (n_hat @ e_int), F_phi_int[None]])
     # POST: a constant force into the surface along the plate's normal
     F_n = -f_press - D_x[1] * (n_hat @ xd[:2])
-    D_tp = D_x[0] if D_t_post is None else D_t_post
-    e_post = K_x[:2] * (xp[:2] - x[:2]) + D_tp * (vp[:2] - xd[:2])
+    e_post = K_x[:2] * (xp[:2] - x[:2]) + D_t_post * (vp[:2] - xd[:2])
     F_post_xz = t_hat * (t_hat @ e_post) + n_hat * F_n
     F_post = jnp.concatenate([F_post_xz, F_phi_post[None]])
     is_post = phase == Phase.POST
@@ -136,9 +135,7 @@ def impedance(
     F = jnp.where(is_post, F_post, jnp.where(is_int, F_int, F_ante))
     a_ref = jnp.where(phase == Phase.ANTE, aa, ap)
     qdd_ref = planar.solve3(terms.J, a_ref - terms.Jdot_qd)
-    ff = terms.M @ qdd_ref
-    if B_theta is not None:
-        ff = ff + B_theta * qdd_ref  # M_r = M + diag(B_theta)
+    ff = terms.M @ qdd_ref + B_theta * qdd_ref  # M_r = M + diag(B_theta)
     return terms.J.T @ F + ff + terms.h
 
 
@@ -166,7 +163,7 @@ def lies_flat(f_n: jax.Array, m: jax.Array, half_length, rho, f_min) -> jax.Arra
     return (f_n > f_min) & (jnp.abs(m) < rho * half_length * f_n)
 
 
-def torque_control(tau_cmd: jax.Array, tau_J: jax.Array, k_T, dtau_J=None, k_S=0.0) -> jax.Array:
+def torque_control(tau_cmd: jax.Array, tau_J: jax.Array, k_T, dtau_J: jax.Array, k_S) -> jax.Array:
     """tau_act = tau_cmd + k_T (tau_cmd - tau_J) - k_S dtau_J.
 
     The torque feedback k_T and the torque-derivative feedback k_S [s] of a torque-controlled
@@ -174,8 +171,7 @@ def torque_control(tau_cmd: jax.Array, tau_J: jax.Array, k_T, dtau_J=None, k_S=0
     tau_m = ... + K_T (tau_d - tau_J) - D_S dtau_J); k_S damps the joints' elastic modes, which
     the 1 kHz torque loop otherwise destabilises when the true joint damping is below the model's.
     """
-    tau_act = tau_cmd + k_T * (tau_cmd - tau_J)
-    return tau_act if dtau_J is None else tau_act - k_S * dtau_J
+    return tau_cmd + k_T * (tau_cmd - tau_J) - k_S * dtau_J
 
 
 __all__ = ["Phase", "contact_wrench", "impedance", "lies_flat", "torque_control"]
