@@ -80,13 +80,6 @@ TUNINGS = ("fig7b", "fig7a", "fig7c")  # fig7b scored; fig7a, fig7c held out
 EXPECTED = 1  # jm.Mode.Expected (checked in main)
 
 
-_ROBUST = False  # set by --robust
-
-
-def _active_ranges() -> tuple:
-    return RANGES + (RANGES_ROBUST if _ROBUST else ())
-
-
 def score_fig7b(betas: np.ndarray, pct: np.ndarray) -> float:
     """Percentage points missed against the paper's fig7b: 100 for |beta| <= 2, 0 for >= 5."""
     inside = np.abs(betas) <= 2
@@ -95,12 +88,12 @@ def score_fig7b(betas: np.ndarray, pct: np.ndarray) -> float:
 
 
 def sample(rng: np.random.Generator, around: dict | None = None, spread: float = 0.0,
-           only: frozenset | None = None) -> dict:
-    """One random candidate: {name in RANGES: value}, uniform (log-uniform for "log") in the
+           only: frozenset | None = None, ranges: tuple = RANGES) -> dict:
+    """One random candidate: {name in ranges: value}, uniform (log-uniform for "log") in the
     range, or with ``around`` (the defaults' values) a local draw: value x exp(spread z) for
     "log" leaves, value + spread (high - low) z / 2 for "lin" ones, clipped to the range."""
     out = {}
-    for name, kind, lo, hi in _active_ranges():
+    for name, kind, lo, hi in ranges:
         if only is not None and name not in only:
             if around is not None:
                 out[name] = around[name]
@@ -116,12 +109,12 @@ def sample(rng: np.random.Generator, around: dict | None = None, spread: float =
     return out
 
 
-def default_values(params) -> dict:
+def default_values(params, ranges: tuple = RANGES) -> dict:
     """The defaults' value of every searched leaf (groups: K_x[0], D_x[0], scale 1)."""
     from jaxmon.params import get_leaf
 
     out = {}
-    for name, _, _, _ in _active_ranges():
+    for name, _, _, _ in ranges:
         if name == "K_xz":
             out[name] = float(get_leaf(params, "control.K_x[0]"))
         elif name == "D_xz":
@@ -356,8 +349,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--candidates", default=None,
                    help="JSON list of {leaf: value} objects instead of random candidates")
     args = p.parse_args(argv)
-    global _ROBUST
-    _ROBUST = bool(args.robust)
+    ranges = RANGES + (RANGES_ROBUST if args.robust else ())
     if args.samples < 1 or args.top < 1:
         print("calibrate_fig7b: --samples and --top must be >= 1", file=sys.stderr)
         return 2
@@ -387,7 +379,7 @@ def main(argv: list[str] | None = None) -> int:
                 return 2
     else:
         rng = np.random.default_rng(args.seed)
-        around = default_values(params) if args.local is not None else None
+        around = default_values(params, ranges) if args.local is not None else None
         centre = {}
         if args.around is not None:
             try:
@@ -402,7 +394,7 @@ def main(argv: list[str] | None = None) -> int:
             around.update(centre)
         cands = [{}] + ([dict(centre)] if centre else []) + [
             sample(rng, around, args.local or 0.0,
-                   frozenset(args.only.split(",")) if args.only else None)
+                   frozenset(args.only.split(",")) if args.only else None, ranges)
             for _ in range(args.samples - 1 - (1 if centre else 0))]
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
