@@ -137,7 +137,8 @@ def test_post_reference_and_impact_map(setup, alpha, x_imp):
     np.testing.assert_allclose(xe, x - 0.02 * v, atol=1e-12)
     # eq. (4): both corners come to rest normal to the planned (flat) surface; the ante-impact
     # joint velocity is the planned task velocity
-    Jc = np.asarray(jax.jit(lambda q: jm.corner_jacobians(robot, q))(p.q_imp))[:, 2, :]  # z rows (normal +z)
+    Jc = jax.jit(lambda q: jm.corner_jacobians(robot, q))(p.q_imp)
+    Jc = np.asarray(Jc)[:, 2, :]  # z rows (normal +z)
     np.testing.assert_allclose(Jc @ np.asarray(p.qd_plus), 0.0, atol=1e-12)
     assert np.all(np.abs(Jc @ np.asarray(p.qd_minus)) > 0.1)  # they did move into it
     assert np.all(np.asarray(p.impulses) > 0)  # compressive impulses
