@@ -1,5 +1,8 @@
 """The impact classifier: eq. (10)-(12), (17)-(18) and Algorithm 1, as a pure init / step pair.
 
+The equations are :mod:`jaxmon.algorithm1`'s (shared with the margin and the tuner); this module
+is Algorithm 1's online state machine over them.
+
 Exactly this reading of the paper (issue 3), over e_vel = qd - qd_d (eq. 14):
 
 Start: Impact = YetUnknown, InstImpact = YetUnknown, PostImpact = Off, m = 1. At each step k,
@@ -43,7 +46,18 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jaxmon.envelope import EnvelopeState, _rounded, envelope_init, envelope_step
+from jaxmon.algorithm1 import (
+    bad_step,
+    bad_tuning,
+    dev10,
+    dev11,
+    dev12,
+    holds17,
+    holds18,
+    sides17,
+    timed_out,
+)
+from jaxmon.envelope import EnvelopeState, envelope_init, envelope_step
 from jaxmon.tuning import Tuning
 
 
@@ -127,13 +141,6 @@ def classifier_init(n: int, max_window: int, dtype: jnp.dtype | None = None) -> 
     )
 
 
-def _safe_norm(x: jax.Array) -> jax.Array:
-    """2-norm with a finite gradient at 0."""
-    sq = jnp.sum(x * x)
-    pos = sq > 0
-    return jnp.where(pos, jnp.sqrt(jnp.where(pos, sq, 1.0)), 0.0)
-
-
 def classifier_step(
     tuning: Tuning,
     t_d: jax.Array,
@@ -166,9 +173,9 @@ def classifier_step(
     imp = jnp.asarray(is_impact, bool) & ~first
 
     # Step 1: impact time -> reset and instantaneous classification, eq. (10)-(12).
-    ok10 = jnp.abs(t - t_d) <= tuning.zeta
-    ok11 = _safe_norm(q - q_d) <= tuning.epsilon
-    ok12 = (s.n_impacts == 0) | (jnp.abs(t - s.t_j) <= tuning.iota)
+    ok10 = dev10(t, t_d) <= tuning.zeta
+    ok11 = dev11(q, q_d) <= tuning.epsilon
+    ok12 = (s.n_impacts == 0) | (dev12(t, s.t_j) <= tuning.iota)
     all_ok = jnp.where(imp, s.all_ok & ok10 & ok11 & ok12, s.all_ok)
     m = jnp.where(imp, 1, s.m).astype(jnp.int32)
     inst = jnp.where(imp, jnp.where(all_ok, _EXP, _UNEXP), s.inst).astype(jnp.int32)
@@ -181,13 +188,13 @@ def classifier_step(
     # Step 2: time-window classification, eq. (17)-(18).
     e_m = tuning.e_m  # () or [n]: broadcasts against lb, ub
     yet = post == _YET
-    holds17 = jnp.all(lb - e_m <= 0) & jnp.all(0 <= ub + e_m)  # eq. (17)
-    c18 = t >= _rounded(tuning.m_c * dt) + t_j  # eq. (18), evaluated as written
-    timeout = t - t_j > tuning.xi
-    margin_k = jnp.min(jnp.minimum(ub + e_m, e_m - lb))
+    ok17 = holds17(lb, ub, e_m)  # eq. (17)
+    c18 = holds18(t, t_j, tuning.m_c, dt)  # eq. (18)
+    timeout = timed_out(t, t_j, tuning.xi)
+    margin_k = jnp.min(jnp.minimum(*sides17(lb, ub, e_m)))
     margin = jnp.where(yet & c18, jnp.minimum(s.margin, margin_k), s.margin)
     post = jnp.where(
-        yet, jnp.where(~holds17 & c18, _UNEXP, jnp.where(timeout, _EXP, post)), post
+        yet, jnp.where(~ok17 & c18, _UNEXP, jnp.where(timeout, _EXP, post)), post
     ).astype(jnp.int32)
 
     # Step 3: final verdict once t_k - t_j > xi.
@@ -204,9 +211,8 @@ def classifier_step(
         & jnp.asarray(sample_ok, bool)
     )
     nan_seen = s.nan_seen | ~finite
-    bad_dt = ~first & ((dt <= 0) | (tuning.a * dt >= 1))
-    bad_tuning = (tuning.m_max < 1) | (tuning.m_c < 0) | (tuning.m_max > W - 1)
-    invalid = s.invalid | bad_dt | bad_tuning
+    invalid = (s.invalid | (~first & bad_step(dt, tuning.a))
+               | bad_tuning(tuning.m_max, tuning.m_c, W))
     bad = nan_seen | invalid
     impact = jnp.where(bad, _UNEXP, impact).astype(jnp.int32)
     inst = jnp.where(bad, _UNEXP, inst).astype(jnp.int32)

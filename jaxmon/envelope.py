@@ -12,6 +12,9 @@ The window length m may be traced (it changes every step in Algorithm 1 and may 
 vmapped tuning), so the last samples live in a ring buffer of STATIC capacity
 ``max_window + 1`` and the window is a mask over it; m must not exceed ``max_window``
 (:func:`envelope_step` clips it, and :func:`jaxmon.run_monitor` reports that as ``invalid``).
+
+The equations themselves live in :mod:`jaxmon.algorithm1` (shared with the margin and the
+tuner); this module is their online stage: the ring buffer and the init / step pair.
 """
 
 from __future__ import annotations
@@ -23,17 +26,7 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
-
-def _rounded(x: jax.Array) -> jax.Array:
-    """``x`` rounded to its dtype before it is used further (the value is unchanged).
-
-    XLA (measured on CPU) fuses ``a * b + c`` into a fused multiply-add (one rounding instead of
-    two), which makes results differ from NumPy's ``a * b + c`` in the last bit; at the exact
-    ties that a uniform time grid produces (t_k == m_c dt + t_j, eq. 18) that can flip a
-    comparison against the NumPy reference. A data-dependent select keeps the product
-    materialised (checked: bit-identical to NumPy on 1e5 random triples, inside scan and vmap).
-    """
-    return jnp.where(jnp.isnan(x), jnp.nan, x)
+from jaxmon.algorithm1 import decay_weights, envelope_update, oldest_age, window_bounds
 
 
 class EnvelopeState(NamedTuple):
@@ -71,10 +64,8 @@ def envelope_window_minmax(state: EnvelopeState, x: jax.Array, m: jax.Array):
     k = state.k
     buf = state.buf.at[k % W].set(x)
     age = (k - jnp.arange(W)) % W  # slot s holds sample k - age_s
-    m = jnp.clip(m, 0, W - 1)
-    mask = ((age <= m) & (age <= k))[:, None]  # samples max(0, k - m) .. k
-    x_min = jnp.min(jnp.where(mask, buf, jnp.inf), axis=0)
-    x_max = jnp.max(jnp.where(mask, buf, -jnp.inf), axis=0)
+    mask = (age <= oldest_age(m, k, W))[:, None]  # samples max(0, k - m) .. k
+    x_min, x_max = window_bounds(buf, mask, 0)  # eq. (15)
     return state._replace(buf=buf, k=k + 1), x_min, x_max
 
 
@@ -97,13 +88,8 @@ def envelope_step(
     """
     first = state.k == 0
     state, x_min, x_max = envelope_window_minmax(state, x, m)
-    adt = _rounded(a * dt)
-    w = _rounded(1 - adt)
-    lb = jnp.minimum(x_min, _rounded(w * state.lb) + _rounded(adt * x_min))  # eq. (16)
-    ub = jnp.maximum(x_max, _rounded(w * state.ub) + _rounded(adt * x_max))
-    fresh = first | reset
-    lb = jnp.where(fresh, x, lb)
-    ub = jnp.where(fresh, x, ub)
+    w, adt = decay_weights(a, dt)
+    lb, ub = envelope_update(state.lb, state.ub, x, x_min, x_max, w, adt, first | reset)  # (16)
     return state._replace(lb=lb, ub=ub), (lb, ub)
 
 

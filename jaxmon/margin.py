@@ -58,9 +58,9 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
-from jax import lax
 
-from jaxmon.envelope import _rounded
+from jaxmon import algorithm1 as A1
+from jaxmon.numerics import rounded
 from jaxmon.scenario import Scenario, SimConfig
 from jaxmon.simulate import STATUS_OK, Log, simulate
 from jaxmon.tuning import Tuning, _concrete, check_e_m_joints
@@ -104,202 +104,99 @@ class MarginParts(NamedTuple):
 
 
 # ------------------------------------------------------------------------------------------
-# smooth / exact reductions
-# ------------------------------------------------------------------------------------------
-
-
-def _smin(x: jax.Array, T, axis=None, where: jax.Array | None = None) -> jax.Array:
-    """min of ``x`` over ``axis`` (entries with ``where`` False left out; +inf if none).
-
-    T == 0 (a Python number): the exact min. T > 0: ``-T log sum exp(-x / T)``, stabilised by the
-    exact min, with finite gradients also when every entry is left out or +inf.
-    """
-    if where is None:
-        where = jnp.ones(x.shape, bool)
-    where = jnp.broadcast_to(where, x.shape) & (x < jnp.inf)
-    hard = jnp.min(jnp.where(where, x, jnp.inf), axis=axis)
-    if _is_zero(T):
-        return hard
-    any_ = jnp.any(where, axis=axis)
-    m = lax.stop_gradient(jnp.where(any_, hard, 0.0))
-    mk = jnp.expand_dims(m, axis) if axis is not None else m
-    z = jnp.where(where, (x - mk) / T, 0.0)
-    s = jnp.sum(jnp.where(where, jnp.exp(-z), 0.0), axis=axis)
-    s = jnp.where(any_, s, 1.0)
-    return jnp.where(any_, m - T * jnp.log(s), jnp.inf)
-
-
-def _smax(x: jax.Array, T, axis=None, where: jax.Array | None = None) -> jax.Array:
-    """max, the mirror of :func:`_smin` (-inf if no entry)."""
-    return -_smin(-x, T, axis=axis, where=where)
-
-
-def _smin2(a: jax.Array, b: jax.Array, T) -> jax.Array:
-    """Element-wise (smooth) min of two finite arrays."""
-    if _is_zero(T):
-        return jnp.minimum(a, b)
-    return -T * jnp.logaddexp(-a / T, -b / T)
-
-
-def _is_zero(T) -> bool:
-    return isinstance(T, numbers.Number) and T == 0
-
-
-def _safe_norm(x: jax.Array, axis=-1) -> jax.Array:
-    """2-norm with a finite gradient at 0 (the classifier's formula for eq. 11)."""
-    sq = jnp.sum(x * x, axis=axis)
-    pos = sq > 0
-    return jnp.where(pos, jnp.sqrt(jnp.where(pos, sq, 1.0)), 0.0)
-
-
-def _safe_div(a: jax.Array, b: jax.Array) -> jax.Array:
-    ok = b > 0
-    return jnp.where(ok, a / jnp.where(ok, b, 1.0), a)
-
-
-# ------------------------------------------------------------------------------------------
 # the margin of one log
 # ------------------------------------------------------------------------------------------
 
 
-def _envelope(x, fresh, m, adt, W, T_env):
-    """Envelope (15)-(16) of ``x`` [T, n] with per-step window ``m`` [T], resets ``fresh`` [T].
-
-    Exact (T_env == 0: the same floating-point operations as :func:`jaxmon.envelope_step`) or
-    smooth. The window of step k is samples max(0, k - m_k) .. k.
-    """
-    nT = x.shape[0]
-    k = jnp.arange(nT)
-    age = jnp.arange(W)
-    idx = k[:, None] - age[None, :]  # [T, W]
-    mask = (age[None, :] <= m[:, None]) & (idx >= 0)
-    win = x[jnp.clip(idx, 0, nT - 1)]  # [T, W, n]
-    mask = jnp.broadcast_to(mask[:, :, None], win.shape)
-    x_min = _smin(win, T_env, axis=1, where=mask)  # eq. (15)
-    x_max = _smax(win, T_env, axis=1, where=mask)
-    w = _rounded(1 - adt)
-
-    def step(carry, inp):
-        lb, ub = carry
-        xk, mn, mx, fr, wk, ak = inp
-        lb = _smin2(mn, _rounded(wk * lb) + _rounded(ak * mn), T_env)  # eq. (16)
-        ub = -_smin2(-mx, -(_rounded(wk * ub) + _rounded(ak * mx)), T_env)
-        lb = jnp.where(fr, xk, lb)
-        ub = jnp.where(fr, xk, ub)
-        return (lb, ub), (lb, ub)
-
-    z = jnp.zeros_like(x[0])
-    _, (lb, ub) = lax.scan(step, (z, z), (x, x_min, x_max, fresh, w, adt))
-    return lb, ub
-
-
 def _parts_impl(tuning: Tuning, log: Log, temperature, max_window: int) -> MarginParts:
+    """:class:`MarginParts` of one log: Algorithm 1 (:mod:`jaxmon.algorithm1`) over the whole
+    log, every min / max read exactly (temperature 0) or smoothly."""
     T = temperature
+    rd = A1.Reading(T)
     t, r, q, qd, qd_d = log.t, log.r, log.q, log.qd, log.qd_d
     dtype = r.dtype
     # materialise t: XLA may otherwise recompute it (e.g. k * dt from the simulation's iota)
     # inside a fusion and contract t_k - t_j into an FMA, which flips the exact ties of a uniform
     # grid (t_k - t_j == xi) that the classifier, fed t as an array, evaluates as rounded
-    t = _rounded(t.astype(dtype))
-    nT, n = r.shape
+    t = rounded(t.astype(dtype))
+    n = r.shape[1]
     W = max_window + 1
-    k = jnp.arange(nT)
     r_b = jnp.broadcast_to(jnp.asarray(log.r_b, dtype), (n,))
     t_d = jnp.asarray(log.t_d, dtype)
     q_d = jnp.asarray(log.q_d_impact, dtype)
 
-    # detector, eq. (8)-(9): the same arithmetic as jaxmon.detector
-    t_prev = jnp.concatenate([t[:1], t[:-1]])
-    dt = _rounded(jnp.where(k > 0, t - t_prev, 1.0))
-    r_prev = jnp.concatenate([r[:1], r[:-1]])
-    dr = jnp.where((k > 0)[:, None], (r - r_prev) / dt[:, None], 0.0)  # eq. (8), dr_0 = 0
-    adr = jnp.abs(dr)
-    adr_prev = jnp.concatenate([jnp.zeros_like(adr[:1]), adr[:-1]])
-    cross = (adr >= r_b) & (adr_prev < r_b)  # eq. (9), per joint
-    det = (k > 0) & jnp.any(cross, axis=1)
-
-    # last impact at or before k (-1: none), and the impact before that
-    kj = lax.cummax(jnp.where(det, k, -1))
-    has = kj >= 0
-    kj0 = jnp.maximum(kj, 0)
-    kj_prev = jnp.concatenate([jnp.full((1,), -1, kj.dtype), kj[:-1]])  # previous impact at det
-    tj_hard = t[kj0]
+    # detector, eq. (8)-(9), and the impacts it finds
+    d = A1.detect_log(t, r, r_b)
+    k, dt, det, kj = d.k, d.dt, d.det, d.kj
+    tj_hard = t[jnp.maximum(kj, 0)]
 
     # detection times t_j and q(t_j): the sample, or the smoothed crossing (soft)
-    if _is_zero(T):
+    if rd.exact:
         tj_at = t
         qj_at = q
     else:
-        f = (r_b - adr_prev) / jnp.where(cross, adr - adr_prev, 1.0)
-        f = jnp.min(jnp.where(cross, f, 1.0), axis=1)  # earliest crossing joint, in (0, 1]
+        f = (r_b - d.adr_prev) / jnp.where(d.cross, d.adr - d.adr_prev, 1.0)
+        f = jnp.min(jnp.where(d.cross, f, 1.0), axis=1)  # earliest crossing joint, in (0, 1]
         phi = jnp.expm1(-f / T) / jnp.expm1(-1.0 / T)
-        tj_at = t_prev + dt * phi
+        tj_at = d.t_prev + dt * phi
         q_prev = jnp.concatenate([q[:1], q[:-1]])
         qj_at = q_prev + phi[:, None] * (q - q_prev)
-    tj_prev_at = tj_at[jnp.maximum(kj_prev, 0)]
+    tj_prev_at = tj_at[jnp.maximum(d.kj_prev, 0)]
 
     # instantaneous slacks at each impact, eq. (10)-(12), scaled by their thresholds
-    dev10 = jnp.abs(tj_at - t_d)
-    dev11 = _safe_norm(qj_at - q_d)
-    dev12 = jnp.abs(tj_at - tj_prev_at)
+    dev10 = A1.dev10(tj_at, t_d)
+    dev11 = A1.dev11(qj_at, q_d)
+    dev12 = A1.dev12(tj_at, tj_prev_at)
     s10 = (tuning.zeta - dev10) / tuning.zeta
     s11 = (tuning.epsilon - dev11) / tuning.epsilon
     s12 = (tuning.iota - dev12) / tuning.iota
-    has12 = det & (kj_prev >= 0)
+    has12 = det & (d.kj_prev >= 0)
 
-    # windows: (18), and Post still undecided (no timeout at the previous step)
-    c18 = t >= _rounded(tuning.m_c * dt) + tj_hard  # eq. (18) as the classifier evaluates it
-    timeout = has & (t - tj_hard > tuning.xi)
-    timeout_prev = jnp.concatenate([jnp.zeros((1,), bool), timeout[:-1]])
-    same_prev = jnp.concatenate([jnp.zeros((1,), bool), kj[1:] == kj[:-1]])
-    in_window = has & c18 & ~(timeout_prev & same_prev)
-    decided = jnp.any(timeout)
-    k_star = jnp.max(jnp.where(timeout, k, -1))
-    j_star = jnp.where(decided, kj[jnp.maximum(k_star, 0)], -1)
+    # the deciding impact j* and its window: (18), and Post still undecided
+    dec = A1.last_decided(t, d, tuning.xi)
+    decided, j_star = dec.decided, dec.j_star
+    win = dec.win & A1.holds18(t, tj_hard, tuning.m_c, dt)
 
-    # envelope of e_vel (eq. 14-16) with Algorithm 1's resets and growing window
+    # envelope of e_vel (eq. 14-16) with Algorithm 1's resets and growing window, its min / max
+    # at temperature T e_s,i on joint i
     e_vel = qd - qd_d
-    base = jnp.where(has, kj, 0)
-    m = jnp.clip(jnp.minimum(1 + k - base, tuning.m_max), 0, W - 1)
-    fresh = (k == 0) | det
-    adt = _rounded(tuning.a * dt)
     e_m = jnp.asarray(tuning.e_m, dtype)  # () or [n] (per joint)
     e_s = jnp.where(e_m > 0, e_m, 1.0)
-    lb, ub = _envelope(e_vel, fresh, m, adt, W, T * e_s if not _is_zero(T) else 0)
+    rd_env = A1.EXACT if rd.exact else A1.Reading(T * e_s)
+    oldest = A1.oldest_age(A1.window_length(d, tuning.m_max), k, W)
+    x_min, x_max = A1.window_bounds_log(e_vel, oldest, W, rd_env)  # eq. (15)
+    w, adt = A1.decay_weights(tuning.a, dt)
+    lb, ub = A1.envelope_log(e_vel, x_min, x_max, (k == 0) | det, w, adt, rd_env)  # eq. (16)
 
     # time-window slack, eq. (17), each joint's in units of its own e_m. The divisor is
     # materialised at full shape: XLA may rewrite x / broadcast(y) into x * (1 / y), which is
     # not correctly rounded (seen: a per-joint [e, e, e] 1 ulp off the scalar e)
-    e_sf = _rounded(jnp.broadcast_to(e_s, ub.shape))
-    sides = jnp.concatenate([(ub + e_m) / e_sf, (e_m - lb) / e_sf], axis=1)  # [T, 2n]
-    s17 = _smin(sides, T, axis=1)
-    win = in_window & (kj == j_star) & decided
-    post = _smin(s17, T, where=win)
-    imp = det & (k <= j_star) & decided
-    inst = _smin(
+    e_sf = rounded(jnp.broadcast_to(e_s, ub.shape))
+    hi, lo = A1.sides17(lb, ub, e_m)
+    s17 = rd.min(jnp.concatenate([hi / e_sf, lo / e_sf], axis=1), axis=1)  # [T, 2n] -> [T]
+    post = rd.min(s17, where=win)
+    imp = dec.imp
+    inst = rd.min(
         jnp.stack([s10, s11, s12], axis=1),
-        T,
         where=jnp.stack([imp, imp, imp & has12], axis=1),
     )
     # +inf post (empty window) or inst (nothing decided): keep the smooth min's inputs finite
     # so that its (unused) gradient stays finite
     inst_f = jnp.where(jnp.isinf(inst), 0.0, inst)
     post_f = jnp.where(jnp.isinf(post), 0.0, post)
-    mu_dec = jnp.where(jnp.isinf(post), inst, _smin2(inst_f, post_f, T))
+    mu_dec = jnp.where(jnp.isinf(post), inst, rd.min2(inst_f, post_f))
 
     # YetUnknown: strictly negative
-    s_det = jnp.max(adr / r_b) - 1.0
+    s_det = jnp.max(d.adr / r_b) - 1.0
     t_last_imp = t[jnp.max(jnp.where(det, k, 0))]
     s_time = jnp.minimum((t[-1] - t_last_imp - tuning.xi) / tuning.xi, YET_UNKNOWN_CAP)
     mu_yet = jnp.where(jnp.any(det), s_time, jnp.minimum(s_det, YET_UNKNOWN_CAP))
     mu = jnp.where(decided, mu_dec, mu_yet)
 
     # thresholds that would flip the verdict (exact, for tuning)
-    need_zeta = jnp.max(jnp.where(imp, dev10, 0.0))
-    need_epsilon = jnp.max(jnp.where(imp, dev11, 0.0))
-    need_iota = jnp.max(jnp.where(imp & has12, dev12, 0.0))
+    need_zeta, need_epsilon, need_iota = A1.instant_needs(dec, has12, dev10, dev11, dev12)
     need_e_m_joint = jnp.max(
-        jnp.where(win[:, None], jnp.maximum(-ub, lb), -jnp.inf), axis=0, initial=-jnp.inf
+        jnp.where(win[:, None], A1.need17(lb, ub), -jnp.inf), axis=0, initial=-jnp.inf
     )
     need_e_m = jnp.max(need_e_m_joint)
 
@@ -308,8 +205,8 @@ def _parts_impl(tuning: Tuning, log: Log, temperature, max_window: int) -> Margi
         jnp.all(jnp.isfinite(t)) & jnp.all(jnp.isfinite(r)) & jnp.all(jnp.isfinite(q))
         & jnp.all(jnp.isfinite(qd)) & jnp.all(jnp.isfinite(qd_d))
     )
-    bad_dt = jnp.any((k > 0) & ((dt <= 0) | (adt >= 1)))
-    bad_tuning = (tuning.m_max < 1) | (tuning.m_c < 0) | (tuning.m_max > W - 1)
+    bad_dt = jnp.any((k > 0) & A1.bad_step(dt, tuning.a))
+    bad_tuning = A1.bad_tuning(tuning.m_max, tuning.m_c, W)
     bad = ~finite | bad_dt | bad_tuning | (jnp.asarray(log.status) != STATUS_OK)
     nan = jnp.asarray(jnp.nan, dtype)
     return MarginParts(

@@ -65,7 +65,7 @@ import numpy as np
 from jax import lax
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from jaxmon.envelope import _rounded
+from jaxmon import algorithm1 as A1
 from jaxmon.grids import GRID_NAMES, Grid, get_grid
 from jaxmon.results import Table, expected_vs_beta, plot_expected_vs_beta, write_atomic
 from jaxmon.scenario import Scenario, SimConfig
@@ -238,102 +238,57 @@ class Needs(NamedTuple):
 
 
 def _needs_one(t, t_d, r_b, r, q, e_vel, q_d, status, A, M, MC, XI, W, per_joint=False):
-    """:class:`Needs` of one scenario for every (xi, a, m_max, m_c) (the classifier's exact
-    arithmetic: detector eq. 8-9, envelope eq. 15-16 with Algorithm 1's resets and window,
-    (18) and xi as :mod:`jaxmon.margin` reads them); ``per_joint``: need_e_m per joint."""
-    nT, n = r.shape
-    k = jnp.arange(nT)
-    t_prev = jnp.concatenate([t[:1], t[:-1]])
-    dt = _rounded(jnp.where(k > 0, t - t_prev, 1.0))
-    r_prev = jnp.concatenate([r[:1], r[:-1]])
-    dr = jnp.where((k > 0)[:, None], (r - r_prev) / dt[:, None], 0.0)  # eq. (8)
-    adr = jnp.abs(dr)
-    adr_prev = jnp.concatenate([jnp.zeros_like(adr[:1]), adr[:-1]])
-    det = (k > 0) & jnp.any((adr >= r_b) & (adr_prev < r_b), axis=1)  # eq. (9)
-    kj = lax.cummax(jnp.where(det, k, -1))
-    has = kj >= 0
-    kj0 = jnp.maximum(kj, 0)
-    tj = t[kj0]
-    kj_prev = jnp.concatenate([jnp.full((1,), -1, kj.dtype), kj[:-1]])
+    """:class:`Needs` of one scenario for every (xi, a, m_max, m_c): Algorithm 1's exact reading
+    (:mod:`jaxmon.algorithm1`, as :mod:`jaxmon.margin` reads it at temperature 0), with eq. (15)
+    taken once for every window length; ``per_joint``: need_e_m per joint."""
+    d = A1.detect_log(t, r, r_b)  # eq. (8)-(9)
+    k, dt = d.k, d.dt
+    tj = t[jnp.maximum(d.kj, 0)]
 
-    # eq. (15): running min / max over ages 0..L of e_vel, for every L < W, as shifted slices
-    mins, maxs = [e_vel], [e_vel]
-    for age in range(1, W):
-        sh = jnp.concatenate([jnp.full((age, n), jnp.inf, e_vel.dtype), e_vel[:-age]])
-        shm = jnp.concatenate([jnp.full((age, n), -jnp.inf, e_vel.dtype), e_vel[:-age]])
-        mins.append(jnp.minimum(mins[-1], sh))
-        maxs.append(jnp.maximum(maxs[-1], shm))
-    mins, maxs = jnp.stack(mins), jnp.stack(maxs)  # [W, T, n]
-    base = jnp.where(has, kj, 0)
+    # eq. (15) for every window length at once, then each m_max's windows by index
+    mins, maxs = A1.window_bounds_by_age(e_vel, W)  # [W, T, n]
 
     def window_minmax(m_max):
-        m = jnp.minimum(1 + k - base, m_max)  # Algorithm 1: m = 1 at an impact, grows to m_max
-        L = jnp.clip(jnp.minimum(m, k), 0, W - 1)  # samples max(0, k - m) .. k
+        L = A1.oldest_age(A1.window_length(d, m_max), k, W)
         return mins[L, k], maxs[L, k]
 
     xmin, xmax = jax.vmap(window_minmax)(M)  # [Cm, T, n]
-    fresh = (k == 0) | det
+    fresh = (k == 0) | d.det
 
-    def env(a, xmn, xmx):  # eq. (16), the same operations as jaxmon.envelope_step
-        adt = _rounded(a * dt)
-        w = _rounded(1 - adt)
+    def need(lb, ub):  # [n]: (17) holds on joint i iff e_m,i >= need_i
+        g = A1.need17(lb, ub)
+        return g if per_joint else jnp.max(g)
 
-        def step(c, inp):
-            lb, ub = c
-            x, mn, mx, fr, wk, ak = inp
-            lb = jnp.minimum(mn, _rounded(wk * lb) + _rounded(ak * mn))
-            ub = jnp.maximum(mx, _rounded(wk * ub) + _rounded(ak * mx))
-            lb = jnp.where(fr, x, lb)
-            ub = jnp.where(fr, x, ub)
-            need = jnp.maximum(lb, -ub)  # [n]: (17) holds on joint i iff e_m,i >= need_i
-            return (lb, ub), (need if per_joint else jnp.max(need))
-
-        z = jnp.zeros((n,), e_vel.dtype)
-        _, g = lax.scan(step, (z, z), (e_vel, xmn, xmx, fresh, w, adt))
-        return g
+    def env(a, xmn, xmx):  # eq. (16), kept per step as need17
+        w, adt = A1.decay_weights(a, dt)
+        return A1.envelope_log(e_vel, xmn, xmx, fresh, w, adt, emit=need)
 
     g = jax.vmap(lambda a: jax.vmap(lambda mn, mx: env(a, mn, mx))(xmin, xmax))(A)
     # g: [Ca, Cm, T] = max_i max(lb, -ub): (17) holds at k iff e_m >= g_k; per joint
     # [Ca, Cm, T, n], (17) holds at k iff e_m,i >= g_k,i for every i
 
-    dev10 = jnp.abs(t - t_d)
-    dev11 = _safe_norm(q - q_d)
-    dev12 = jnp.abs(t - t[jnp.maximum(kj_prev, 0)])
-    has12 = det & (kj_prev >= 0)
+    dev10 = A1.dev10(t, t_d)
+    dev11 = A1.dev11(q, q_d)
+    dev12 = A1.dev12(t, t[jnp.maximum(d.kj_prev, 0)])
+    has12 = d.det & (d.kj_prev >= 0)
 
     def per_xi(xi):
-        timeout = has & (t - tj > xi)
-        timeout_prev = jnp.concatenate([jnp.zeros((1,), bool), timeout[:-1]])
-        same_prev = jnp.concatenate([jnp.zeros((1,), bool), kj[1:] == kj[:-1]])
-        decided = jnp.any(timeout)
-        k_star = jnp.max(jnp.where(timeout, k, -1))
-        j_star = jnp.where(decided, kj[jnp.maximum(k_star, 0)], -1)
-        imp = det & (k <= j_star) & decided
-        win0 = has & ~(timeout_prev & same_prev) & (kj == j_star) & decided
+        dec = A1.last_decided(t, d, xi)
 
         def per_mc(m_c):
-            c18 = t >= _rounded(m_c * dt) + tj  # eq. (18) as the classifier evaluates it
-            win = win0 & c18
+            win = dec.win & A1.holds18(t, tj, m_c, dt)  # eq. (18)
             if per_joint:
                 return jnp.max(jnp.where(win[:, None], g, -jnp.inf), axis=-2)  # [Ca, Cm, n]
             return jnp.max(jnp.where(win, g, -jnp.inf), axis=-1)  # [Ca, Cm]
 
         ne = jnp.moveaxis(lax.map(per_mc, MC), 0, 2)  # [Ca, Cm, Cc(, n)]; lax.map: small memory
-        return (ne, jnp.max(jnp.where(imp, dev10, 0.0)), jnp.max(jnp.where(imp, dev11, 0.0)),
-                jnp.max(jnp.where(imp & has12, dev12, 0.0)), decided)
+        return (ne, *A1.instant_needs(dec, has12, dev10, dev11, dev12), dec.decided)
 
     ne, nz, neps, nio, dec = lax.map(per_xi, XI)
     finite = (jnp.all(jnp.isfinite(r)) & jnp.all(jnp.isfinite(q)) & jnp.all(jnp.isfinite(e_vel))
               & jnp.all(jnp.isfinite(t)))
     bad = ~finite | (status != STATUS_OK)  # a dt < 1 is checked before (tune's _values)
     return Needs(ne, nz, neps, nio, dec, bad)
-
-
-def _safe_norm(x: jax.Array) -> jax.Array:
-    """Row 2-norm (the classifier's formula for eq. 11)."""
-    sq = jnp.sum(x * x, axis=-1)
-    pos = sq > 0
-    return jnp.where(pos, jnp.sqrt(jnp.where(pos, sq, 1.0)), 0.0)
 
 
 def _needs_block(static: tuple, **b) -> Needs:
