@@ -291,6 +291,8 @@ def _worker(spec: dict) -> dict:
     import numpy as np
 
     import jaxmon as jm
+    from jaxmon import batching
+
     # the module (``jaxmon.sweep`` the attribute is the function)
     sw = importlib.import_module("jaxmon.sweep")
     from jaxmon.grids import get_grid
@@ -324,10 +326,9 @@ def _worker(spec: dict) -> dict:
     if spec.get("flops"):
         # the same block program again (jit's in-memory cache / the persistent cache: no compile)
         named = sw.resolve_tunings(list(TUNINGS))
-        block, chunk = info["block"], info["chunk"]
+        plan = batching.Plan.make(info["scenarios"], info["block"], info["chunk"])
         points = get_grid(spec["grid"]).points()
-        idx = np.minimum(np.arange(block), info["scenarios"] - 1)
-        host = sw._scenario_arrays(points, 1, idx, config)
+        host = sw._scenario_arrays(points, 1, plan.index(0, 0), config)
         dev = jax.local_devices()[0]
         blocks = jax.device_put(Scenario(**host), dev)
         tun = jax.device_put(sw._stacked(named, config), dev)
@@ -340,8 +341,8 @@ def _worker(spec: dict) -> dict:
         text = compiled.as_text()
         once = hlo_flops(text, trip_counts=False)
         full = hlo_flops(text, trip_counts=True)
-        # the module is the one-block program: x blocks for the whole sweep
-        calls = info["chunks"] * (chunk // block)
+        # the module is the one-block program: x the blocks the sweep computed
+        calls = plan.n_blocks
         mem = compiled.memory_analysis()
         out.update(
             flops_xla=float(cost.get("flops", float("nan"))),
@@ -410,9 +411,9 @@ def mjx_rate(batch: int, steps: int) -> dict:
     import jax.numpy as jnp
     import mujoco
     import numpy as np
-    from jax.sharding import Mesh, NamedSharding, PartitionSpec
     from mujoco import mjx
 
+    from jaxmon import batching
     from jaxmon.crosscheck import mujoco_rollout_rate
 
     one = mujoco_rollout_rate(1, 1e-4, return_states=True)
@@ -424,7 +425,7 @@ def mjx_rate(batch: int, steps: int) -> dict:
     dx = mjx.put_data(model, d)
     devices = jax.local_devices()
     batch = int(math.ceil(batch / len(devices)) * len(devices))
-    sh = NamedSharding(Mesh(np.asarray(devices), ("batch",)), PartitionSpec("batch"))
+    sh = batching.row_sharding(batching.mesh(devices))
     dxb = jax.tree.map(lambda x: jax.device_put(jnp.broadcast_to(x, (batch, *x.shape)), sh), dx)
 
     def run(dxb):

@@ -9,8 +9,9 @@ experiments), never on import: importing jaxmon changes no global state, and the
   backend starts (a flag the user set keeps the user's value);
 - on a CPU-only machine, one XLA device per core (``jax_num_cpu_devices``);
 - the persistent compilation cache;
-- how many of its devices a sweep compiles for (:func:`sweep_devices`) and whether a sweep's
-  size fits in memory (:func:`sweep_memory`).
+- how many of its devices a sweep compiles for (:func:`sweep_devices`) and whether a batched
+  request fits in memory (:func:`check_memory`, with the estimates :func:`sweep_memory` and
+  :func:`sensitivity_memory`).
 """
 
 from __future__ import annotations
@@ -161,6 +162,16 @@ HOST_BYTES_PER_ROW = 600.0
 BASE_BYTES = 1.0 * 2**30
 
 
+#: XLA's temporaries of the reverse pass (``jaxmon sensitivity``, ``SimConfig(checkpoint=True)``:
+#: one saved state per 1 kHz step) per scenario and 1 kHz step [bytes], float64, rounded up from
+#: ``compiled.memory_analysis()`` (3850 B for a block of 4, 3720 B for 16, 601 steps, fig7b):
+#: one tuning at a time, so it does not grow with the tunings.
+GRAD_TEMP_BYTES_PER_STEP = 4000.0
+#: host memory per gradient row (scenario x tuning): mu, the derivatives, d mu / d every Params
+#: leaf, the table's columns, the CSV
+HOST_BYTES_PER_GRAD_ROW = 4000.0
+
+
 def available_memory() -> float | None:
     """Bytes this process may still allocate: ``MemAvailable`` of /proc/meminfo (Linux), else
     the physical memory, else None (unknown: nothing is refused)."""
@@ -188,6 +199,15 @@ def sweep_memory(n_scenarios: int, n_tunings: int, block: int, chunk: int, n_dev
     return BASE_BYTES + temp + chunk_host + rows * HOST_BYTES_PER_ROW
 
 
+def sensitivity_memory(n_points: int, n_tunings: int, block: int, n_steps: int,
+                       itemsize: int = 8) -> float:
+    """Estimated peak bytes of a gradient pass (:func:`jaxmon.sensitivity.sensitivity`,
+    ``jaxmon sensitivity``): BASE_BYTES + one block's reverse-pass temporaries + every row on
+    the host."""
+    temp = block * n_steps * GRAD_TEMP_BYTES_PER_STEP * itemsize / 8.0
+    return BASE_BYTES + temp + float(n_points) * n_tunings * HOST_BYTES_PER_GRAD_ROW
+
+
 def format_bytes(n: float) -> str:
     """``n`` bytes as a short string (MB below 1 GB, else GB or TB)."""
     if n >= 2**40:
@@ -197,20 +217,33 @@ def format_bytes(n: float) -> str:
     return f"{n / 2**20:.0f} MB"
 
 
+def check_memory(need: float, what: str, size: str, allowed: str,
+                 available: float | None = None) -> None:
+    """Refuse a request, before anything is allocated, whose estimated peak ``need`` [bytes]
+    exceeds the available memory (``available`` or :func:`available_memory`; unknown: nothing
+    is refused). The one check of every batched request (:mod:`jaxmon.batching`).
+
+    Raises:
+        ValueError: one line, "``what`` needs about N (``size``), more than the M available;
+            allowed: ``allowed``".
+    """
+    avail = available_memory() if available is None else available
+    if avail is not None and need > avail:
+        raise ValueError(f"{what} needs about {format_bytes(need)} ({size}), more than the "
+                         f"{format_bytes(avail)} available; allowed: {allowed}")
+
+
 def check_sweep_memory(n_points: int, seeds: int, n_tunings: int, block: int, chunk: int,
                        n_devices: int, n_steps: int, itemsize: int = 8,
                        available: float | None = None) -> None:
     """Raise ValueError (one line, with the sweep's size) if :func:`sweep_memory` exceeds the
     available memory (``available`` or :func:`available_memory`)."""
-    avail = available_memory() if available is None else available
-    if avail is None:
-        return
     need = sweep_memory(n_points * seeds, n_tunings, block, chunk, n_devices, n_steps, itemsize)
-    if need > avail:
-        n_scen = n_points * seeds
-        raise ValueError(
-            f"the sweep needs about {format_bytes(need)} ({n_points} grid points x {seeds} "
-            f"seed(s) = {n_scen} scenarios x {n_tunings} tuning(s), {n_steps} steps, block "
-            f"{block} on {n_devices} device(s), chunk {chunk}), more than the "
-            f"{format_bytes(avail)} available; allowed: fewer grid points, seeds or tunings, "
-            "a smaller --block")
+    n_scen = n_points * seeds
+    check_memory(
+        need,
+        "the sweep",
+        f"{n_points} grid points x {seeds} seed(s) = {n_scen} scenarios x {n_tunings} "
+        f"tuning(s), {n_steps} steps, block {block} on {n_devices} device(s), chunk {chunk}",
+        "fewer grid points, seeds or tunings, a smaller --block", available)
+

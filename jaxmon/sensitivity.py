@@ -6,7 +6,8 @@
   1 kHz step). The integer fields (``Scenario.seed``, ``Tuning.m_max``, ``m_c``) are held fixed,
   so nothing needs ``allow_int``.
 - :func:`sensitivity`: the same over a batch of scenarios (``jit(vmap(...))`` in fixed-size
-  chunks, one compile).
+  chunks, one compile: :func:`jaxmon.batching.map_sequential`), refused before anything is
+  allocated if it would not fit in memory (:func:`check_sensitivity_memory`).
 - :func:`boundary`: for one (alpha, x_imp), the beta on each side of an Expected beta at which
   the verdict flips (mu = 0), by a safeguarded Newton iteration on the margin with its gradient,
   falling back to bisection on the SIGN of the exact margin (the verdict), so that the result
@@ -24,6 +25,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxmon import batching
 from jaxmon.margin import _max_window, default_config, margin
 from jaxmon.params import astype, resolve
 from jaxmon.scenario import Scenario, SimConfig
@@ -123,6 +125,9 @@ def sensitivity(
 
     Runs ``jit(vmap)`` over chunks of ``chunk`` scenarios (the last one padded), so one program
     is compiled; results are NumPy arrays [B].
+
+    Raises:
+        ValueError: a pass too big for memory (:func:`check_sensitivity_memory`).
     """
     config = default_config() if config is None else config
     params = resolve(params, config)
@@ -130,15 +135,32 @@ def sensitivity(
     leaves = jax.tree_util.tree_leaves(scenarios)
     B = int(np.shape(leaves[0])[0])
     scen = jax.tree_util.tree_map(np.asarray, scenarios)
-    outs = []
-    for start in range(0, B, chunk):
-        idx = np.minimum(np.arange(start, start + chunk), B - 1)
-        part = jax.tree_util.tree_map(lambda x: x[idx], scen)  # noqa: B023
+    check_sensitivity_memory(B, 1, int(chunk), config)
+
+    def block(idx):
+        part = batching.take(scen, idx)
         part = Scenario(**{f.name: getattr(part, f.name) for f in dataclasses.fields(Scenario)})
-        res = _grad_chunk(tuning, part, params, temperature, config, mw)
-        n = min(chunk, B - start)
-        outs.append(jax.tree_util.tree_map(lambda x: np.asarray(x)[:n], res))  # noqa: B023
-    return jax.tree_util.tree_map(lambda *xs: np.concatenate(xs), *outs)
+        return _grad_chunk(tuning, part, params, temperature, config, mw)
+
+    return batching.map_sequential(block, B, chunk)
+
+
+def check_sensitivity_memory(n_points: int, n_tunings: int, block: int, config: SimConfig) -> None:
+    """Refuse a gradient pass whose size would not fit in memory, before anything is allocated
+    (:func:`jaxmon.runtime.sensitivity_memory`).
+
+    Raises:
+        ValueError: one line with the request's size (grid points, tunings, block, steps).
+    """
+    from jaxmon.runtime import sensitivity_memory
+
+    n_steps = config.n_steps
+    need = sensitivity_memory(n_points, n_tunings, block, n_steps,
+                              np.dtype(config.jdtype).itemsize)
+    batching.check_memory(
+        need, "the gradient pass",
+        f"{n_points} grid points x {n_tunings} tuning(s), {n_steps} steps, block {block}",
+        "fewer grid points or tunings, a smaller --chunk, a shorter --duration")
 
 
 class Boundary(NamedTuple):

@@ -37,12 +37,13 @@ import time
 import jax
 import numpy as np
 
+from jaxmon.batching import even_block, map_sequential
 from jaxmon.grids import GRID_NAMES, Grid, get_grid
 from jaxmon.margin import _max_window, margin_parts
 from jaxmon.results import Table, write_atomic
 from jaxmon.runtime import DEFAULT_CACHE_DIR, setup_runtime
 from jaxmon.scenario import Scenario, SimConfig
-from jaxmon.sensitivity import _split, boundary
+from jaxmon.sensitivity import _split, boundary, check_sensitivity_memory
 from jaxmon.simulate import STATUS_NAMES, simulate
 from jaxmon.sweep import SweepInputError, check_out_dir, resolve_tunings
 from jaxmon.tuning import TUNING_NAMES, Tuning
@@ -164,13 +165,18 @@ def grid_sensitivity(tunings: list[tuple[str, Tuning]], grid: Grid, temperature:
         grid: the scenario grid (noise-free scenarios; other fields nominal).
         temperature: 0 (exact margin) or > 0 (smooth margin, see :mod:`jaxmon.margin`).
         config: closed-loop settings (``checkpoint=True`` keeps reverse-mode memory small).
-        chunk: most scenarios vmapped together (the sweep is split into equal chunks <= chunk).
+        chunk: most scenarios vmapped together (the grid is split into equal chunks <= chunk,
+            :func:`jaxmon.batching.even_block`).
         params: ``jm.Params`` (None: the defaults).
         wrt: Params leaf names whose derivative columns to add (:func:`wrt_columns`).
 
     Returns:
         A :class:`jaxmon.results.Table` with :data:`CSV_COLUMNS` (plus the ``--wrt`` columns
         before ``status``).
+
+    Raises:
+        ValueError: a pass too big for memory (one line with its size), before anything is
+            allocated (:func:`jaxmon.sensitivity.check_sensitivity_memory`).
     """
     from jaxmon.params import astype, leaves, resolve
 
@@ -178,19 +184,17 @@ def grid_sensitivity(tunings: list[tuple[str, Tuning]], grid: Grid, temperature:
     extra = wrt_columns(wrt, params)
     pts = grid.points()
     B = len(grid)
-    n_chunks = math.ceil(B / chunk)
-    size = math.ceil(B / n_chunks)
+    size = even_block(B, chunk)  # equal blocks of at most `chunk`, the last one padded
+    check_sensitivity_memory(B, len(tunings), size, config)
     fdt = np.float32 if config.dtype == "float32" else np.float64
     parts = []
     for name, tu in tunings:
         mw = _max_window(tu, None, "jaxmon sensitivity")
-        res = []
-        for start in range(0, B, size):
-            idx = np.minimum(np.arange(start, start + size), B - 1)
-            out = _chunk(tu, _scenarios(pts, idx, fdt), params, temperature, config, mw)
-            n = min(size, B - start)
-            res.append(jax.tree_util.tree_map(lambda x: np.asarray(x)[:n], out))  # noqa: B023
-        mu, ds, dt, dp, sim, decided = jax.tree_util.tree_map(lambda *xs: np.concatenate(xs), *res)
+
+        def block(idx, tu=tu, mw=mw):
+            return _chunk(tu, _scenarios(pts, idx, fdt), params, temperature, config, mw)
+
+        mu, ds, dt, dp, sim, decided = map_sequential(block, B, size)
         dpl = leaves(dp)
         grads = np.stack([(ds if kind == "scenario" else dt)[f].astype(np.float64)
                           .reshape(B, -1).sum(axis=1)  # a per-joint e_m: [B, n] summed
@@ -459,6 +463,10 @@ def run(args: argparse.Namespace) -> int:
         if not args.duration > t_d:
             raise UsageError(f"--duration {args.duration}; allowed: > t_d = {t_d} s")
         config = config.replace(duration=args.duration)
+    try:  # refused before anything is allocated or written
+        check_sensitivity_memory(len(grid), len(named), even_block(len(grid), args.chunk), config)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
     gname = grid.name if grid.name in GRID_NAMES else pathlib.Path(grid.name).stem
     out = pathlib.Path(args.out or f"out/sensitivity-{gname}")
     try:

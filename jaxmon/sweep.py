@@ -12,9 +12,10 @@ a chunk is split into blocks of ``block`` scenarios, the last chunk into as many
 its last block padded (with copies of its last scenario, dropped afterwards). ONE single-device
 program (a vmapped block) is traced once and compiled once per device used (as many as get at
 least :data:`jaxmon.runtime.MIN_BLOCKS_PER_DEVICE` blocks each), and the blocks go to the
-devices round-robin, dispatched asynchronously. The program, and with it every result
-bit, is the same for any device count (an SPMD ``shard_map`` program is compiled differently for
-1 and N devices, which showed in the last bits once the physical numbers became traced inputs).
+devices round-robin, dispatched asynchronously (:func:`jaxmon.batching.run_chunks`, the batching
+engine of every batched pass). The program, and with it every result bit, is the same for any
+device count (an SPMD ``shard_map`` program is compiled differently for 1 and N devices, which
+showed in the last bits once the physical numbers became traced inputs).
 
 Seeds: seed 0 is the noise-free nominal run; seed s > 0 switches on the sensor noise levels
 (``Params.noise``, see :func:`jaxmon.scenario.scenario_with_noise`) with PRNG key s.
@@ -26,8 +27,9 @@ gets a ``scale_<leaf>`` / ``offset_<leaf>`` column per drawn leaf (1 / 0 at seed
 With ``out_dir``, each finished chunk is written atomically to ``out_dir/chunks/`` next to a
 ``manifest.json`` of the run's settings; calling again with the same settings computes only the
 missing chunks (resume after a crash or ``kill -9``), and different settings are refused unless
-``overwrite=True``. Several processes (``jax.distributed``) can share one ``out_dir`` on a shared
-file system: process p computes chunks p, p + P, p + 2P, ... on its local devices.
+``overwrite=True`` (:class:`jaxmon.batching.ChunkStore`). Several processes (``jax.distributed``)
+share one ``out_dir`` on a shared file system: process p computes chunks p, p + P, p + 2P, ...
+on its local devices, waits for the others' chunks, and process 0 writes the outputs.
 """
 
 from __future__ import annotations
@@ -40,8 +42,6 @@ import math
 import os
 import pathlib
 import subprocess
-import sys
-import tempfile
 import time
 from collections.abc import Mapping, Sequence
 from typing import Any, NamedTuple
@@ -50,6 +50,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxmon import batching
 from jaxmon.classifier import Mode
 from jaxmon.grids import GRID_NAMES, Grid, get_grid
 from jaxmon.margin import margin_parts
@@ -319,111 +320,27 @@ def _settings(grid: Grid, seeds: int, tunings: list[tuple[str, Tuning]], config:
     return json.loads(json.dumps(d))  # tuples -> lists, as read back
 
 
-def _diff(a: dict, b: dict) -> list[str]:
-    keys = sorted(set(a) | set(b))
-    out = []
-    for k in keys:
-        if a.get(k) != b.get(k):
-            if isinstance(a.get(k), dict) and isinstance(b.get(k), dict):
-                out += [f"{k}.{s}" for s in _diff(a[k], b[k])]
-            else:
-                out.append(k)
-    return out
-
-
 def check_out_dir(out_dir: str | os.PathLike) -> pathlib.Path:
     """Create ``out_dir`` if needed and check that files can be written there.
 
     Raises:
         SweepInputError: naming the folder and the OS's reason.
     """
-    out_dir = pathlib.Path(out_dir)
     try:
-        out_dir.mkdir(parents=True, exist_ok=True)
-        fd, probe = tempfile.mkstemp(dir=out_dir, prefix=".probe.")
-        os.close(fd)
-        os.unlink(probe)
-    except OSError as exc:
-        raise SweepInputError(
-            f"cannot write to output folder {str(out_dir)!r}: {exc.strerror or exc}"
-        ) from None
-    return out_dir
+        return batching.check_out_dir(out_dir)
+    except batching.BatchError as exc:
+        raise SweepInputError(str(exc)) from None
 
 
-def _prepare_dir(out_dir: pathlib.Path, settings: dict, overwrite: bool, clean_tmp: bool) -> pathlib.Path:
-    """Create / check the output folder; return its chunks folder."""
-    check_out_dir(out_dir)
-    chunks = out_dir / "chunks"
-    manifest = out_dir / "manifest.json"
-    # leftovers first, the manifest second: a process sharing the folder writes the manifest
-    # before it creates chunks/
-    leftovers = chunks.exists() or any((out_dir / f).exists() for f in _OUTPUTS)
-    old = None
-    if manifest.exists():
-        try:
-            old = json.loads(manifest.read_text())
-        except (OSError, json.JSONDecodeError):
-            old = {"unreadable": True}
-    elif leftovers:
-        old = {"unknown": True}
-    if old is not None and old != settings:
-        if not overwrite:
-            what = ", ".join(_diff(old, settings)) if "unknown" not in old else "no manifest.json"
-            raise SweepInputError(
-                f"output folder {str(out_dir)!r} holds a sweep with other settings ({what}); "
-                "use another folder or --overwrite (overwrite=True) to replace it"
-            )
-        for f in _OUTPUTS:
-            (out_dir / f).unlink(missing_ok=True)
-        if chunks.exists():
-            for f in chunks.iterdir():
-                if f.name.startswith(("chunk_", ".chunk_")):
-                    f.unlink()
-        old = None
-    if old is None:
-        write_atomic(manifest, (json.dumps(settings, indent=1) + "\n").encode())
-    chunks.mkdir(exist_ok=True)
-    if clean_tmp:  # partial files of a killed run (never another live process's: single process)
-        for f in chunks.glob(".chunk_*.tmp"):
-            f.unlink(missing_ok=True)
-    return chunks
+def _shapes(plan: batching.Plan, n_tunings: int, n_draws: int):
+    """The arrays of chunk i (what a chunk file must hold: anything else is recomputed)."""
 
+    def shapes(i: int) -> dict[str, tuple]:
+        r = plan.rows(i)
+        return {f: (r,) if f == "status" else (r, n_draws) if f == "draws" else (r, n_tunings)
+                for f in Summary._fields}
 
-def _chunk_path(chunks: pathlib.Path, i: int) -> pathlib.Path:
-    return chunks / f"chunk_{i:05d}.npz"
-
-
-def _save_chunk(path: pathlib.Path, s: Summary) -> None:
-    import io
-
-    buf = io.BytesIO()
-    np.savez(buf, **s._asdict())
-    write_atomic(path, buf.getvalue())
-
-
-def _load_chunk(path: pathlib.Path, n_rows: int, n_tunings: int,
-                n_draws: int | None = None, report: bool = True) -> Summary | None:
-    """A finished chunk's summary, or None if missing / unreadable / of the wrong shape (a
-    present but bad file is reported on one line of stderr; the chunk is then recomputed)."""
-    import zipfile
-
-    if not path.exists():
-        return None
-    try:
-        with np.load(path) as z:
-            s = Summary(**{k: z[k] for k in Summary._fields})
-    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
-        if report:
-            print(f"jaxmon sweep: {path.name} is unreadable ({type(exc).__name__}); "
-                  "recomputing it", file=sys.stderr)
-        return None
-    if s.status.shape != (n_rows,) or s.verdict.shape != (n_rows, n_tunings) or (
-            n_draws is not None and s.draws.shape != (n_rows, n_draws)):
-        if report:
-            print(f"jaxmon sweep: {path.name} does not match the manifest; recomputing it",
-                  file=sys.stderr)
-        return None
-    return s
+    return shapes
 
 
 # ---------------------------------------------------------------------------------------------
@@ -594,11 +511,11 @@ def sweep(
     # a chunk larger than the sweep is clamped to the sweep (rounded up to a block): the blocks
     # it drops held padding only. The chunk, and with it the chunk files, do not depend on the
     # devices: a run can resume on another device count
-    chunk = int(math.ceil(min(int(chunk), n_scen) / block) * block)
-    n_blocks = math.ceil(n_scen / block)  # the last chunk computes its blocks with rows only
+    plan = batching.Plan.make(n_scen, block, chunk)
+    chunk = plan.chunk
     try:  # refused before anything is allocated (the grid's points, the chunks, the compile)
         check_sweep_memory(len(grid), int(seeds), len(named), block, chunk,
-                           n_dev if explicit_devices else len(sweep_devices(devices, n_blocks)),
+                           n_dev if explicit_devices else len(sweep_devices(devices, plan.n_blocks)),
                            config.n_steps, np.dtype(config.jdtype).itemsize)
     except ValueError as exc:
         raise SweepInputError(str(exc)) from None
@@ -612,115 +529,47 @@ def sweep(
     names = tuple(n for n, _ in named)
     seeds = int(seeds)
     points = grid.points()
-    n_chunks = math.ceil(n_scen / chunk)
+    n_chunks = plan.n_chunks
     settings = _settings(grid, seeds, named, config, chunk, block, params, uncertainty, sensor_noise)
     out_path = pathlib.Path(out_dir) if out_dir is not None else None
-    chunks_dir = _prepare_dir(out_path, settings, overwrite, p_cnt == 1) if out_path is not None else None
-
-    def rows(i: int) -> int:
-        return min(chunk, n_scen - i * chunk)
-
-    results: dict[int, Summary] = {}
-    if chunks_dir is not None:
-        for i in range(n_chunks):
-            s = _load_chunk(_chunk_path(chunks_dir, i), rows(i), len(names), n_draws)
-            if s is not None:
-                results[i] = s
-    resumed = len(results)
-    todo = [i for i in range(n_chunks) if i not in results and i % p_cnt == p_idx]
+    store = None
+    if out_path is not None:
+        try:
+            store = batching.ChunkStore(out_path, settings, overwrite=overwrite, outputs=_OUTPUTS,
+                                        process_index=p_idx, process_count=p_cnt,
+                                        name="jaxmon sweep", kind="sweep")
+        except batching.BatchError as exc:
+            raise SweepInputError(str(exc)) from None
 
     max_window = max(int(t.m_max) for _, t in named)
     tun_host = _stacked(named, config)
     folded = _Folded(params) if fold_params else None
 
-    def blocks_in(i: int) -> int:
-        """Blocks of chunk i: the last chunk computes only the blocks that hold its rows."""
-        return math.ceil(rows(i) / block)
-
-    def block_of(i: int, j: int) -> Scenario:
-        """Block j of chunk i on the host (the last chunk padded with copies of its last row)."""
-        idx = i * chunk + j * block + np.arange(block)
-        idx = np.minimum(idx, min(n_scen, (i + 1) * chunk) - 1)
+    def host_block(idx: np.ndarray) -> Scenario:
+        """The scenarios of global row indices ``idx`` on the host."""
         return Scenario(**_scenario_arrays(points, seeds, idx, config, params, sensor_noise))
 
-    compile_s = 0.0
-    jobs = [(i, j) for i in todo for j in range(blocks_in(i))]
-    # the devices compiled for: all given ones, else as many as the blocks pay for (each
-    # device compiles the program itself; jaxmon.runtime.sweep_devices)
-    used = devices if explicit_devices else sweep_devices(devices, len(jobs))
-    n_used = len(used)
-    if todo:
-        if progress:
-            print(f"jaxmon sweep: compiling for {n_used} device(s), chunk {chunk} ...",
-                  file=sys.stderr, flush=True)
-        t0 = time.perf_counter()
-        first = block_of(todo[0], 0)
-        tun_d = [jax.device_put(tun_host, d) for d in used]
-        par_d = [None if fold_params else jax.device_put(params, d) for d in used]
+    def program(dev: jax.Device, example: np.ndarray):
+        """The block program on ``dev`` (traced once per device, compiled there)."""
+        tun = jax.device_put(tun_host, dev)
+        par = None if fold_params else jax.device_put(params, dev)
+        exe = _sweep_block.lower(jax.device_put(host_block(example), dev), tun, par,
+                                 config=config, max_window=max_window, uncertainty=uncertainty,
+                                 folded=folded).compile()
 
-        def compile_for(k: int):
-            b = jax.device_put(first, used[k])
-            return _sweep_block.lower(b, tun_d[k], par_d[k], config=config,
-                                      max_window=max_window, uncertainty=uncertainty,
-                                      folded=folded).compile()
+        def run_block(idx: np.ndarray) -> dict[str, np.ndarray]:
+            out = exe(jax.device_put(host_block(idx), dev), tun, par)
+            return {f: np.asarray(x) for f, x in zip(Summary._fields, jax.device_get(out),
+                                                     strict=True)}
 
-        # the same program for every device (traced and compiled once per device, concurrently:
-        # XLA compiles outside the GIL; the persistent cache serves reruns)
-        from concurrent.futures import ThreadPoolExecutor
+        return run_block
 
-        with ThreadPoolExecutor(max_workers=n_used) as ex:
-            exes = list(ex.map(compile_for, range(n_used)))
-        compile_s = time.perf_counter() - t0
-
-        from tqdm import tqdm
-
-        bar = tqdm(total=n_scen, initial=sum(rows(i) for i in results), unit="scen",
-                   desc="sweep", disable=not progress, dynamic_ncols=True, file=sys.stderr)
-        done_chunks = len(results)
-
-        def finish(i: int, outs: list[Summary]) -> None:
-            nonlocal done_chunks
-            host = Summary(*(np.concatenate([np.asarray(getattr(o, f)) for o in outs])[: rows(i)]
-                             for f in Summary._fields))
-            if chunks_dir is not None:
-                _save_chunk(_chunk_path(chunks_dir, i), host)
-            results[i] = host
-            done_chunks += 1
-            bar.set_postfix_str(f"chunk {done_chunks}/{n_chunks}", refresh=False)
-            bar.update(rows(i))
-
-        # the blocks go to the devices round-robin; each device has one worker thread that runs
-        # its blocks in order (XLA runs outside the GIL, so the devices compute concurrently);
-        # the main thread collects the chunks in order and saves each as soon as it is complete
-        workers = [ThreadPoolExecutor(max_workers=1) for _ in used]
-
-        def run_block(i: int, j: int, d: int) -> Summary:
-            out = exes[d](jax.device_put(block_of(i, j), used[d]), tun_d[d], par_d[d])
-            return Summary(*(np.asarray(x) for x in jax.device_get(out)))
-
-        try:
-            futs = {(i, j): workers[k % n_used].submit(run_block, i, j, k % n_used)
-                    for k, (i, j) in enumerate(jobs)}
-            for i in todo:
-                finish(i, [futs[(i, j)].result() for j in range(blocks_in(i))])
-        finally:
-            for w in workers:
-                w.shutdown(wait=True, cancel_futures=True)
-        bar.close()
-
-    if p_cnt > 1:  # wait for the other processes' chunks (shared folder)
-        while len(results) < n_chunks:
-            for i in range(n_chunks):
-                if i not in results:
-                    s = _load_chunk(_chunk_path(chunks_dir, i), rows(i), len(names), n_draws,
-                                    report=False)
-                    if s is not None:
-                        results[i] = s
-            if len(results) < n_chunks:
-                time.sleep(1.0)
-
-    summary = Summary(*(np.concatenate([getattr(results[i], f) for i in range(n_chunks)])
-                        for f in Summary._fields))
+    done = batching.run_chunks(plan, program, devices, all_devices=explicit_devices, store=store,
+                              shapes=_shapes(plan, len(names), n_draws), process_index=p_idx,
+                              process_count=p_cnt, progress=progress, desc="sweep",
+                              unit="scen")
+    n_used, compile_s = done.devices_used, done.compile_s
+    summary = Summary(**done.out)
     table = _table(points, seeds, names, summary,
                    uncertainty.columns if uncertainty is not None else ())
     status = summary.status
@@ -743,8 +592,9 @@ def sweep(
         "chunk": chunk,
         "block": block,
         "chunks": n_chunks,
-        "chunks_resumed": resumed,
-        "chunks_computed": len(todo),
+        "chunks_resumed": done.resumed,
+        "chunks_computed": done.computed,
+        "chunks_other_processes": n_chunks - done.resumed - done.computed,
         "wall_s": None,
         "compile_s": compile_s,
         "scenarios_per_s": None,
@@ -762,7 +612,7 @@ def sweep(
         plot_expected_vs_beta(evb, out_path / "fig7.png", title=_title(grid, seeds, config))
     wall = time.perf_counter() - t_start
     info["wall_s"] = wall
-    computed = sum(rows(i) for i in todo)
+    computed = done.computed_rows
     run_s = wall - compile_s
     info["scenarios_per_s"] = computed / run_s if computed and run_s > 0 else None
     if out_path is not None and write_outputs and p_idx == 0:

@@ -120,6 +120,9 @@ def test_boundary_flips_the_verdict(run_dir):
         (["--temperature", "hot"], "invalid float value: 'hot'"),
         (["--wrt", "world.kc"], "unknown parameter 'world.kc'; allowed: believed.B"),
         (["--param", "task.t_d=x"], "'x' is not a number"),
+        # refused before anything is allocated or written (jaxmon.runtime.sensitivity_memory)
+        (["--grid", "paper", "--chunk", "100000", "--duration", "100"],
+         "the gradient pass needs about"),
     ],
 )
 def test_bad_input_one_line_exit_2(argv, match, capsys, tmp_path):

@@ -333,3 +333,33 @@ def test_truncated_chunk_is_reported_and_recomputed(tmp_path, result, capsys):
     err = capsys.readouterr().err
     assert f"{chunk.name} is unreadable" in err and err.count("\n") == 1, err
     assert again.info["chunks_computed"] == 1 and again.table == first.table == result.table
+
+
+def test_batching_plan_blocks_and_map_blocks():
+    """jaxmon.batching: a plan's chunks and padded blocks; map_blocks (shard_map over the local
+    devices, lax.map over each device's blocks) gives the rows of a direct vmap, padding
+    dropped; map_sequential the same on one device."""
+    import jax
+    import jax.numpy as jnp
+
+    from jaxmon import batching
+
+    plan = batching.Plan.make(16, 2, 6)
+    assert (plan.chunk, plan.n_chunks, plan.n_blocks) == (6, 3, 8)
+    assert [plan.rows(i) for i in range(3)] == [6, 6, 4]
+    assert [plan.blocks_in(i) for i in range(3)] == [3, 3, 2]
+    assert plan.index(2, 1).tolist() == [14, 15]
+    assert batching.Plan.make(5, 4, 100).index(0, 1).tolist() == [4, 4, 4, 4]
+    assert plan.todo({0}, 1, 2) == [1] and plan.todo(set(), 0, 2) == [0, 2]
+    assert batching.even_block(99, 64) == 50
+
+    def fn(static, x, y):
+        (k,) = static
+        return {"s": jax.vmap(lambda a, b: k * a + jnp.sum(b))(x, y)}
+
+    x = np.arange(11.0)
+    y = np.arange(33.0).reshape(11, 3)
+    out = batching.map_blocks(fn, {"x": x, "y": y}, 11, 4, (2.0,))
+    np.testing.assert_array_equal(out["s"], 2.0 * x + y.sum(axis=1))
+    seq = batching.map_sequential(lambda idx: fn((2.0,), x[idx], y[idx]), 11, 4)
+    np.testing.assert_array_equal(seq["s"], out["s"])
