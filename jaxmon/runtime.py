@@ -11,7 +11,8 @@ experiments), never on import: importing jaxmon changes no global state, and the
 - the persistent compilation cache;
 - how many of its devices a sweep compiles for (:func:`sweep_devices`) and whether a batched
   request fits in memory (:func:`check_memory`, with the estimates :func:`sweep_memory` and
-  :func:`sensitivity_memory`).
+  :func:`sensitivity_memory`);
+- joining several processes into one run (:func:`init_distributed`, :func:`finish_distributed`).
 """
 
 from __future__ import annotations
@@ -247,3 +248,105 @@ def check_sweep_memory(n_points: int, seeds: int, n_tunings: int, block: int, ch
         f"tuning(s), {n_steps} steps, block {block} on {n_devices} device(s), chunk {chunk}",
         "fewer grid points, seeds or tunings, a smaller --block", available)
 
+
+# ---------------------------------------------------------------------------------------------
+# several processes: jax.distributed
+
+#: how long :func:`finish_distributed` waits for the other processes at the end [s]
+FINISH_TIMEOUT_S = 300.0
+
+
+def parse_coordinator(address: str) -> tuple[str, int]:
+    """``HOST:PORT`` (an IPv6 host in brackets, ``[::1]:1234``) as (host, port).
+
+    Raises:
+        ValueError: one line naming what is allowed.
+    """
+    host, sep, port = str(address).rpartition(":")
+    ok = bool(sep and host and port.isdigit() and 1 <= int(port) <= 65535
+              and not any(c.isspace() for c in host)
+              and (":" not in host or (host.startswith("[") and host.endswith("]"))))
+    if not ok:
+        raise ValueError(f"--coordinator {address!r}; allowed: HOST:PORT with a port 1 .. 65535, "
+                         "e.g. localhost:12345, 10.0.0.1:12345 or [::1]:12345")
+    return host, int(port)
+
+
+def init_distributed(coordinator: str | None = None, num_processes: int | None = None,
+                     process_id: int | None = None, *, initialization_timeout: int = 300,
+                     ) -> tuple[int, int]:
+    """Join this process to a ``jax.distributed`` run, before the backend starts: with
+    ``coordinator`` (``HOST:PORT`` of process 0, which serves it), ``num_processes`` and
+    ``process_id``; with none of them, whatever ``jax.distributed.initialize()`` finds in a
+    cluster's environment (SLURM, Open MPI, Kubernetes, Cloud TPU ...).
+
+    The processes are joined as *recoverable* tasks (``jax_enable_recoverability``): a process
+    that dies does not abort the others, and the same process started again rejoins the run
+    (its work is independent of theirs: no collective ever crosses processes). Process 0 serves
+    the coordination: if it dies, the others stop too.
+
+    Returns:
+        (process index, process count).
+
+    Raises:
+        ValueError: one line: a backend already started, or no cluster in the environment.
+    """
+    import jax
+
+    if backend_started():
+        raise ValueError("jax.distributed must be joined before the JAX backend starts")
+    jax.config.update("jax_enable_recoverability", True)
+    if coordinator is None and num_processes is None and process_id is None:
+        try:
+            jax.distributed.initialize(initialization_timeout=initialization_timeout)
+        except (ValueError, RuntimeError) as exc:
+            raise ValueError(
+                f"--distributed: no cluster found in the environment ({exc}); allowed: inside "
+                "a SLURM / Open MPI / Kubernetes / Cloud TPU job, or --coordinator HOST:PORT "
+                "--num-processes N --process-id K") from None
+    else:
+        jax.distributed.initialize(coordinator_address=coordinator, num_processes=num_processes,
+                                   process_id=process_id,
+                                   initialization_timeout=initialization_timeout)
+    return jax.process_index(), jax.process_count()
+
+
+def _client():
+    try:
+        from jax._src import distributed
+
+        return distributed.global_state
+    except (ImportError, AttributeError):  # another jax: no coordination client
+        return None
+
+
+def finish_distributed(timeout_s: float = FINISH_TIMEOUT_S) -> None:
+    """End a ``jax.distributed`` run in order (nothing without one): every live process waits
+    at one barrier (all are done: process 0 has written the results), the others disconnect,
+    process 0 waits until they are gone and then shuts the coordination down (shutting it down
+    under a connected process would abort that process)."""
+    import jax
+
+    st = _client()
+    if st is None or getattr(st, "client", None) is None:
+        return
+    c = st.client
+    try:
+        c.wait_at_barrier("jaxmon_done", int(timeout_s * 1000))
+    except Exception as exc:  # a process died after the work was done: end anyway
+        print(f"jaxmon: warning: not every process reached the end ({str(exc).splitlines()[0]})",
+              file=sys.stderr)
+    if jax.process_index() == 0:
+        import time
+
+        everyone = list(range(jax.process_count()))
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < timeout_s:
+            try:
+                others = set(c.get_live_nodes(everyone)) - {0}
+            except Exception:  # no liveness query in this jax: the barrier has to do
+                break
+            if not others:
+                break
+            time.sleep(0.1)
+    jax.distributed.shutdown()

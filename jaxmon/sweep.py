@@ -27,7 +27,8 @@ gets a ``scale_<leaf>`` / ``offset_<leaf>`` column per drawn leaf (1 / 0 at seed
 With ``out_dir``, each finished chunk is written atomically to ``out_dir/chunks/`` next to a
 ``manifest.json`` of the run's settings; calling again with the same settings computes only the
 missing chunks (resume after a crash or ``kill -9``), and different settings are refused unless
-``overwrite=True`` (:class:`jaxmon.batching.ChunkStore`). Several processes (``jax.distributed``)
+``overwrite=True`` (:class:`jaxmon.batching.ChunkStore`). Several processes (``jax.distributed``:
+``jaxmon sweep --coordinator HOST:PORT --num-processes N --process-id K`` or ``--distributed``)
 share one ``out_dir`` on a shared file system: process p computes chunks p, p + P, p + 2P, ...
 on its local devices, waits for the others' chunks, and process 0 writes the outputs.
 """
@@ -66,6 +67,9 @@ from jaxmon.runtime import (
     DEFAULT_CACHE_DIR,
     check_sweep_memory,
     enable_compilation_cache,  # noqa: F401  (jaxmon.sweep.enable_compilation_cache, as before)
+    finish_distributed,
+    init_distributed,
+    parse_coordinator,
     setup_runtime,
     sweep_devices,
 )
@@ -588,7 +592,8 @@ def sweep(
         "uncertainty": uncertainty.as_dict() if uncertainty is not None else None,
         "sensor_noise": sensor_noise,
         "devices": {"count": n_dev, "used": n_used, "platform": dev0.platform,
-                    "kind": dev0.device_kind, "processes": p_cnt},
+                    "kind": dev0.device_kind, "processes": p_cnt,
+                    "global": jax.device_count()},
         "chunk": chunk,
         "block": block,
         "chunks": n_chunks,
@@ -685,6 +690,58 @@ def register(parser: argparse.ArgumentParser) -> None:
                              f"{DEFAULT_CACHE_DIR})")
     parser.add_argument("--no-cache", action="store_true", help="no persistent compilation cache")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    g = parser.add_argument_group(
+        "several processes (jax.distributed)",
+        "N processes, on one machine or several, share one sweep: process K computes chunks K, "
+        "K + N, K + 2N, ... on its own devices and writes them to --out, which every process "
+        "must see (a shared file system); process 0 writes results.csv, expected_vs_beta.csv, "
+        "fig7.png and run.json (with the process count) once every chunk is there. A process "
+        "that is killed can be started again with the same command: it rejoins, computes its "
+        "missing chunks and the sweep completes. Process 0 serves the coordination: if it "
+        "dies, the others stop too; start them all again and they resume from the chunks on "
+        "disk. Results are the same bits as a single-process sweep of the same --block.")
+    g.add_argument("--coordinator", metavar="HOST:PORT",
+                   help="address of process 0 (it listens on PORT), e.g. node0:12345; needs "
+                        "--num-processes and --process-id")
+    g.add_argument("--num-processes", type=int, metavar="N", help="processes in the run")
+    g.add_argument("--process-id", type=int, metavar="K", help="this process: 0 .. N-1")
+    g.add_argument("--distributed", action="store_true",
+                   help="join the cluster that jax.distributed.initialize() finds in the "
+                        "environment (SLURM, Open MPI, Kubernetes, Cloud TPU ...) instead of "
+                        "the three flags above")
+
+
+def distributed_args(args: argparse.Namespace) -> dict[str, Any] | None:
+    """The ``jax.distributed`` settings of ``--coordinator`` / ``--num-processes`` /
+    ``--process-id`` / ``--distributed`` ({} : from the environment; None: one process);
+    UsageError naming a bad combination."""
+    from jaxmon.cli import UsageError
+
+    coord, n, k = (getattr(args, a, None) for a in ("coordinator", "num_processes", "process_id"))
+    given = [f for f, v in (("--coordinator", coord), ("--num-processes", n),
+                            ("--process-id", k)) if v is not None]
+    if getattr(args, "distributed", False):
+        if given:
+            raise UsageError(f"--distributed with {', '.join(given)}; allowed: --distributed "
+                             "alone (the cluster's environment) or --coordinator HOST:PORT "
+                             "--num-processes N --process-id K")
+        return {}
+    if not given:
+        return None
+    if len(given) < 3:
+        missing = [f for f in ("--coordinator", "--num-processes", "--process-id")
+                   if f not in given]
+        raise UsageError(f"{' '.join(given)} without {' and '.join(missing)}; allowed: all "
+                         "three, --coordinator HOST:PORT --num-processes N --process-id K")
+    try:
+        parse_coordinator(coord)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    if n < 1:
+        raise UsageError(f"--num-processes {n}; allowed: an integer >= 1")
+    if not 0 <= k < n:
+        raise UsageError(f"--process-id {k}; allowed: 0 .. {n - 1} (--num-processes {n})")
+    return {"coordinator": coord, "num_processes": n, "process_id": k}
 
 
 def add_param_flag(parser: argparse.ArgumentParser) -> None:
@@ -737,6 +794,7 @@ def run(args: argparse.Namespace) -> int:
         named = resolve_tunings(args.tuning or ["fig7b"])
     except ValueError as exc:
         raise UsageError(str(exc)) from None
+    dist = distributed_args(args)
     config = SimConfig(dtype=args.dtype)
     out = args.out or f"out/sweep-{grid.name if grid.name in GRID_NAMES else pathlib.Path(grid.name).stem}"
     try:
@@ -749,6 +807,11 @@ def run(args: argparse.Namespace) -> int:
     # to float64 behind the config's back
     setup_runtime(x64=args.dtype == "float64", cpu_devices=args.cpu_devices,
                   cache=not args.no_cache, cache_dir=args.cache_dir)
+    if dist is not None:  # join the other processes, still before the backend starts
+        try:
+            init_distributed(**dist)
+        except ValueError as exc:
+            raise UsageError(str(exc)) from None
     params = params_from_args(args, config)
     t_d = float(params.task.t_d)
     if args.duration is not None:
@@ -767,6 +830,7 @@ def run(args: argparse.Namespace) -> int:
                     overwrite=args.overwrite, progress=not args.no_progress)
     except SweepInputError as exc:
         raise UsageError(str(exc)) from None
+    finish_distributed()  # every process done: process 0 has written the outputs
     info = res.info
     c = info["counts"]
     print(f"{info['scenarios']} scenarios x {len(res.tunings)} tuning(s) on "
@@ -779,5 +843,11 @@ def run(args: argparse.Namespace) -> int:
         band = always_expected_band(evb, name)
         txt = f"beta {band[0]:g} .. {band[1]:g} deg" if band else "no beta"
         print(f"  {name}: always expected for {txt}")
-    print(f"wrote {out}/: results.csv, expected_vs_beta.csv, fig7.png, run.json")
+    p_idx, p_cnt = jax.process_index(), jax.process_count()
+    if p_idx == 0:
+        print(f"wrote {out}/: results.csv, expected_vs_beta.csv, fig7.png, run.json"
+              + (f" (process 0 of {p_cnt})" if p_cnt > 1 else ""))
+    else:
+        print(f"process {p_idx} of {p_cnt}: done; process 0 wrote {out}/: results.csv, "
+              "expected_vs_beta.csv, fig7.png, run.json")
     return 0
