@@ -142,8 +142,10 @@ def window_bounds(
 ) -> tuple[jax.Array, jax.Array]:
     """(x_min,k, x_max,k) of eq. (15): min / max of ``win`` over ``axis`` where ``mask``.
 
-    Exact: a masked ``jnp.min`` / ``jnp.max`` (a NaN in the window propagates, as Algorithm 1's
-    min does). Smooth: :meth:`Reading.min` / :meth:`Reading.max`.
+    Exact: a masked ``jnp.min`` / ``jnp.max``, the online classifier's (whether a NaN in the
+    window propagates is XLA's choice, which depends on the reduction's shape; the monitor
+    flags such a sample as ``nan_seen`` and the margin as ``bad`` anyway). Smooth:
+    :meth:`Reading.min` / :meth:`Reading.max` (NaN entries left out).
     """
     if reading.exact:
         return (jnp.min(jnp.where(mask, win, jnp.inf), axis=axis),

@@ -30,7 +30,11 @@ Expected, with a meaning: with no impact at all, ``mu = max_k,i |dr_k,i| / r_b,i
 ends less than xi after each), ``mu = min((t_end - t_J - xi) / xi, -1e-12)``. ``decided`` in
 :class:`MarginParts` flags the case. A log with a non-finite sample (or a failed run-time check
 of the tuning, or a non-ok simulation status) gives NaN, as :func:`jaxmon.run_monitor`'s
-``margin`` does; Algorithm 1 says Unexpected there.
+``margin`` does; Algorithm 1 says Unexpected there (the other fields of such a log, ``bad``
+True, are not meaningful).
+
+The equations are :mod:`jaxmon.algorithm1`'s, shared with the online classifier and the tuner:
+temperature 0 is its exact :class:`~jaxmon.algorithm1.Reading`, T > 0 the smooth one.
 
 Soft version (``temperature = T > 0``), all min / max replaced by smooth ones that tend to the
 exact ones as T -> 0 (``softmin_T(x) = -T log sum exp(-x / T)``, a lower bound of min within
