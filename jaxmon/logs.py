@@ -37,7 +37,8 @@ the time. :func:`read_robot_log` is strict by default (``max_gap=0``); ``jaxmon 
 :func:`read_log` reads this format, a libfranka CSV (:mod:`jaxmon.franka_log`) or a franka_ros
 bag (:mod:`jaxmon.franka_bag`), told apart by suffix and header (:func:`detect_format`).
 
-Everything here is NumPy only. Errors are :class:`LogError` (a ``ValueError``) with ONE line that
+Everything here is NumPy only (:func:`write_robot_log`, the writer of a simulated ``jaxmon.Log``,
+imports the JAX side when it is called). Errors are :class:`LogError` (a ``ValueError``) with ONE line that
 names the file, and the line / sample and column or the sidecar key.
 """
 
@@ -69,6 +70,7 @@ __all__ = [
     "read_sidecar",
     "sidecar_path",
     "write_log_csv",
+    "write_robot_log",
 ]
 
 #: version of the robot log format
@@ -652,3 +654,53 @@ def write_log_csv(
     out = dict(meta)
     out["columns"] = names
     sidecar_path(path).write_text(json.dumps(out, indent=2) + "\n")
+
+
+def write_robot_log(
+    path: pathlib.Path, log: Any, config: Any, scenario: Any = None, params: Any = None
+) -> None:
+    """Write a simulated ``Log`` as a robot log: a 1 kHz CSV plus a JSON sidecar.
+
+    CSV columns (libfranka ``RobotState`` names where one exists, joints numbered 1..n in the
+    robot model's order): ``time`` [s], ``q_i`` [rad], ``dq_i`` [rad/s], ``tau_J_i`` [Nm],
+    ``dtau_J_i`` [Nm/s], ``theta_i`` [rad] (motor position), ``q_d_i`` [rad], ``dq_d_i`` [rad/s]
+    (the post-impact reference, extended before t_d). The sidecar FILE.json holds ``format``,
+    ``robot``, ``joint_names``, ``n_joints``, ``dt`` [s], ``t_d`` [s], ``q_d`` (q_d(t_d), [rad]),
+    ``r_b`` ([Nm/s] per joint), ``K_O`` [1/s], ``columns`` and, for simulated logs, the
+    ``scenario`` and ``status``.
+
+    Args:
+        path: the CSV file (its sidecar is :func:`sidecar_path`).
+        log: a single-scenario ``jaxmon.Log``.
+        config: the ``jaxmon.SimConfig`` it was simulated with.
+        scenario: the ``jaxmon.Scenario`` (recorded in the sidecar when given).
+        params: the ``jaxmon.Params`` it was simulated with (default: the defaults).
+    """
+    from jaxmon.params import default_params
+    from jaxmon.simulate import STATUS_NAMES
+
+    n = np.asarray(log.q).shape[1]
+    joint_names = {3: ["panda_joint2", "panda_joint4", "panda_joint6"]}.get(
+        n, [f"panda_joint{i + 1}" for i in range(n)]
+    )
+    meta = {
+        "format": LOG_FORMAT,
+        "robot": config.robot,
+        "joint_names": joint_names,
+        "n_joints": n,
+        "dt": float(config.dt),
+        "t_d": float(log.t_d),
+        "q_d": np.asarray(log.q_d_impact, float).tolist(),
+        "r_b": np.broadcast_to(np.asarray(log.r_b, float), (n,)).tolist(),
+        "K_O": float(np.asarray((params if params is not None else default_params(config)).monitor.K_O)),
+        "columns": None,  # filled in by write_log_csv
+        "status": STATUS_NAMES[int(log.status)],
+    }
+    if scenario is not None:
+        meta["scenario"] = {
+            f.name: (int(v) if f.name == "seed" else float(v))
+            for f in dataclasses.fields(scenario)
+            for v in [np.asarray(getattr(scenario, f.name)).item()]
+        }
+    signals = {prefix: getattr(log, field) for prefix, field in LOG_COLUMNS}
+    write_log_csv(path, log.t, signals, meta)

@@ -17,6 +17,7 @@ import subprocess
 import sys
 import zipfile
 
+from jaxmon.cli import COMMANDS
 from jaxmon.results import RESULT_COLUMNS
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -44,6 +45,10 @@ def test_wheel_installs_and_sweeps_from_another_folder(tmp_path):
     names = zipfile.ZipFile(wheel).namelist()
     for f in MODEL_FILES:
         assert f"jaxmon/models/{f}" in names, f
+    # the command line is a subpackage: every command's module ships (find's include "jaxmon*")
+    for mod in ("jaxmon.cli", "jaxmon.cli.__main__", *(m for m, _ in COMMANDS.values())):
+        f = mod.replace(".", "/") + ("/__init__.py" if mod == "jaxmon.cli" else ".py")
+        assert f in names, f
     assert not any(n.startswith(("tests/", "experiments/", "benchmarks/", "models/")) for n in names)
 
     _run([sys.executable, "-m", "pip", "install", "--no-deps", "--no-compile", "-q", "--target",

@@ -15,6 +15,9 @@ every sample::
             ...                                   # e.g. switch to a safe reaction
     print(mon.why())
 
+:func:`classify_log` runs it over a whole recorded :class:`jaxmon.logs.RobotLog` (``jaxmon
+monitor``).
+
 Sample fields (any object with these attributes; :class:`Sample` is a ready NamedTuple), joints
 in the robot model's order, each a sequence of n floats (a 1-D float NumPy array is fastest):
 
@@ -34,10 +37,12 @@ from __future__ import annotations
 import math
 from typing import Any, NamedTuple
 
+import numpy as np
+
 from jaxmon.reference.monitor import Mode, Monitor, as_tuning, load_tuning
 from jaxmon.reference.robot import RobotModel
 
-__all__ = ["MODE_NAMES", "Failure", "OnlineMonitor", "Sample"]
+__all__ = ["MODE_NAMES", "Failure", "OnlineMonitor", "Sample", "classify_log"]
 
 #: the paper's spelling of the modes, by code
 MODE_NAMES = ("YetUnknown", "Expected", "Unexpected", "Off")
@@ -339,3 +344,41 @@ class OnlineMonitor:
             "t_end": self.t if math.isfinite(self.t) else None,
             "t_d": self.monitor.t_d,
         }
+
+
+def classify_log(log: Any, tuning: Any, record: bool = False) -> tuple[OnlineMonitor, dict | None]:
+    """Run the online monitor over a :class:`jaxmon.logs.RobotLog`, sample by sample.
+
+    Args:
+        log: the validated log.
+        tuning: a reference ``TuningParams`` (or anything ``OnlineMonitor`` takes).
+        record: also return the per-sample envelope and detections (for plots).
+
+    Returns:
+        (monitor, trace): the :class:`OnlineMonitor` after the last sample and, with ``record``,
+        a dict with ``lb``, ``ub`` [T, n] and ``detected`` [T] (else None).
+
+    Raises:
+        ValueError: a sample the monitor refuses (message prefixed with the sample index).
+    """
+    given = log.meta.get("joint_names")
+    names = [f"joint {i + 1}" + (f" ({given[i]})" if given else "") for i in range(log.n)]
+    mon = OnlineMonitor(
+        tuning, log.t_d, log.q_d_impact, log.r_b, log.robot, log.K_O, joint_names=names
+    )
+    T, n = log.q.shape
+    trace = None
+    if record:
+        trace = {"lb": np.empty((T, n)), "ub": np.empty((T, n)), "detected": np.empty(T, bool)}
+    t = log.t.tolist()
+    q, dq, tau, dtau, dqd = log.q, log.dq, log.tau_J, log.dtau_J, log.dq_d
+    for k in range(T):
+        try:
+            mon.update(Sample(t[k], q[k], dq[k], tau[k], dtau[k], dqd[k]))
+        except ValueError as exc:
+            raise ValueError(f"sample {k}: {exc}") from None
+        if record:
+            trace["lb"][k] = mon.monitor._lb
+            trace["ub"][k] = mon.monitor._ub
+            trace["detected"][k] = mon.monitor.detected
+    return mon, trace

@@ -22,11 +22,12 @@ import pathlib
 
 import numpy as np
 
+from jaxmon.cli import UsageError
+from jaxmon.cli.monitor import add_log_flags, read_log_args
+
 
 def register(parser: argparse.ArgumentParser) -> None:
     """Add ``jaxmon reference``'s arguments."""
-    from jaxmon.monitor_cli import add_log_flags
-
     parser.add_argument(
         "--from",
         dest="logs",
@@ -58,9 +59,7 @@ def register(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Read the logs, extract and write the reference, print a summary."""
-    from jaxmon.cli import UsageError
     from jaxmon.datadriven import ReferenceError, biased, reference_from_logs, save_reference
-    from jaxmon.monitor_cli import read_log_args
 
     if args.out.suffix.lower() != ".json":
         raise UsageError(f"--out {str(args.out)!r}: the file name must end in .json")

@@ -1,10 +1,11 @@
 """The ``jaxmon`` command line.
 
-Each subcommand lives in its own module, which defines ``register(parser)`` (add the
-subcommand's arguments to an ``argparse`` parser) and ``run(args) -> int`` (the exit code).
-Only the module of the command being run is imported (its arguments registered): ``jaxmon
---help`` imports no command module, ``jaxmon monitor LOG`` only :mod:`jaxmon.monitor_cli`, and so
-neither loads JAX or MuJoCo. Bad input exits with code 2 and ONE line on stderr
+Each subcommand lives in its own module of this package (``jaxmon/cli/<command>.py``), which
+defines ``register(parser)`` (add the subcommand's arguments to an ``argparse`` parser) and
+``run(args) -> int`` (the exit code); the library it drives stays in ``jaxmon/*.py``. Only the
+module of the command being run is imported (its arguments registered): ``jaxmon --help``
+imports no command module, ``jaxmon monitor LOG`` only :mod:`jaxmon.cli.monitor`, and so neither
+loads JAX or MuJoCo. Bad input exits with code 2 and ONE line on stderr
 (``UsageError`` or argparse's own errors), never a traceback.
 """
 
@@ -17,15 +18,15 @@ from collections.abc import Sequence
 
 #: subcommand -> (module, one-line help). Modules are imported lazily (fast --help).
 COMMANDS: dict[str, tuple[str, str]] = {
-    "demo": ("jaxmon.demo", "print the Panda's M(q) and an impact-map result"),
-    "simulate": ("jaxmon.simulate_cli", "simulate one scenario, print its verdict, write plots / a log"),
-    "monitor": ("jaxmon.monitor_cli", "classify a recorded robot log with Algorithm 1"),
-    "reference": ("jaxmon.reference_cli", "data-driven post-impact reference from nominal logs -> JSON (Sec. IV-B)"),
+    "demo": ("jaxmon.cli.demo", "print the Panda's M(q) and an impact-map result"),
+    "simulate": ("jaxmon.cli.simulate", "simulate one scenario, print its verdict, write plots / a log"),
+    "monitor": ("jaxmon.cli.monitor", "classify a recorded robot log with Algorithm 1"),
+    "reference": ("jaxmon.cli.reference", "data-driven post-impact reference from nominal logs -> JSON (Sec. IV-B)"),
     "sweep": ("jaxmon.sweep", "Monte Carlo sweep of scenarios x tunings -> results CSV, Fig. 7 PNG"),
     "crosscheck": ("jaxmon.crosscheck", "cross-check the plant and contact dynamics against MuJoCo C and MJX"),
     "bench": ("jaxmon.bench", "benchmark the paper sweep against MuJoCo C, the NumPy reference and MJX"),
     "tune": ("jaxmon.tune", "batch-tune the classifier's thresholds to a wanted band of beta -> TOML, Fig. 7 PNG"),
-    "params": ("jaxmon.params_cli", "list the physical parameters (jm.Params leaves) with their defaults"),
+    "params": ("jaxmon.cli.params", "list the physical parameters (jm.Params leaves) with their defaults"),
     "sensitivity": ("jaxmon.sensitivity_cli", "d margin / d(scenario, tuning) over a grid -> CSV, heat map; --boundary: the beta where mu = 0"),
 }
 
@@ -88,10 +89,3 @@ def main(argv: list[str] | None = None) -> int:
         print("jaxmon: interrupted", file=sys.stderr)
         return 130
 
-
-if __name__ == "__main__":
-    # run the importable module's main, so that subcommands raising jaxmon.cli.UsageError are
-    # caught (under `python -m`, this file's own classes live in __main__, a different module)
-    from jaxmon.cli import main as _main  # noqa: PLW0406
-
-    sys.exit(_main())

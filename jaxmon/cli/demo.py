@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from jaxmon.cli import UsageError
+
 
 def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--robot", default="panda_planar", help="panda_planar (default) or panda")
@@ -17,7 +19,6 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
 
     import jaxmon as jm
-    from jaxmon.cli import UsageError
 
     try:
         robot = jm.load_robot(args.robot)

@@ -5,7 +5,7 @@
 
 ``--out DIR`` writes ``fig4.png`` (residual, eq. 6-9) and ``fig6a.png`` (envelope of e_vel,
 eq. 14-17). ``--log FILE.csv`` writes the simulated scenario as a robot log (see
-:func:`write_robot_log` and the README's "Robot log format"). ``--json`` prints ONE JSON object
+:func:`jaxmon.logs.write_robot_log` and the README's "Robot log format"). ``--json`` prints ONE JSON object
 instead of the text (scenario, status, verdict, inst, post, margin, impact_times, t_d,
 first_contact, tuning, written files); the exit code is the same (0, or 1 when the run diverged).
 """
@@ -20,15 +20,13 @@ from typing import Any
 
 import numpy as np
 
-from jaxmon.logs import LOG_COLUMNS, LOG_FORMAT, sidecar_path, write_log_csv
-
-__all__ = ["LOG_COLUMNS", "LOG_FORMAT", "register", "run", "sidecar_path", "write_robot_log"]
+from jaxmon.cli import UsageError
+from jaxmon.cli.params import add_param_flag, params_from_args
+from jaxmon.logs import sidecar_path, write_robot_log
 
 
 def register(parser: argparse.ArgumentParser) -> None:
     """Add ``jaxmon simulate``'s arguments."""
-    from jaxmon.sweep import add_param_flag
-
     add_param_flag(parser)
     parser.add_argument(
         "--alpha",
@@ -71,8 +69,6 @@ def register(parser: argparse.ArgumentParser) -> None:
 
 
 def _tuning(jm, spec: str):
-    from jaxmon.cli import UsageError
-
     try:
         if spec.endswith(".toml") or pathlib.Path(spec).is_file():
             return jm.load_tuning(spec).validate(n=3)  # a per-joint e_m: one per planar joint
@@ -83,8 +79,6 @@ def _tuning(jm, spec: str):
 
 
 def _check_args(args: argparse.Namespace) -> None:
-    from jaxmon.cli import UsageError
-
     for flag, v in (("--alpha", args.alpha), ("--x-imp", args.x_imp), ("--beta", args.beta)):
         if not math.isfinite(v):
             raise UsageError(f"{flag} = {v} is not finite")
@@ -96,73 +90,18 @@ def _check_args(args: argparse.Namespace) -> None:
         raise UsageError(f"--log {str(args.log)!r}: the file name must end in .csv")
 
 
-def write_robot_log(
-    path: pathlib.Path, log: Any, config: Any, scenario: Any = None, params: Any = None
-) -> None:
-    """Write a simulated ``Log`` as a robot log: a 1 kHz CSV plus a JSON sidecar.
-
-    CSV columns (libfranka ``RobotState`` names where one exists, joints numbered 1..n in the
-    robot model's order): ``time`` [s], ``q_i`` [rad], ``dq_i`` [rad/s], ``tau_J_i`` [Nm],
-    ``dtau_J_i`` [Nm/s], ``theta_i`` [rad] (motor position), ``q_d_i`` [rad], ``dq_d_i`` [rad/s]
-    (the post-impact reference, extended before t_d). The sidecar FILE.json holds ``format``,
-    ``robot``, ``joint_names``, ``n_joints``, ``dt`` [s], ``t_d`` [s], ``q_d`` (q_d(t_d), [rad]),
-    ``r_b`` ([Nm/s] per joint), ``K_O`` [1/s], ``columns`` and, for simulated logs, the
-    ``scenario`` and ``status``.
-
-    Args:
-        path: the CSV file (its sidecar is :func:`sidecar_path`).
-        log: a single-scenario ``jaxmon.Log``.
-        config: the ``jaxmon.SimConfig`` it was simulated with.
-        scenario: the ``jaxmon.Scenario`` (recorded in the sidecar when given).
-        params: the ``jaxmon.Params`` it was simulated with (default: the defaults).
-    """
-    import dataclasses
-
-    from jaxmon.params import default_params
-    from jaxmon.simulate import STATUS_NAMES
-
-    n = np.asarray(log.q).shape[1]
-    joint_names = {3: ["panda_joint2", "panda_joint4", "panda_joint6"]}.get(
-        n, [f"panda_joint{i + 1}" for i in range(n)]
-    )
-    meta = {
-        "format": LOG_FORMAT,
-        "robot": config.robot,
-        "joint_names": joint_names,
-        "n_joints": n,
-        "dt": float(config.dt),
-        "t_d": float(log.t_d),
-        "q_d": np.asarray(log.q_d_impact, float).tolist(),
-        "r_b": np.broadcast_to(np.asarray(log.r_b, float), (n,)).tolist(),
-        "K_O": float(np.asarray((params if params is not None else default_params(config)).monitor.K_O)),
-        "columns": None,  # filled in by write_log_csv
-        "status": STATUS_NAMES[int(log.status)],
-    }
-    if scenario is not None:
-        meta["scenario"] = {
-            f.name: (int(v) if f.name == "seed" else float(v))
-            for f in dataclasses.fields(scenario)
-            for v in [np.asarray(getattr(scenario, f.name)).item()]
-        }
-    signals = {prefix: getattr(log, field) for prefix, field in LOG_COLUMNS}
-    write_log_csv(path, log.t, signals, meta)
-
-
 def run(args: argparse.Namespace) -> int:
     """Simulate, classify, print; write plots / the robot log when asked."""
     import jax
 
     jax.config.update("jax_enable_x64", True)
     import jaxmon as jm
-    from jaxmon.cli import UsageError
     from jaxmon.scenario import scenario_with_noise
     from jaxmon.simulate import STATUS_NAMES, STATUS_OK
 
     _check_args(args)
     tuning = _tuning(jm, args.tuning)
     config = jm.SimConfig()
-    from jaxmon.sweep import params_from_args
-
     params = params_from_args(args, config)
     scenario = jm.Scenario(
         alpha_deg=args.alpha, x_imp=args.x_imp, beta_deg=args.beta, seed=args.seed
@@ -244,8 +183,6 @@ def run(args: argparse.Namespace) -> int:
 
 def _plots(jm, args, log, out, tuning, verdict: str, say=print) -> list[str]:
     from jaxmon import plots
-    from jaxmon.cli import UsageError
-
     try:
         args.out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:

@@ -6,17 +6,16 @@
 
 Reads and validates the log (:mod:`jaxmon.logs`: CSV + JSON sidecar; or libfranka's
 ``logToCSV`` CSV, :mod:`jaxmon.franka_log`; or a franka_ros bag, :mod:`jaxmon.franka_bag`;
-dropped packets bridged up to ``--max-gap``
-samples), then feeds it sample by
-sample to :class:`jaxmon.reference.online.OnlineMonitor`: the momentum observer eq. (6)-(7) on the
-logged q, dq, tau_J, dtau_J with the reference robot model, the detector eq. (8)-(9) and
-Algorithm 1. Prints the verdict, the detected impact times and why (which condition failed);
-``--json`` prints one JSON object instead; ``--plot`` writes a Fig. 6a-style plot of e_vel and
-its envelope. ``--reference REF.json`` (from ``jaxmon reference``) replaces the log's dq_d from
-its first detected impact on by the data-driven post-impact reference
-(:func:`jaxmon.datadriven.apply_reference`). Exit 0 with a verdict, 2 on bad input (one line on
-stderr); with ``--exit-code`` the verdict is the exit code: 0 Expected, 1 Unexpected,
-3 YetUnknown (2 stays bad input).
+dropped packets bridged up to ``--max-gap`` samples), then feeds it sample by sample to
+:class:`jaxmon.reference.online.OnlineMonitor` (:func:`jaxmon.reference.online.classify_log`):
+the momentum observer eq. (6)-(7) on the logged q, dq, tau_J, dtau_J with the reference robot
+model, the detector eq. (8)-(9) and Algorithm 1. Prints the verdict, the detected impact times
+and why (which condition failed); ``--json`` prints one JSON object instead; ``--plot`` writes a
+Fig. 6a-style plot of e_vel and its envelope. ``--reference REF.json`` (from ``jaxmon
+reference``) replaces the log's dq_d from its first detected impact on by the data-driven
+post-impact reference (:func:`jaxmon.datadriven.apply_reference`). Exit 0 with a verdict, 2 on
+bad input (one line on stderr); with ``--exit-code`` the verdict is the exit code: 0 Expected,
+1 Unexpected, 3 YetUnknown (2 stays bad input).
 """
 
 from __future__ import annotations
@@ -26,7 +25,7 @@ import json
 import pathlib
 import sys
 
-import numpy as np
+from jaxmon.cli import UsageError
 
 #: ``--exit-code``: verdict -> exit status (2 is bad input)
 EXIT_CODES = {"Expected": 0, "Unexpected": 1, "YetUnknown": 3}
@@ -89,7 +88,6 @@ def add_log_flags(parser: argparse.ArgumentParser) -> None:
 
 def read_log_args(args: argparse.Namespace, path: pathlib.Path, sidecar=None):
     """The :class:`RobotLog` at ``path`` read as ``--format`` / ``--max-gap`` say (UsageError)."""
-    from jaxmon.cli import UsageError
     from jaxmon.logs import LogError, read_log
 
     if args.max_gap < 0:
@@ -101,7 +99,6 @@ def read_log_args(args: argparse.Namespace, path: pathlib.Path, sidecar=None):
 
 
 def _tuning(spec: str):
-    from jaxmon.cli import UsageError
     from jaxmon.reference.monitor import load_tuning
 
     try:
@@ -111,50 +108,9 @@ def _tuning(spec: str):
         raise UsageError(f"--tuning {spec!r}: {msg}") from None
 
 
-def classify_log(log, tuning, record: bool = False):
-    """Run the online monitor over a :class:`jaxmon.logs.RobotLog`, sample by sample.
-
-    Args:
-        log: the validated log.
-        tuning: a reference ``TuningParams`` (or anything ``OnlineMonitor`` takes).
-        record: also return the per-sample envelope and detections (for plots).
-
-    Returns:
-        (monitor, trace): the :class:`OnlineMonitor` after the last sample and, with ``record``,
-        a dict with ``lb``, ``ub`` [T, n] and ``detected`` [T] (else None).
-
-    Raises:
-        ValueError: a sample the monitor refuses (message prefixed with the sample index).
-    """
-    from jaxmon.reference.online import OnlineMonitor, Sample
-
-    given = log.meta.get("joint_names")
-    names = [f"joint {i + 1}" + (f" ({given[i]})" if given else "") for i in range(log.n)]
-    mon = OnlineMonitor(
-        tuning, log.t_d, log.q_d_impact, log.r_b, log.robot, log.K_O, joint_names=names
-    )
-    T, n = log.q.shape
-    trace = None
-    if record:
-        trace = {"lb": np.empty((T, n)), "ub": np.empty((T, n)), "detected": np.empty(T, bool)}
-    t = log.t.tolist()
-    q, dq, tau, dtau, dqd = log.q, log.dq, log.tau_J, log.dtau_J, log.dq_d
-    for k in range(T):
-        try:
-            mon.update(Sample(t[k], q[k], dq[k], tau[k], dtau[k], dqd[k]))
-        except ValueError as exc:
-            raise ValueError(f"sample {k}: {exc}") from None
-        if record:
-            trace["lb"][k] = mon.monitor._lb
-            trace["ub"][k] = mon.monitor._ub
-            trace["detected"][k] = mon.monitor.detected
-    return mon, trace
-
-
 def run(args: argparse.Namespace) -> int:
     """Read the log, run the monitor, print the verdict (text or JSON); plot when asked."""
-    from jaxmon.cli import UsageError
-    from jaxmon.reference.online import MODE_NAMES
+    from jaxmon.reference.online import MODE_NAMES, classify_log
 
     if args.plot is not None and args.plot.suffix.lower() != ".png":
         raise UsageError(f"--plot {str(args.plot)!r}: the file name must end in .png")
@@ -211,7 +167,6 @@ def run(args: argparse.Namespace) -> int:
 
 def _with_reference(path: pathlib.Path, log):
     """The log with dq_d replaced by the data-driven reference at ``path`` (UsageError)."""
-    from jaxmon.cli import UsageError
     from jaxmon.datadriven import ReferenceError, apply_reference, load_reference
 
     try:
@@ -222,7 +177,6 @@ def _with_reference(path: pathlib.Path, log):
 
 def _plot(args, log, trace, tuning, verdict: str) -> None:
     from jaxmon import plots
-    from jaxmon.cli import UsageError
 
     case = {
         "t": log.t,
