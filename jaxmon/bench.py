@@ -34,7 +34,6 @@ load average is recorded before and after; measure on an idle machine.
 
 from __future__ import annotations
 
-import argparse
 import importlib
 import json
 import math
@@ -586,42 +585,28 @@ def report(r: dict) -> str:
 
 
 # ---------------------------------------------------------------------------------------------
-# command line
+# the whole benchmark
 
 
-def register(parser: argparse.ArgumentParser) -> None:
-    """Arguments of ``jaxmon bench``."""
-    parser.add_argument("--quick", action="store_true",
-                        help="small grid, tiny comparisons, no float32 (a smoke test, < 1 min)")
-    parser.add_argument("--grid", choices=("paper", "small"), default=None,
-                        help="sweep grid (default paper; small with --quick)")
-    parser.add_argument("--out", metavar="FILE.json", help="write all numbers to this JSON file")
-    parser.add_argument("--no-float32", action="store_true", help="skip the float32 sweep")
-    parser.add_argument("--cpu-devices", type=int, metavar="N",
-                        help="XLA CPU devices of the sweeps (default: one per core)")
+def measure(grid: str = "paper", n_cpu: int | None = None, quick: bool = False,
+            float32: bool = True) -> dict[str, Any]:
+    """Every measurement of ``jaxmon bench`` (progress lines on stderr), as one dict.
 
+    Call it from an entry point after :func:`jaxmon.runtime.setup_runtime` with x64 and
+    ``n_cpu`` CPU devices (as ``jaxmon bench`` does): the worker processes inherit its XLA flags,
+    the in-process parts (MuJoCo set-up, MJX) use x64 and the devices.
 
-def run(args: argparse.Namespace) -> int:
-    """``jaxmon bench``: run the measurements, print the table, optionally write JSON."""
-    from jaxmon.cli import UsageError
+    Args:
+        grid: the sweeps' grid, ``paper`` or ``small``.
+        n_cpu: XLA CPU devices of the sweeps (default: one per core).
+        quick: the tiny comparison sizes (:data:`SIZES` ``quick``; a smoke test).
+        float32: also the float32 sweep and its verdict disagreement with float64.
 
-    if args.cpu_devices is not None and args.cpu_devices < 1:
-        raise UsageError(f"--cpu-devices {args.cpu_devices}; allowed: an integer >= 1")
-    if args.out:
-        parent = pathlib.Path(args.out).expanduser().resolve().parent
-        if not parent.is_dir() or not os.access(parent, os.W_OK):
-            raise UsageError(f"--out {args.out}: folder {str(parent)!r} is not writable")
-    size = SIZES["quick" if args.quick else "full"]
-    grid = args.grid or ("small" if args.quick else "paper")
-    n_cpu = args.cpu_devices or os.cpu_count() or 1
-    do_f32 = not (args.quick or args.no_float32)
-
-    # entry point: the runtime of `jaxmon sweep` (XLA flags, inherited by the worker processes),
-    # x64 and CPU devices for the in-process parts (MuJoCo set-up, MJX)
-    from jaxmon.runtime import setup_runtime
-
-    setup_runtime(x64=True, cpu_devices=n_cpu, cache=False)
-
+    Returns:
+        The numbers :func:`report` formats (``jaxmon bench --out`` writes them as JSON).
+    """
+    size = SIZES["quick" if quick else "full"]
+    n_cpu = n_cpu or os.cpu_count() or 1
     load_before = os.getloadavg()[0]
     result: dict[str, Any] = dict(jaxmon={})
     with tempfile.TemporaryDirectory(prefix="jaxmon-bench-") as tmp:
@@ -633,14 +618,14 @@ def run(args: argparse.Namespace) -> int:
 
         timeout = 900.0
         print(f"jaxmon bench: sweeps of grid {grid} (float64 cold cache, warm cache, params folded"
-              f"{', float32' if do_f32 else ''}) ...", file=sys.stderr, flush=True)
+              f"{', float32' if float32 else ''}) ...", file=sys.stderr, flush=True)
         result["jaxmon"]["float64_cold"] = _run_worker(spec("cold", "float64", flops=True), n_cpu, timeout)
         result["jaxmon"]["float64_warm"] = _run_worker(spec("warm", "float64"), n_cpu, timeout)
         # the same sweep with the default params baked in as constants (the program before
         # jm.Params): the cost of traced physical parameters
         result["jaxmon"]["float64_folded"] = _run_worker(
             spec("folded", "float64", fold_params=True), n_cpu, timeout)
-        if do_f32:
+        if float32:
             result["jaxmon"]["float32"] = _run_worker(spec("f32", "float32"), n_cpu, timeout)
             a, b = os.path.join(tmp, "cold.npz"), os.path.join(tmp, "f32.npz")
             result["disagreement"] = {"small grid": verdict_disagreement(a, b, "small")}
@@ -668,12 +653,8 @@ def run(args: argparse.Namespace) -> int:
         reference_all_cores=j["rate"] / (result["reference"]["rate"] * cpus),
         mjx=j["rate"] / result["mjx"]["rate"],
     )
-    result["quick"] = bool(args.quick)
-    print(report(result))
-    if args.out:
-        pathlib.Path(args.out).write_text(json.dumps(result, indent=1, default=float) + "\n")
-        print(f"wrote {args.out}")
-    return 0
+    result["quick"] = bool(quick)
+    return result
 
 
 def _cpu_name() -> str:

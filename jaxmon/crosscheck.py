@@ -31,13 +31,13 @@ Hunt-Crossley (k_c = 2e7 N/m^1.5, c_hc = 8 s/m) and MuJoCo's soft constraint (ti
 0.5 ms, impedance 0.99) both spread it over ~1 ms with a small rebound and penetration, during
 which the plate also rotates; the tolerances below are sized on that, not on round-off.
 
-MJX runs on the CPU in float64 (x64 is enabled by ``run``; float32 is MJX's default without
-it), with the rigid scene's collision pair plane-box.
+MJX runs on the CPU in float64 (x64 is enabled by ``jaxmon crosscheck``,
+:mod:`jaxmon.cli.crosscheck`; float32 is MJX's default without it), with the rigid scene's
+collision pair plane-box.
 """
 
 from __future__ import annotations
 
-import argparse
 import copy
 import dataclasses
 import math
@@ -770,81 +770,6 @@ def plot_impact(label: str, traces: dict, path: pathlib.Path) -> None:
     axes[-1].set_xlabel("time from first contact [ms]")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-
-
-def register(parser: argparse.ArgumentParser) -> None:
-    """Arguments of ``jaxmon crosscheck``."""
-    parser.add_argument("--out", default="crosscheck", help="output folder (crosscheck.csv, PNGs)")
-    parser.add_argument("--no-mjx", action="store_true", help="skip MJX (MuJoCo C and jaxmon only)")
-    parser.add_argument("--no-plots", action="store_true", help="write the CSV only")
-    parser.add_argument(
-        "--scenario",
-        action="append",
-        default=None,
-        metavar="ALPHA,X_IMP,BETA",
-        help="a scenario (deg, m, deg); repeat for several (default: 5 built-in ones)",
-    )
-
-
-def _parse_scenarios(items: Sequence[str] | None) -> list[tuple[float, float, float]]:
-    from jaxmon.cli import UsageError
-
-    if not items:
-        return list(SCENARIOS)
-    out = []
-    for it in items:
-        try:
-            a, x, b = (float(v) for v in it.split(","))
-        except ValueError:
-            raise UsageError(f"--scenario {it!r}: need ALPHA,X_IMP,BETA (three numbers)") from None
-        if not (0 < a < 180 and 0.15 <= x <= 0.45 and -15 <= b <= 15) or not all(
-            map(math.isfinite, (a, x, b))
-        ):
-            raise UsageError(
-                f"--scenario {it!r}: allowed 0 < alpha < 180, 0.15 <= x_imp <= 0.45, -15 <= beta <= 15"
-            )
-        out.append((a, x, b))
-    return out
-
-
-def run(args: argparse.Namespace) -> int:
-    """``jaxmon crosscheck``: run the scenarios, write crosscheck.csv and plots, print a summary."""
-    import jax
-
-    from jaxmon.cli import UsageError
-
-    jax.config.update("jax_enable_x64", True)
-    scenarios = _parse_scenarios(args.scenario)
-    out = pathlib.Path(args.out)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UsageError(f"--out {args.out!r}: {exc.strerror}") from None
-    runner = None if args.no_mjx else _Mjx()
-    t0 = time.perf_counter()
-    rows: list[Row] = []
-    for a, x, b in scenarios:
-        res = check_scenario(a, x, b, use_mjx=runner is not None, mjx_runner=runner)
-        rows += res.rows
-        if not args.no_plots:
-            lab = _label(a, x, b)
-            plot_impact(lab, res.traces, out / f"impact_alpha{a:g}_beta{b:+g}.png")
-    write_csv(rows, out / "crosscheck.csv")
-    n_pass = sum(r.passed for r in rows)
-    worst = max(
-        rows, key=lambda r: r.abs_err / r.tol if r.tol > 0 else (0.0 if r.passed else math.inf)
-    )
-    mjx_note = (
-        f", MJX float64 compile {runner.compile_s:.1f} s, {runner.steps / max(runner.run_s, 1e-9):.0f} steps/s"
-        if runner is not None
-        else ", MJX skipped"
-    )
-    print(
-        f"crosscheck: {n_pass}/{len(rows)} quantities inside tolerance over {len(scenarios)} scenarios "
-        f"(worst: {worst.quantity} [{worst.scenario}] err {worst.abs_err:.2e} / tol {worst.tol:.1e})"
-        f"{mjx_note}; {time.perf_counter() - t0:.0f} s; wrote {out / 'crosscheck.csv'}"
-    )
-    return 0 if n_pass == len(rows) else 1
 
 
 def main(argv: Sequence[str] | None = None) -> int:  # pragma: no cover

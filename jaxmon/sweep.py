@@ -35,7 +35,6 @@ on its local devices, waits for the others' chunks, and process 0 writes the out
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import functools
 import json
@@ -53,6 +52,10 @@ import numpy as np
 
 from jaxmon import batching
 from jaxmon.classifier import Mode
+
+# TEMPORARY: the --param flag moved to jaxmon.cli.params; re-exported for jaxmon.sensitivity_cli
+# until its command moves to jaxmon.cli.sensitivity
+from jaxmon.cli.params import add_param_flag, params_from_args  # noqa: F401
 from jaxmon.grids import GRID_NAMES, Grid, get_grid
 from jaxmon.margin import margin_parts
 from jaxmon.params import Params, astype, leaves, resolve, validate
@@ -64,13 +67,9 @@ from jaxmon.results import (
     write_atomic,
 )
 from jaxmon.runtime import (
-    DEFAULT_CACHE_DIR,
     check_sweep_memory,
     enable_compilation_cache,  # noqa: F401  (jaxmon.sweep.enable_compilation_cache, as before)
-    finish_distributed,
-    init_distributed,
-    parse_coordinator,
-    setup_runtime,
+    setup_runtime,  # noqa: F401  (jaxmon.sweep.setup_runtime, as before)
     sweep_devices,
 )
 from jaxmon.scenario import Scenario, SimConfig
@@ -646,208 +645,3 @@ def always_expected_band(evb: Table, name: str) -> tuple[float, float] | None:
         if run and (best is None or len(run) > best[2]):
             best = (run[0], run[-1], len(run))
     return None if best is None else (best[0], best[1])
-
-
-# ---------------------------------------------------------------------------------------------
-# command line: `jaxmon sweep`
-
-
-def register(parser: argparse.ArgumentParser) -> None:
-    """Arguments of ``jaxmon sweep``."""
-    parser.add_argument("--grid", default="small",
-                        help="paper (7161 scenarios), small (99, default) or a grid TOML file")
-    parser.add_argument("--tuning", action="extend", nargs="+", metavar="NAME|FILE.toml",
-                        help=f"classifier tuning(s), several per flag or the flag repeated: "
-                             f"{', '.join(TUNING_NAMES)} or a TOML file (default fig7b)")
-    parser.add_argument("--seeds", type=int, default=1,
-                        help="seeds per grid point: 0 = noise-free, 1.. = sensor noise (default 1)")
-    parser.add_argument("--out", metavar="DIR", help="output folder (default out/sweep-GRID)")
-    parser.add_argument("--chunk", type=int, default=None,
-                        help=f"scenarios per chunk (the unit of resume; at most the sweep's), "
-                             f"rounded up to a multiple of the block (default {CHUNK_BLOCKS} blocks)")
-    parser.add_argument("--block", type=int, default=None,
-                        help=f"scenarios vmapped together per device ({MIN_BLOCK} .. {BLOCK} "
-                             "by default, from the sweep's size); results are bit-identical "
-                             "across device counts for the same block")
-    parser.add_argument("--overwrite", action="store_true",
-                        help="replace an output folder holding a sweep with other settings")
-    parser.add_argument("--uncertainty", metavar="default|none|FILE.toml", default="none",
-                        help="model-uncertainty Monte Carlo: seeds >= 1 also draw the Params "
-                             "leaves the file names (default file: models/uncertainty.toml; "
-                             "format: jaxmon/uncertainty.py); results.csv gets a scale_<leaf> "
-                             "or offset_<leaf> column per drawn leaf (default none)")
-    parser.add_argument("--no-sensor-noise", action="store_true",
-                        help="seeds >= 1 without sensor noise (model draws only)")
-    add_param_flag(parser)
-    parser.add_argument("--dtype", choices=("float64", "float32"), default="float64")
-    parser.add_argument("--duration", type=float, metavar="S",
-                        help="simulated time per scenario [s] (default from models/closed_loop.toml)")
-    parser.add_argument("--cpu-devices", type=int, metavar="N",
-                        help="split the CPU into N XLA devices to shard over (default: 1 per core "
-                             "when no accelerator is used; results are the same for any N)")
-    parser.add_argument("--cache-dir", metavar="DIR",
-                        help="JAX persistent compilation cache (default $JAXMON_CACHE_DIR or "
-                             f"{DEFAULT_CACHE_DIR})")
-    parser.add_argument("--no-cache", action="store_true", help="no persistent compilation cache")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
-    g = parser.add_argument_group(
-        "several processes (jax.distributed)",
-        "N processes, on one machine or several, share one sweep: process K computes chunks K, "
-        "K + N, K + 2N, ... on its own devices and writes them to --out, which every process "
-        "must see (a shared file system); process 0 writes results.csv, expected_vs_beta.csv, "
-        "fig7.png and run.json (with the process count) once every chunk is there. A process "
-        "that is killed can be started again with the same command: it rejoins, computes its "
-        "missing chunks and the sweep completes. Process 0 serves the coordination: if it "
-        "dies, the others stop too; start them all again and they resume from the chunks on "
-        "disk. Results are the same bits as a single-process sweep of the same --block.")
-    g.add_argument("--coordinator", metavar="HOST:PORT",
-                   help="address of process 0 (it listens on PORT), e.g. node0:12345; needs "
-                        "--num-processes and --process-id")
-    g.add_argument("--num-processes", type=int, metavar="N", help="processes in the run")
-    g.add_argument("--process-id", type=int, metavar="K", help="this process: 0 .. N-1")
-    g.add_argument("--distributed", action="store_true",
-                   help="join the cluster that jax.distributed.initialize() finds in the "
-                        "environment (SLURM, Open MPI, Kubernetes, Cloud TPU ...) instead of "
-                        "the three flags above")
-
-
-def distributed_args(args: argparse.Namespace) -> dict[str, Any] | None:
-    """The ``jax.distributed`` settings of ``--coordinator`` / ``--num-processes`` /
-    ``--process-id`` / ``--distributed`` ({} : from the environment; None: one process);
-    UsageError naming a bad combination."""
-    from jaxmon.cli import UsageError
-
-    coord, n, k = (getattr(args, a, None) for a in ("coordinator", "num_processes", "process_id"))
-    given = [f for f, v in (("--coordinator", coord), ("--num-processes", n),
-                            ("--process-id", k)) if v is not None]
-    if getattr(args, "distributed", False):
-        if given:
-            raise UsageError(f"--distributed with {', '.join(given)}; allowed: --distributed "
-                             "alone (the cluster's environment) or --coordinator HOST:PORT "
-                             "--num-processes N --process-id K")
-        return {}
-    if not given:
-        return None
-    if len(given) < 3:
-        missing = [f for f in ("--coordinator", "--num-processes", "--process-id")
-                   if f not in given]
-        raise UsageError(f"{' '.join(given)} without {' and '.join(missing)}; allowed: all "
-                         "three, --coordinator HOST:PORT --num-processes N --process-id K")
-    try:
-        parse_coordinator(coord)
-    except ValueError as exc:
-        raise UsageError(str(exc)) from None
-    if n < 1:
-        raise UsageError(f"--num-processes {n}; allowed: an integer >= 1")
-    if not 0 <= k < n:
-        raise UsageError(f"--process-id {k}; allowed: 0 .. {n - 1} (--num-processes {n})")
-    return {"coordinator": coord, "num_processes": n, "process_id": k}
-
-
-def add_param_flag(parser: argparse.ArgumentParser) -> None:
-    """The ``--param NAME=VALUE`` flag (repeatable) shared by the simulating commands."""
-    parser.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
-                        help="set a jm.Params leaf, e.g. world.robot.K[1]=9000 or "
-                             "control.f_press=30 (repeatable; names: jaxmon params)")
-
-
-def params_from_args(args: argparse.Namespace, config: SimConfig) -> Params:
-    """The default params with the ``--param`` overrides; UsageError naming a bad one."""
-    from jaxmon.cli import UsageError
-    from jaxmon.params import default_params, set_leaf
-
-    params = default_params(config)
-    for item in getattr(args, "param", []) or []:
-        name, eq, value = item.partition("=")
-        if not eq:
-            raise UsageError(f"--param {item!r}; allowed: NAME=VALUE, e.g. control.f_press=30")
-        try:
-            v = float(value)
-        except ValueError:
-            raise UsageError(f"--param {item!r}: {value!r} is not a number") from None
-        try:
-            params = set_leaf(params, name.strip(), v)
-        except ValueError as exc:
-            raise UsageError(f"--param {item!r}: {exc}") from None
-    try:
-        validate(params, n=3)
-    except ValueError as exc:
-        raise UsageError(f"--param: {exc}") from None
-    return params
-
-
-def run(args: argparse.Namespace) -> int:
-    """``jaxmon sweep``: validate, run, write the outputs, print a summary."""
-    from jaxmon.cli import UsageError
-
-    if args.seeds < 1:
-        raise UsageError(f"--seeds {args.seeds}; allowed: an integer >= 1 (seed 0 is the "
-                         "noise-free run, seeds 1 .. N-1 add sensor noise)")
-    for what in ("chunk", "block"):
-        v = getattr(args, what)
-        if v is not None and v < 1:
-            raise UsageError(f"--{what} {v}; allowed: an integer >= 1")
-    if args.cpu_devices is not None and args.cpu_devices < 1:
-        raise UsageError(f"--cpu-devices {args.cpu_devices}; allowed: an integer >= 1")
-    try:
-        grid = get_grid(args.grid)
-        named = resolve_tunings(args.tuning or ["fig7b"])
-    except ValueError as exc:
-        raise UsageError(str(exc)) from None
-    dist = distributed_args(args)
-    config = SimConfig(dtype=args.dtype)
-    out = args.out or f"out/sweep-{grid.name if grid.name in GRID_NAMES else pathlib.Path(grid.name).stem}"
-    try:
-        check_out_dir(out)
-    except SweepInputError as exc:
-        raise UsageError(str(exc)) from None
-
-    # entry-point settings (never on import): x64, CPU devices, compilation cache; before the
-    # params, whose arrays start the backend. float32 runs without x64, so nothing is promoted
-    # to float64 behind the config's back
-    setup_runtime(x64=args.dtype == "float64", cpu_devices=args.cpu_devices,
-                  cache=not args.no_cache, cache_dir=args.cache_dir)
-    if dist is not None:  # join the other processes, still before the backend starts
-        try:
-            init_distributed(**dist)
-        except ValueError as exc:
-            raise UsageError(str(exc)) from None
-    params = params_from_args(args, config)
-    t_d = float(params.task.t_d)
-    if args.duration is not None:
-        if not args.duration > t_d:
-            raise UsageError(f"--duration {args.duration}; allowed: > t_d = {t_d} s")
-        config = config.replace(duration=args.duration)
-    try:
-        uncertainty = load_uncertainty(args.uncertainty, params)
-    except ValueError as exc:
-        raise UsageError(str(exc)) from None
-
-    try:
-        res = sweep(dict(named), grid, args.seeds, config=config, params=params,
-                    uncertainty=uncertainty, sensor_noise=not args.no_sensor_noise,
-                    chunk=args.chunk, block=args.block, out_dir=out,
-                    overwrite=args.overwrite, progress=not args.no_progress)
-    except SweepInputError as exc:
-        raise UsageError(str(exc)) from None
-    finish_distributed()  # every process done: process 0 has written the outputs
-    info = res.info
-    c = info["counts"]
-    print(f"{info['scenarios']} scenarios x {len(res.tunings)} tuning(s) on "
-          f"{info['devices']['count']} {info['devices']['platform']} device(s): "
-          f"{info['wall_s']:.1f} s (compile {info['compile_s']:.1f} s; "
-          f"{info['chunks_computed']} chunk(s) computed, {info['chunks_resumed']} resumed); "
-          f"diverged {c['diverged']}, invalid {c['invalid']}")
-    evb = res.expected_vs_beta()
-    for name in res.tunings:
-        band = always_expected_band(evb, name)
-        txt = f"beta {band[0]:g} .. {band[1]:g} deg" if band else "no beta"
-        print(f"  {name}: always expected for {txt}")
-    p_idx, p_cnt = jax.process_index(), jax.process_count()
-    if p_idx == 0:
-        print(f"wrote {out}/: results.csv, expected_vs_beta.csv, fig7.png, run.json"
-              + (f" (process 0 of {p_cnt})" if p_cnt > 1 else ""))
-    else:
-        print(f"process {p_idx} of {p_cnt}: done; process 0 wrote {out}/: results.csv, "
-              "expected_vs_beta.csv, fig7.png, run.json")
-    return 0
