@@ -71,7 +71,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxmon import planar
-from jaxmon.rfj import ModelTerms
+from jaxmon.planar import ModelTerms
 
 
 class Phase(enum.IntEnum):
@@ -100,7 +100,7 @@ def impedance(
 ) -> jax.Array:
     """tau_cmd [n] of the reference-spreading controller in mode ``phase`` (a ``Phase`` int).
 
-    ``terms`` (``jaxmon.rfj.model_terms``) holds the nominal model at the measured (q, qd): the
+    ``terms`` (``jaxmon.planar.model_terms``) holds the nominal model at the measured (q, qd): the
     task pose x = (x, z, phi), its rate, J, Jdot qd, M and C qd + g, shared with the momentum
     observer. ``ante`` / ``post``: (x, v, a) [3] each, the two references at t_k. ``m_ext``:
     the contact moment about the plate centre estimated from the observer (``contact_wrench``).

@@ -168,9 +168,9 @@ def _simulate(scenario: Scenario, config: SimConfig, params: Params | None = Non
     r_b = jnp.broadcast_to(mon.r_b, (n,))
     h = config.plant_dt
     B_theta = robot.B / (1.0 + ctl.k_T)  # the motors as the torque loop shows them
-    cc_static = rfj.chain_consts(load_robot(config.robot).pp)
-    cc_model = rfj.with_last_body(cc_static, robot.pp)  # believed
-    cc_true = rfj.with_last_body(cc_static, pparams.pp)  # world
+    cc_static = planar.chain_consts(load_robot(config.robot).pp)
+    cc_model = planar.with_last_body(cc_static, robot.pp)  # believed
+    cc_true = planar.with_last_body(cc_static, pparams.pp)  # world
     half_length = 0.5 * abs(cc_static.corners[-1][0] - cc_static.corners[0][0])
 
     def step(c: _Carry, xs):
@@ -184,8 +184,8 @@ def _simulate(scenario: Scenario, config: SimConfig, params: Params | None = Non
         tau_J = tau_J_true + nz[3]
         dtau_J = pparams.K * (s.theta_d - s.qd)
         # model terms at the measured state, shared by observer and controller
-        barrier = tk >= 0  # a runtime, unbatched True: enables rfj's fusion barriers
-        terms = rfj.model_terms(cc_model, q_m, qd_m, chain.phi0, barrier)
+        barrier = tk >= 0  # a runtime, unbatched True: enables the fusion barriers
+        terms = planar.model_terms(cc_model, q_m, qd_m, chain.phi0, barrier)
         # 2. observer and detector (nominal model)
         obs, r = observer_step(
             robot, K_O, c.obs, tk, q_m, qd_m, tau_J, dtau_J,

@@ -13,13 +13,14 @@ Task space is the planar pose (x, z, phi) of the plate centre (``jm.planar_pose`
 - Joint references q_d(t), qd_d(t) (for e_vel, eq. 14) by exact (closed-form) inverse kinematics
   of the planar model and qd_d = J(q_d)^-1 V_d.
 
-Planar model in closed form: with psi_1 = s_1 q_1, psi_2 = psi_1 + s_2 q_2, psi_3 = psi_2 + s_3 q_3
-(s_i = -axis_i . y: counter-clockwise in the x-z plane, z up),
+The planar model is ``jaxmon.planar``'s (the one implementation): ``planar_fk`` is its pose of
+the plate centre, ``planar_jacobian`` that pose's derivative. With psi_1 = s_1 q_1,
+psi_2 = psi_1 + s_2 q_2, psi_3 = psi_2 + s_3 q_3 and the in-plane link vectors a, b, c,
 
-    P(q) = p_0 + Rot(psi_1) a + Rot(psi_2) b + Rot(psi_3) c,     phi = phi_0 + psi_3,
+    P(q) = p_0 + Rot(psi_1) a + Rot(psi_2) b + Rot(psi_3) c,     phi = phi_0 + psi_3;
 
-with the constant in-plane vectors a, b, c read off the folded URDF at q = 0. The inverse is a
-law of cosines for psi_2 - psi_1 (elbow branch fixed by the Panda's joint-4 limits) and atan2.
+the inverse is a law of cosines for psi_2 - psi_1 (elbow branch fixed by the Panda's joint-4
+limits) and atan2.
 """
 
 from __future__ import annotations
@@ -31,22 +32,27 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxmon import planar
 from jaxmon.impact_map import contact_normal_jacobian, impact_map
 from jaxmon.robot import Robot
 from jaxmon.scenario import DEG, Scenario, SimConfig
 
 
 class PlanarChain(NamedTuple):
-    """Constants of the closed-form planar kinematics (NumPy, static)."""
+    """What the planner needs of the planar model (NumPy, static).
 
-    p0: np.ndarray  # [2] first joint origin (x, z)
-    a: np.ndarray  # [2] joint 1 -> joint 2 at q = 0
-    b: np.ndarray  # [2] joint 2 -> joint 3 at q = 0
-    c: np.ndarray  # [2] joint 3 -> plate centre at q = 0
+    Attributes:
+        pp: the chain's ``planar.PlanarParams`` as float64 NumPy arrays (the robot's nominal
+            ones: links[0], links[1], links[2] are a, b, c above; o0 is p_0).
+        phi0: plate angle at psi = 0.
+        elbow: sign of the law-of-cosines branch.
+        face: [2] contact-face centre minus plate centre, plate flat (phi = 0).
+    """
+
+    pp: planar.PlanarParams
     phi0: float
-    s: np.ndarray  # [3] axis signs
-    elbow: float  # sign of the law-of-cosines branch
-    face: np.ndarray  # [2] contact-face centre minus plate centre, plate flat (phi = 0)
+    elbow: float
+    face: np.ndarray
 
 
 def _xz(v: np.ndarray) -> np.ndarray:
@@ -60,8 +66,8 @@ def _planar_chain_cached(name: str, ee: str | None) -> PlanarChain:
     robot = load_robot(name, ee)
     if not robot.planar or robot.n != 3:
         raise ValueError(f"robot {robot.name!r} is not the 3-joint planar model")
-    pp = robot.pp
-    links = np.asarray(pp.links)
+    pp = planar.PlanarParams(*(np.asarray(x) for x in robot.pp))
+    links = pp.links
     # plate rotation at q = 0, in NumPy (no tracing: this may run inside a jit trace)
     R = np.eye(3)
     for i in range(robot.n):
@@ -69,8 +75,8 @@ def _planar_chain_cached(name: str, ee: str | None) -> PlanarChain:
     T_ee = np.asarray(robot.T_ee)
     R_plate = R @ T_ee[:3, :3]
     phi0 = float(np.arctan2(R_plate[2, 0], R_plate[0, 0]))
-    s = np.asarray(pp.s)
-    a, b, c = links[0], links[1], links[2]
+    s = pp.s
+    a, b = links[0], links[1]
     # Elbow branch: the one that puts joint 4 in the middle of its limits for a typical pose.
     ang = lambda v: np.arctan2(v[1], v[0])  # noqa: E731
     gamma = s[1] * -2.4
@@ -80,7 +86,7 @@ def _planar_chain_cached(name: str, ee: str | None) -> PlanarChain:
     fx = _xz(R @ face_local)  # at q = 0, where phi = phi0
     cph, sph = np.cos(-phi0), np.sin(-phi0)
     face = np.array([cph * fx[0] - sph * fx[1], sph * fx[0] + cph * fx[1]])
-    return PlanarChain(np.asarray(pp.o0), a, b, c, phi0, s, elbow, face)
+    return PlanarChain(pp, phi0, elbow, face)
 
 
 def planar_chain(robot: Robot) -> PlanarChain:
@@ -89,40 +95,30 @@ def planar_chain(robot: Robot) -> PlanarChain:
 
 
 def _rot2(psi: jax.Array, v: np.ndarray) -> jax.Array:
-    c, s = jnp.cos(psi), jnp.sin(psi)
-    return jnp.stack([c * v[0] - s * v[1], s * v[0] + c * v[1]])
+    return jnp.stack(planar.rotate(jnp.cos(psi), jnp.sin(psi), v))
 
 
 def planar_fk(chain: PlanarChain, q: jax.Array) -> jax.Array:
-    """Closed-form (x, z, phi) of the plate centre; equals ``planar_pose``."""
-    psi1 = chain.s[0] * q[0]
-    psi2 = psi1 + chain.s[1] * q[1]
-    psi3 = psi2 + chain.s[2] * q[2]
-    P = chain.p0 + _rot2(psi1, chain.a) + _rot2(psi2, chain.b) + _rot2(psi3, chain.c)
-    return jnp.stack([P[0], P[1], chain.phi0 + psi3])
+    """(x, z, phi) of the plate centre (``planar.pose``); equals ``planar_pose``."""
+    return planar.pose(chain.pp, q, chain.phi0)
 
 
 def planar_ik(chain: PlanarChain, pose: jax.Array) -> jax.Array:
     """Exact inverse kinematics (x, z, phi) -> q of the planar model (NaN if unreachable)."""
+    pp = chain.pp
+    a, b, c = pp.links[0], pp.links[1], pp.links[2]
     psi3 = pose[2] - chain.phi0
-    w = pose[:2] - chain.p0 - _rot2(psi3, chain.c)
-    la, lb = np.linalg.norm(chain.a), np.linalg.norm(chain.b)
-    ang_a, ang_b = np.arctan2(chain.a[1], chain.a[0]), np.arctan2(chain.b[1], chain.b[0])
+    w = pose[:2] - pp.o0 - _rot2(psi3, c)
+    la, lb = np.linalg.norm(a), np.linalg.norm(b)
+    ang_a, ang_b = np.arctan2(a[1], a[0]), np.arctan2(b[1], b[0])
     cos_arg = (w @ w - la**2 - lb**2) / (2 * la * lb)
     # acos of an argument outside [-1, 1] is NaN: an unreachable pose stays visible
     gamma = chain.elbow * jnp.arccos(cos_arg) - (ang_b - ang_a)
-    v = chain.a + _rot2(gamma, chain.b)
+    v = a + _rot2(gamma, b)
     psi1 = jnp.arctan2(w[1], w[0]) - jnp.arctan2(v[1], v[0])
     psi1 = jnp.mod(psi1 + jnp.pi, 2 * jnp.pi) - jnp.pi
     psi2 = psi1 + gamma
-    return jnp.stack([chain.s[0] * psi1, chain.s[1] * (psi2 - psi1), chain.s[2] * (psi3 - psi2)])
-
-
-def _solve3(A: jax.Array, b: jax.Array) -> jax.Array:
-    """3x3 solve by Cramer's rule (fusible, unlike a batched LAPACK call)."""
-    from jaxmon.planar import solve3
-
-    return solve3(A, b)
+    return jnp.stack([pp.s[0] * psi1, pp.s[1] * (psi2 - psi1), pp.s[2] * (psi3 - psi2)])
 
 
 def planar_jacobian(chain: PlanarChain, q: jax.Array) -> jax.Array:
@@ -273,5 +269,5 @@ def references(robot: Robot, p: Plan, t: jax.Array, task: Any) -> References:
     ax, av, aa = jax.vmap(lambda tk: ante_reference(p, tk, task))(t)
     px, pv, pa = jax.vmap(lambda tk: post_reference(p, tk, task))(t)
     q_d = jax.vmap(lambda x: planar_ik(chain, x))(px)
-    qd_d = jax.vmap(lambda q, v: _solve3(planar_jacobian(chain, q), v))(q_d, pv)
+    qd_d = jax.vmap(lambda q, v: planar.solve3(planar_jacobian(chain, q), v))(q_d, pv)
     return References(ax, av, aa, px, pv, pa, q_d, qd_d)

@@ -17,7 +17,7 @@ import pytest
 
 import jaxmon as jm
 from jaxmon.control import contact_wrench, impedance, lies_flat, torque_control
-from jaxmon.rfj import ModelTerms
+from jaxmon.planar import ModelTerms
 
 RTOL = 1e-12
 K_X = np.array([900.0, 1200.0, 60.0])

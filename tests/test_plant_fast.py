@@ -1,4 +1,5 @@
-"""The fast scalar (structure-of-arrays) plant and model terms equal the array formulation."""
+"""The plant and model terms as the closed loop runs them (constants folded, fusion barriers on)
+equal their array API (traced constants), the NumPy reference plant and the 3-D robot functions."""
 
 import re
 
@@ -7,7 +8,10 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxmon as jm
-from jaxmon import planar, rfj
+import jaxmon.reference as ref
+from jaxmon import perf, rfj
+from jaxmon import planar as planar_mod  # the module (``planar`` is the robot fixture)
+from jaxmon.reference import plant as ref_plant
 from jaxmon.scenario import Scenario, SimConfig
 from jaxmon.simulate import initial_state, plant_params
 from jaxmon.trajectory import plan, planar_chain, planar_fk, planar_ik
@@ -24,34 +28,49 @@ def _setup(planar_robot, beta):
     return p, s
 
 
-def test_integrate_matches_array_step(planar):
-    cc = rfj.chain_consts(planar.pp)
+def _integrate_in_loop(cc, p, s, tau, h, substeps):
+    """``rfj.integrate`` as the closed loop runs it: jitted, barriers on (a runtime counter)."""
+
+    def f(s, p, k):
+        return rfj.integrate(cc, p, s, tau, h, substeps, k >= 0)
+
+    return jax.jit(f)(s, p, jnp.int32(0))
+
+
+def test_integrate_matches_array_step_and_reference(planar):
+    cc = planar_mod.chain_consts(planar.pp)
+    ch = ref_plant.planar_chain(ref.load_robot("panda_planar"))
     tau = jnp.array([3.0, -1.0, 0.5])
     for beta in (0.0, 4.0):
         p, s = _setup(planar, beta)  # the corners start 1e-4 rad off the surface: contact forces
-        ref, F0 = s, None
-        for k in range(30):
-            if k == 0:
-                F0, _ = rfj.contact(p, s.q, s.qd, planar_mod_kin(p, s.q))
-            ref = rfj.step(p, ref, tau, 1e-4)
-        fast, F = jax.jit(lambda s, p: rfj.integrate(cc, p, s, tau, 1e-4, 30, jnp.asarray(True)))(s, p)
-        for a, b in zip(fast, ref):
+        F0, _ = rfj.contact(p, s.q, s.qd, planar_mod.kinematics(p.pp, s.q))
+        arr = s
+        for _ in range(30):
+            arr = rfj.step(p, arr, tau, 1e-4)
+        fast, F = _integrate_in_loop(cc, p, s, tau, 1e-4, 30)
+        for a, b in zip(fast, arr):
             np.testing.assert_allclose(a, b, rtol=TOL, atol=TOL)
         np.testing.assert_allclose(F, F0, rtol=TOL, atol=1e-9)
-
-
-def planar_mod_kin(p, q):
-    return planar.kinematics(p.pp, q)
+        # the independent NumPy reference (its own planar model, Hunt-Crossley law and solve)
+        f = lambda v: tuple(np.asarray(v, float).tolist())  # noqa: E731
+        rp = ref_plant.PlantParams(f(p.B), f(p.K), f(p.D), f(p.surf_point), f(p.normal),
+                                   float(p.k_c), float(p.c_hc), float(p.delta0))  # fmt: skip
+        x = tuple(list(f(v)) for v in s)
+        np.testing.assert_allclose(F, ref_plant.contact_forces(ch, rp, x[0], x[1]), rtol=1e-10,
+                                   atol=1e-9)  # fmt: skip
+        out = ref_plant.integrate(ch, rp, x, list(f(tau)), 1e-4, 30)
+        for a, b in zip(fast, out):
+            np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-10)
 
 
 def test_model_terms_match_robot_functions(planar, rng):
-    cc = rfj.chain_consts(planar.pp)
+    cc = planar_mod.chain_consts(planar.pp)
     chain = planar_chain(planar)
     fk = lambda x: planar_fk(chain, x)  # noqa: E731
     for _ in range(5):
         q = jnp.asarray(rng.uniform([-1.0, -2.8, 0.2], [1.0, -0.5, 3.0]))
         qd = jnp.asarray(rng.normal(size=3))
-        t = rfj.model_terms(cc, q, qd, chain.phi0)
+        t = planar_mod.model_terms(cc, q, qd, chain.phi0)
         np.testing.assert_allclose(t.M, jm.mass_matrix(planar, q), atol=TOL)
         np.testing.assert_allclose(t.h, jm.bias_forces(planar, q, qd), atol=1e-11)
         CTg = jm.coriolis_matrix(planar, q, qd).T @ qd - jm.gravity(planar, q)
@@ -66,24 +85,27 @@ def test_fusion_barrier_survives_compilation(planar, monkeypatch):
     """Every fusion barrier of the plant stays in the optimised HLO, and does its job.
 
     As the closed loop calls it: vmapped over a block, the predicate unbatched and traced (a
-    loop counter). Each substep has two barriers (after the kinematics, before the solve): the
-    first substep's and the fori_loop body's give 4 conditionals. The control is the same
-    function with ``fusion_barrier`` an identity: no conditional at all (so the 4 are the
-    barriers), and XLA duplicates sin / cos into the consumer fusions (here 78 against 22 with
-    the barriers, jax 0.10.2); at least twice as many is required.
+    loop counter). Each substep has two barriers (after the kinematics, before the
+    solve): the first substep's and the fori_loop body's give 4 conditionals. The control is the
+    same function with ``perf.fusion_barrier`` an identity: no
+    conditional at all (so the 4 are the barriers), and XLA duplicates sin / cos into the
+    consumer fusions (here 78 against 22 with the barriers, jax 0.10.2); at least twice as many
+    is required.
     """
-    cc = rfj.chain_consts(planar.pp)
+    cc = planar_mod.chain_consts(planar.pp)
     p, s = _setup(planar, 0.0)
 
-    def counts():
-        f = jax.jit(jax.vmap(lambda b, k: rfj.integrate(cc, p, s, jnp.zeros(3) + b, 1e-4, 4, k >= 0),
-                             in_axes=(0, None)))
+    def counts(on):
+        def one(b, k):
+            return rfj.integrate(cc, p, s, jnp.zeros(3) + b, 1e-4, 4, k >= 0)
+
+        f = jax.jit(jax.vmap(one, in_axes=(0, None)))
         hlo = f.lower(jnp.zeros((8, 3)), jnp.int32(0)).compile().as_text()
         return hlo.count("conditional("), len(re.findall(r"\b(?:sine|cosine)\(", hlo))
 
-    n_cond, n_trig = counts()
-    monkeypatch.setattr(rfj, "fusion_barrier", lambda tree, pred: tree)
-    n_cond0, n_trig0 = counts()
+    n_cond, n_trig = counts(True)
+    monkeypatch.setattr(perf, "fusion_barrier", lambda tree, pred: tree)
+    n_cond0, n_trig0 = counts(False)
     assert n_cond0 == 0, n_cond0
     assert n_cond == 4, n_cond
     assert 2 * n_trig <= n_trig0, (n_trig, n_trig0)
