@@ -10,13 +10,14 @@ experiments), never on import: importing jaxmon changes no global state, and the
 - on a CPU-only machine, one XLA device per core (``jax_num_cpu_devices``);
 - the persistent compilation cache;
 - how many of its devices a sweep compiles for (:func:`sweep_devices`) and whether a batched
-  request fits in memory (:func:`check_memory`, with the estimates :func:`sweep_memory` and
-  :func:`sensitivity_memory`);
+  request fits in memory (:func:`check_memory`, with the estimates :func:`sweep_memory`,
+  :func:`sensitivity_memory` and :func:`tune_memory`);
 - joining several processes into one run (:func:`init_distributed`, :func:`finish_distributed`).
 """
 
 from __future__ import annotations
 
+import math
 import os
 import pathlib
 import sys
@@ -171,6 +172,51 @@ GRAD_TEMP_BYTES_PER_STEP = 4000.0
 #: host memory per gradient row (scenario x tuning): mu, the derivatives, d mu / d every Params
 #: leaf, the table's columns, the CSV
 HOST_BYTES_PER_GRAD_ROW = 4000.0
+
+
+#: ``jaxmon tune``: XLA's temporaries of the simulation block (:func:`jaxmon.tune.simulate_logs`)
+#: per scenario and 1 kHz step [bytes], float64, rounded up from ``compiled.memory_analysis()``
+#: (330 B for a block of 16, 601 steps)
+TUNE_SIM_TEMP_BYTES_PER_STEP = 400.0
+#: ``jaxmon tune``: the threshold pass's temporaries (:func:`jaxmon.tune.compute_needs`) per
+#: scenario and step, in floats: about 4 W n (the running min / max over every window age, eq.
+#: 15) + 2 C_m n (each m_max's window) + C_a C_m (n per joint) (the envelope's g, eq. 16-17),
+#: plus a fixed part [bytes]. Rounded up from ``compiled.memory_analysis()`` (601 steps, block
+#: 16, 3 joints: 1385 B for W 16 and 2 x 2 (a, m_max); 3335 B (per joint 4524 B) for W 31 and
+#: 10 x 8; 17255 B (17948 B) for W 201 and 10 x 4), which this gives as 2064, 4400 (5680) and
+#: 20208 (20848) B; per scenario and step the same within 15 % for a block of 64 and 1201 steps.
+TUNE_NEEDS_TEMP_FLOATS_W = 4.0
+TUNE_NEEDS_TEMP_FLOATS_M = 2.0
+TUNE_NEEDS_TEMP_BYTES = 400.0
+
+
+def tune_memory(n_scenarios: int, n_steps: int, n_joints: int, block: int, n_devices: int,
+                n_a: int = 0, n_m_max: int = 0, n_m_c: int = 0, n_xi: int = 0, window: int = 0,
+                per_joint: bool = False, itemsize: int = 8) -> float:
+    """Estimated peak bytes of ``jaxmon tune`` (:func:`jaxmon.tune.tune`; with no search values,
+    of :func:`jaxmon.tune.simulate_logs` alone): BASE_BYTES + the whole logs (r, q, e_vel and
+    t per scenario and step, every row padded to whole blocks per device) twice (the host copy
+    and the device's) + the thresholds of every candidate (:class:`jaxmon.tune.Needs`) twice +
+    the larger of the simulation's and the threshold pass's temporaries of one block per device.
+
+    Args:
+        n_scenarios: grid points x seeds; n_steps: samples per log; n_joints: n.
+        block, n_devices: the block and how many devices run one each.
+        n_a, n_m_max, n_m_c, n_xi: search values per structural field (0: no threshold pass).
+        window: W = the largest m_max + 1.
+        per_joint: per-joint e_m thresholds (an axis n more).
+    """
+    rows = math.ceil(n_scenarios / block / n_devices) * n_devices * block
+    logs = 2.0 * rows * n_steps * (3 * n_joints + 1) * itemsize
+    n_cand = n_a * n_m_max * n_m_c * n_xi
+    needs = 2.0 * rows * (n_cand * (n_joints if per_joint else 1) + 4 * n_xi + 1) * 8.0
+    temp = TUNE_SIM_TEMP_BYTES_PER_STEP * itemsize / 8.0
+    if n_cand:
+        floats = (TUNE_NEEDS_TEMP_FLOATS_W * window * n_joints
+                  + TUNE_NEEDS_TEMP_FLOATS_M * n_m_max * n_joints
+                  + n_a * n_m_max * (n_joints if per_joint else 1))
+        temp = max(temp, floats * itemsize + TUNE_NEEDS_TEMP_BYTES)
+    return BASE_BYTES + logs + needs + float(n_devices) * block * n_steps * temp
 
 
 def available_memory() -> float | None:

@@ -41,7 +41,9 @@ the feature pass and the classifier, or between two compilations of the simulati
 flip an in-band scenario.
 
 Memory: only the classification inputs are kept per scenario (r, q, e_vel = qd - qd_d at 1 kHz,
-q_d(t_d), status): 9 floats per sample, ~0.3 GB in float64 for the paper grid.
+q_d(t_d), status): 9 floats per sample, ~0.3 GB in float64 for the paper grid. A request whose
+logs and thresholds would not fit (:func:`jaxmon.runtime.tune_memory`) is refused before anything
+is allocated (:func:`check_tune_memory`). The passes are :func:`jaxmon.batching.map_blocks`'s.
 """
 
 from __future__ import annotations
@@ -63,9 +65,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import lax
-from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from jaxmon import algorithm1 as A1
+from jaxmon import batching
 from jaxmon.grids import GRID_NAMES, Grid, get_grid
 from jaxmon.results import Table, expected_vs_beta, plot_expected_vs_beta, write_atomic
 from jaxmon.scenario import Scenario, SimConfig
@@ -125,42 +127,6 @@ class Logs(NamedTuple):
 
 
 # ---------------------------------------------------------------------------------------------
-# block-mapped, device-sharded passes (the sweep's pattern: fixed blocks, lax.map per device)
-
-
-def _mesh() -> Mesh:
-    return Mesh(np.asarray(jax.local_devices()), ("batch",))
-
-
-def _run_blocks(fn, arrays: dict[str, np.ndarray], n: int, block: int, static: tuple = ()) -> Any:
-    """Apply ``fn(static, **block_arrays)`` (one block, vmapped inside) to ``n`` rows in blocks.
-
-    Rows are padded (copies of the last) to whole blocks per device; returns host arrays with
-    the padding dropped.
-    """
-    mesh = _mesh()
-    n_dev = mesh.devices.size
-    n_blocks = int(math.ceil(n / block / n_dev) * n_dev)
-    idx = np.minimum(np.arange(n_blocks * block), n - 1)
-    sh = NamedSharding(mesh, PartitionSpec("batch"))
-    put = {k: jax.device_put(np.asarray(v)[idx].reshape(n_blocks, block, *np.shape(v)[1:]), sh)
-           for k, v in arrays.items()}
-    out = _sharded(fn, mesh, static)(put)
-    return jax.tree_util.tree_map(lambda x: np.asarray(x).reshape(-1, *x.shape[2:])[:n], out)
-
-
-@functools.lru_cache(maxsize=16)
-def _sharded(fn, mesh: Mesh, static: tuple):
-    spec = PartitionSpec("batch")
-
-    def local(blocks):
-        return lax.map(lambda b: fn(static, **b), blocks)
-
-    return jax.jit(jax.shard_map(local, mesh=mesh, in_specs=(spec,), out_specs=spec,
-                                 check_vma=False))
-
-
-# ---------------------------------------------------------------------------------------------
 # simulate once
 
 
@@ -199,12 +165,16 @@ def simulate_logs(grid: str | os.PathLike | Grid = "small", seeds: int = 1, *,
     if isinstance(seeds, bool) or not isinstance(seeds, (int, np.integer)) or seeds < 1:
         raise TuneError(f"seeds = {seeds!r}; allowed: an integer >= 1")
     seeds = int(seeds)
+    if isinstance(block, bool) or not isinstance(block, (int, np.integer)) or block < 1:
+        raise TuneError(f"block = {block!r}; allowed: an integer >= 1")
+    block = int(block)
     n = len(grid) * seeds
+    check_tune_memory(len(grid), seeds, config, block=block)  # before anything is allocated
     t0 = time.perf_counter()
     if progress:
         print(f"jaxmon tune: simulating {n} scenarios once ...", file=sys.stderr, flush=True)
     host = _scenario_arrays(grid.points(), seeds, np.arange(n), config)
-    out = _run_blocks(_sim_block, host, n, block, (config,))
+    out = batching.map_blocks(_sim_block, host, n, block, (config,))
     return Logs(
         t=out["t"][0], r=out["r"], q=out["q"], e_vel=out["e_vel"], q_d=out["q_d"],
         t_d=out["t_d"][0], r_b=out["r_b"][0], status=out["status"].astype(np.int32),
@@ -324,7 +294,7 @@ def compute_needs(logs: Logs, a: Sequence[float], m_max: Sequence[int], m_c: Seq
               tuple(int(v) for v in m_c), tuple(float(v) for v in xi), bool(per_joint))
     arrays = {"r": logs.r, "q": logs.q, "e_vel": logs.e_vel, "q_d": logs.q_d,
               "status": logs.status}
-    out = _run_blocks(_needs_block, arrays, len(logs.status), block, static)
+    out = batching.map_blocks(_needs_block, arrays, len(logs.status), block, static)
     return Needs(*out)
 
 
@@ -370,7 +340,7 @@ def classify_logs(tunings: Tuning | Sequence[Tuning], logs: Logs, *, block: int 
     mw = max(int(t.m_max) for t in ts)
     static = (cols, _freeze(logs.t), float(logs.t_d), _freeze(logs.r_b), mw)
     arrays = {"r": logs.r, "q": logs.q, "e_vel": logs.e_vel, "q_d": logs.q_d}
-    out = _run_blocks(_cls_block, arrays, len(logs.status), block, static)
+    out = batching.map_blocks(_cls_block, arrays, len(logs.status), block, static)
     return out["verdict"].astype(np.int32)
 
 
@@ -463,6 +433,76 @@ def widest_full_run(beta: np.ndarray, pct: np.ndarray) -> tuple[float, float] | 
                 best = (start, i - 1)
             start = None
     return None if best is None else (float(b[best[0]]), float(b[best[1]]))
+
+
+# ---------------------------------------------------------------------------------------------
+# memory: a request refused before anything is allocated
+
+
+def check_tune_memory(n_points: int, seeds: int, config: SimConfig, *, block: int = BLOCK,
+                      search: Sequence[int] = (0, 0, 0, 0), window: int = 0,
+                      per_joint: bool = False, n_devices: int | None = None) -> None:
+    """Refuse a tuning run whose estimated peak memory (:func:`jaxmon.runtime.tune_memory`:
+    the whole logs of ``n_points`` x ``seeds`` scenarios and the thresholds of every candidate)
+    exceeds the available memory.
+
+    Args:
+        search: the number of search values of (a, m_max, m_c, xi); zeros: the simulation alone.
+        window: the largest m_max + 1.
+        n_devices: devices the blocks are sharded over (default: the local ones).
+
+    Raises:
+        TuneError: one line with the request's size and what is allowed.
+    """
+    from jaxmon.params import resolve
+    from jaxmon.runtime import check_memory, tune_memory
+
+    n_dev = len(jax.local_devices()) if n_devices is None else int(n_devices)
+    n_joints = int(np.shape(resolve(None, config).world.robot.K)[0])
+    n = int(n_points) * int(seeds)
+    n_a, n_m, n_c, n_x = (int(v) for v in search)
+    need = tune_memory(n, config.n_steps, n_joints, block, n_dev, n_a, n_m, n_c, n_x, window,
+                       per_joint, np.dtype(config.jdtype).itemsize)
+    n_cand = n_a * n_m * n_c * n_x
+    size = (f"{n_points} grid points x {seeds} seed(s) = {n} scenarios x {config.n_steps} steps"
+            + (f", {n_a} x {n_m} x {n_c} x {n_x} (a, m_max, m_c, xi) = {n_cand} candidates"
+               + (" per joint" if per_joint else "") if n_cand else "")
+            + f", block {block} on {n_dev} device(s)")
+    try:
+        check_memory(need, "the tuning run", size,
+                     "fewer grid points or seeds, fewer search values, a shorter --duration")
+    except ValueError as exc:
+        raise TuneError(str(exc)) from None
+
+
+def _n_values(values: Any, default: Sequence, extra: Any) -> tuple[int, float]:
+    """(how many distinct search values, the largest) of ``values`` (None: ``default``) and the
+    base's ``extra``, before they are checked (the count of unreadable values: an upper bound)."""
+    try:
+        vals = list(default if values is None else values) + [np.asarray(extra).item()]
+    except TypeError:  # not a sequence: refused by tune's own check of the values
+        return 1, 0.0
+    try:
+        f = [float(v) for v in vals]
+    except (TypeError, ValueError):
+        return len(vals), 0.0
+    top = max(f)
+    return len(set(f)), top if math.isfinite(top) else 0.0
+
+
+def _check_request(grid: Grid, seeds: Any, config: SimConfig, base_t: Tuning, a: Any,
+                   m_max: Any, m_c: Any, xi: Any, per_joint: bool) -> None:
+    """:func:`check_tune_memory` of a whole :func:`tune` run before it simulates (bad seeds are
+    left to :func:`simulate_logs`'s message)."""
+    if isinstance(seeds, bool) or not isinstance(seeds, (int, np.integer)) or seeds < 1:
+        return
+    n_a, _ = _n_values(a, DEFAULT_A, base_t.a)
+    n_m, top = _n_values(m_max, DEFAULT_M_MAX, base_t.m_max)
+    n_c, _ = _n_values(m_c, DEFAULT_M_C, base_t.m_c)
+    n_x, _ = _n_values(xi, DEFAULT_XI, base_t.xi)
+    window = int(min(max(top, 1.0), 200.0)) + 1  # m_max is refused beyond 1 .. 200
+    check_tune_memory(len(grid), int(seeds), config, search=(n_a, n_m, n_c, n_x),
+                      window=window, per_joint=bool(per_joint))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -589,6 +629,8 @@ def tune(
         except ValueError as exc:
             raise TuneError(str(exc)) from None
         band = check_band(band, g)
+        # the whole run (logs and thresholds) refused before anything is allocated
+        _check_request(g, seeds, config, base_t, a, m_max, m_c, xi, per_joint_e_m)
         logs = simulate_logs(g, seeds, config=config, progress=progress)
     else:
         band = check_band(band, logs.grid)
@@ -612,6 +654,9 @@ def tune(
     if _NEEDS_CACHE.get("key") == key:  # several bands over the same logs: one pass
         needs = _NEEDS_CACHE["needs"]
     else:
+        check_tune_memory(len(logs.grid), logs.seeds, logs.config,
+                          search=(len(A), len(M), len(MC), len(XI)), window=max(M) + 1,
+                          per_joint=per_joint)
         needs = compute_needs(logs, A, M, MC, XI, per_joint=per_joint)
         _NEEDS_CACHE.update(key=key, needs=needs, logs=logs)  # logs held: id stays unique
     needs_s = time.perf_counter() - t0
@@ -833,7 +878,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         grid = get_grid(args.grid)
         band = check_band(args.band, grid)
-        _resolve_base(args.base)
+        _, base_t = _resolve_base(args.base)
     except (ValueError, TuneError) as exc:
         raise UsageError(str(exc)) from None
     if args.seeds < 1:
@@ -845,14 +890,16 @@ def run(args: argparse.Namespace) -> int:
             raise UsageError(f"--duration {args.duration}; allowed: > t_d = {t_d} s")
         config = config.replace(duration=args.duration)
     out = args.out or f"out/tune-{band:g}"
-    try:
-        check_out_dir(out)
-    except ValueError as exc:
-        raise UsageError(str(exc)) from None
     if args.cpu_devices is not None and args.cpu_devices < 1:
         raise UsageError(f"--cpu-devices {args.cpu_devices}; allowed: an integer >= 1")
 
     setup_runtime(x64=True, cpu_devices=args.cpu_devices, cache=not args.no_cache)
+    try:  # refused before anything is allocated or written (the devices count in the estimate)
+        _check_request(grid, args.seeds, config, base_t, args.a, args.m_max, args.m_c, args.xi,
+                       args.per_joint_e_m)
+        check_out_dir(out)
+    except ValueError as exc:  # TuneError, SweepInputError
+        raise UsageError(str(exc)) from None
     try:
         res = tune(band, grid, args.seeds, config=config, base=args.base, a=args.a,
                    m_max=args.m_max, m_c=args.m_c, xi=args.xi, progress=not args.no_progress,

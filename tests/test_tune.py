@@ -7,6 +7,7 @@ from typing import NamedTuple
 
 import numpy as np
 import pytest
+from _cli import run_cli
 
 import jaxmon as jm
 from jaxmon.cli import main
@@ -202,3 +203,35 @@ def test_cli_writes_loadable_tuning_that_sweep_runs(tmp_path, capsys):
     res = jm.read_csv(sw / "results.csv")
     ok = res["status"] == "ok"
     assert np.array_equal(res["margin"][ok] >= 0, res["verdict"][ok] == "Expected")
+
+
+def test_cli_refuses_a_request_too_big_for_memory(tmp_path, monkeypatch):
+    """A huge --seeds: the whole logs (scenarios x steps x r, q, e_vel, t) and the thresholds
+    cannot fit; refused in one line with its size, exit 2, before anything is simulated or the
+    output folder is created (jaxmon.runtime.tune_memory)."""
+    def no_sim(*args, **kwargs):
+        raise AssertionError("simulated")
+
+    monkeypatch.setattr(tune_mod, "simulate_logs", no_sim)
+    out = tmp_path / "o"
+    rc, stdout, err = run_cli(["tune", "--band", "2", "--seeds", "100000000", "--out", str(out),
+                               "--no-progress", "--no-cache"])
+    assert rc == 2 and not stdout
+    err = err.strip()
+    assert len(err.splitlines()) == 1 and err.startswith("jaxmon tune: error: the tuning run needs about")
+    assert "7161 grid points x 100000000 seed(s) = 716100000000 scenarios" in err
+    assert "available; allowed: fewer grid points or seeds" in err
+    assert not out.exists()
+
+
+def test_library_refuses_a_request_too_big_for_memory(logs, monkeypatch):
+    """jm.tune over stored logs: the threshold pass is refused before it is computed (here with
+    the available memory made small), naming the candidates."""
+    from jaxmon import runtime
+
+    monkeypatch.setattr(runtime, "available_memory", lambda: 2.0**20)
+    monkeypatch.setattr(tune_mod, "_NEEDS_CACHE", {})
+    with pytest.raises(tune_mod.TuneError, match=r"the tuning run needs about .* candidates"):
+        tune_mod.tune(1, logs=logs, **SEARCH)
+    with pytest.raises(tune_mod.TuneError, match="the tuning run needs about"):
+        tune_mod.simulate_logs(GRID, config=CONFIG)
