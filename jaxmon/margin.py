@@ -232,7 +232,14 @@ _parts = jax.jit(_parts_impl, static_argnames=("temperature", "max_window"))
 _parts_traced_T = jax.jit(_parts_impl, static_argnames=("max_window",))
 
 
-def _max_window(tuning: Tuning, max_window: int | None, where: str) -> int:
+def max_window_of(tuning: Tuning, max_window: int | None, where: str) -> int:
+    """The static envelope capacity for ``tuning``: ``max_window`` after checking it is >= every
+    m_max, or (None) the concrete scalar ``tuning.m_max``.
+
+    Raises:
+        ValueError: ``where``: a traced or batched m_max without ``max_window``, or a
+            ``max_window`` below m_max.
+    """
     m_max = _concrete(tuning.m_max)
     if max_window is None:
         if m_max is None or m_max.ndim != 0:
@@ -270,7 +277,7 @@ def margin_parts(
         :class:`MarginParts`.
     """
     T = _temperature(temperature)
-    mw = _max_window(tuning, max_window, "margin_parts")
+    mw = max_window_of(tuning, max_window, "margin_parts")
     check_e_m_joints(tuning.e_m, log.r.shape[-1], "margin_parts: tuning")
     if isinstance(T, float):
         return _parts(tuning, log, T, mw)
@@ -290,7 +297,7 @@ def margins(
         mu, shaped like the logs' batch axes (``()`` for one log).
     """
     batch = logs.t.ndim - 1
-    mw = _max_window(tuning, max_window, "margins")
+    mw = max_window_of(tuning, max_window, "margins")
     f = lambda lg: margin_parts(tuning, lg, temperature, max_window=mw).mu
     for _ in range(batch):
         f = jax.vmap(f)
@@ -334,9 +341,12 @@ def margin(
         () mu (NaN for an invalid or diverged simulation).
     """
     config = default_config() if config is None else config
-    mw = _max_window(tuning, max_window, "margin")
+    mw = max_window_of(tuning, max_window, "margin")
     log = simulate(scenario, config, params)
     return margin_parts(tuning, log, temperature, max_window=mw).mu
 
 
-__all__ = ["YET_UNKNOWN_CAP", "MarginParts", "default_config", "margin", "margin_parts", "margins"]
+__all__ = [
+    "YET_UNKNOWN_CAP", "MarginParts", "default_config", "margin", "margin_parts", "margins",
+    "max_window_of",
+]

@@ -26,7 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxmon import batching
-from jaxmon.margin import _max_window, default_config, margin
+from jaxmon.margin import default_config, margin, max_window_of
 from jaxmon.params import astype, resolve
 from jaxmon.scenario import Scenario, SimConfig
 from jaxmon.tuning import TUNING_FIELDS, Tuning
@@ -87,7 +87,7 @@ def margin_and_grad(
     """
     config = default_config() if config is None else config
     params = resolve(params, config)
-    mw = _max_window(tuning, max_window, "margin_and_grad")
+    mw = max_window_of(tuning, max_window, "margin_and_grad")
     return _value_and_grad(tuning, scenario, params, temperature, config, mw)
 
 
@@ -131,7 +131,7 @@ def sensitivity(
     """
     config = default_config() if config is None else config
     params = resolve(params, config)
-    mw = _max_window(tuning, max_window, "sensitivity")
+    mw = max_window_of(tuning, max_window, "sensitivity")
     leaves = jax.tree_util.tree_leaves(scenarios)
     B = int(np.shape(leaves[0])[0])
     scen = jax.tree_util.tree_map(np.asarray, scenarios)
@@ -231,7 +231,7 @@ def boundary(
     config = default_config() if config is None else config
     base = Scenario() if base is None else base
     params = astype(resolve(params, config), config.jdtype)
-    mw = _max_window(tuning, None, "boundary")
+    mw = max_window_of(tuning, None, "boundary")
     count = [0]
 
     def ev(beta):

@@ -39,7 +39,7 @@ import numpy as np
 
 from jaxmon.batching import even_block, map_sequential
 from jaxmon.grids import GRID_NAMES, Grid, get_grid
-from jaxmon.margin import _max_window, margin_parts
+from jaxmon.margin import margin_parts, max_window_of
 from jaxmon.results import Table, write_atomic
 from jaxmon.runtime import DEFAULT_CACHE_DIR, setup_runtime
 from jaxmon.scenario import Scenario, SimConfig
@@ -189,7 +189,7 @@ def grid_sensitivity(tunings: list[tuple[str, Tuning]], grid: Grid, temperature:
     fdt = np.float32 if config.dtype == "float32" else np.float64
     parts = []
     for name, tu in tunings:
-        mw = _max_window(tu, None, "jaxmon sensitivity")
+        mw = max_window_of(tu, None, "jaxmon sensitivity")
 
         def block(idx, tu=tu, mw=mw):
             return _chunk(tu, _scenarios(pts, idx, fdt), params, temperature, config, mw)
