@@ -27,7 +27,8 @@ What is not one formulation, and why:
   (:func:`detect_log`, :func:`last_decided`); both evaluate (10)-(12), (17), (18) and the xi
   timeout with the functions below. The whole-log masks are checked against the online
   classifier by the margin's and the tuner's tests (the verdict's sign, the thresholds' flips).
-- The whole-log detector mirrors :func:`jaxmon.detector.detector_step`'s arithmetic (eq. 8-9).
+- The detector (eq. 8-9) is :mod:`jaxmon.detector`'s formulas, applied one step at a time
+  online and over a leading time axis here (:func:`detect_log`).
 
 Bit-level: products that feed a sum are passed through :func:`jaxmon.numerics.rounded`, which
 keeps XLA from contracting them into fused multiply-adds (the NumPy reference rounds twice).
@@ -44,6 +45,7 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
+from jaxmon.detector import derivative, rising_edge, sample_period
 from jaxmon.numerics import rounded, safe_norm
 
 # ------------------------------------------------------------------------------------------
@@ -251,17 +253,19 @@ class Detection(NamedTuple):
 
 
 def detect_log(t: jax.Array, r: jax.Array, r_b: jax.Array) -> Detection:
-    """Eq. (8)-(9) over a log, t [T] and r [T, n] (:func:`jaxmon.detector.detector_step`'s
-    arithmetic); r_b a scalar or [n]."""
+    """Eq. (8)-(9) over a log, t [T] and r [T, n], with :func:`jaxmon.detector.detector_step`'s
+    formulas (:func:`jaxmon.detector.derivative`, :func:`jaxmon.detector.rising_edge`); r_b a
+    scalar or [n]."""
     k = jnp.arange(t.shape[0])
+    started = k > 0
     t_prev = jnp.concatenate([t[:1], t[:-1]])
-    dt = rounded(jnp.where(k > 0, t - t_prev, 1.0))
+    dt = rounded(sample_period(t, t_prev, started))
     r_prev = jnp.concatenate([r[:1], r[:-1]])
-    dr = jnp.where((k > 0)[:, None], (r - r_prev) / dt[:, None], 0.0)  # eq. (8), dr_0 = 0
+    dr = derivative(r, r_prev, dt[:, None], started[:, None])  # eq. (8), dr_0 = 0
     adr = jnp.abs(dr)
     adr_prev = _shift(adr, 0)
-    cross = (adr >= r_b) & (adr_prev < r_b)  # eq. (9), per joint
-    det = (k > 0) & jnp.any(cross, axis=1)
+    cross = rising_edge(dr, _shift(dr, 0), r_b)  # eq. (9), per joint
+    det = started & jnp.any(cross, axis=1)
     kj = lax.cummax(jnp.where(det, k, -1))
     return Detection(k, t_prev, dt, adr, adr_prev, cross, det, kj, _shift(kj, -1))
 

@@ -56,15 +56,34 @@ def detector_init(n: int, dtype: jnp.dtype | None = None) -> DetectorState:
     return DetectorState(z, z, jnp.zeros((), dtype), jnp.zeros((), bool))
 
 
+# The formulas of eq. (8)-(9), written once: for one step (:func:`detector_step`) and, with a
+# leading time axis, for a whole log (:func:`jaxmon.algorithm1.detect_log`).
+
+
+def sample_period(t: jax.Array, t_prev: jax.Array, started: jax.Array) -> jax.Array:
+    """dt_k = t_k - t_{k-1} where ``started`` (k >= 1), else 1 (k = 0, where nothing uses it)."""
+    return jnp.where(started, t - t_prev, jnp.ones_like(t))
+
+
+def derivative(r: jax.Array, r_prev: jax.Array, dt: jax.Array, started: jax.Array) -> jax.Array:
+    """Eq. (8): dr_k = (r_k - r_{k-1}) / dt_k where ``started`` (k >= 1), dr_0 = 0."""
+    return jnp.where(started, (r - r_prev) / dt, jnp.zeros_like(r))
+
+
+def rising_edge(dr: jax.Array, dr_prev: jax.Array, r_b: jax.Array) -> jax.Array:
+    """Eq. (9) per joint: |dr_k,i| >= r_b,i and |dr_{k-1},i| < r_b,i (r_b as the caller casts it)."""
+    return (jnp.abs(dr) >= r_b) & (jnp.abs(dr_prev) < r_b)
+
+
 def detector_step(
     state: DetectorState, t: jax.Array, r: jax.Array, r_b: jax.Array
 ) -> tuple[DetectorState, DetectorOutput]:
     """Feed sample (t_k, r_k); r_b is a scalar or [n] threshold on |dr| (eq. 9)."""
     started = state.started
-    dt = jnp.where(started, t - state.t_prev, jnp.ones_like(t))
-    dr = jnp.where(started, (r - state.r_prev) / dt, jnp.zeros_like(r))  # eq. (8); dr_0 = 0
+    dt = sample_period(t, state.t_prev, started)
+    dr = derivative(r, state.r_prev, dt, started)  # eq. (8); dr_0 = 0
     r_b = jnp.broadcast_to(jnp.asarray(r_b, dr.dtype), dr.shape)
-    edge = (jnp.abs(dr) >= r_b) & (jnp.abs(state.dr_prev) < r_b)  # eq. (9)
+    edge = rising_edge(dr, state.dr_prev, r_b)  # eq. (9)
     impact = started & jnp.any(edge)
     new = DetectorState(r, dr, jnp.asarray(t, state.t_prev.dtype), jnp.ones((), bool))
     return new, DetectorOutput(impact, dr, dt)

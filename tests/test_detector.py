@@ -92,3 +92,23 @@ def test_nan_never_fires_nor_rearms():
     imp, dr = _run(t, r, 2.0)
     assert np.isnan(dr[2:4, 0]).all()
     np.testing.assert_array_equal(imp, [False, False, False, False, False, False, True])
+
+
+@pytest.mark.parametrize("r_b", [2.0, np.array([1.0, 3.0, 0.5])])
+def test_whole_log_detector_is_the_online_one(rng, r_b):
+    """``jaxmon.algorithm1.detect_log`` (eq. 8-9 over a whole log, what the margin and the tuner
+    read) and the online step take the same formulas (``jaxmon.detector.derivative``,
+    ``rising_edge``): the impacts EXACTLY equal, dt and |dr| bitwise, NaN samples included."""
+    from jaxmon.algorithm1 import detect_log
+
+    T = 400
+    t = np.cumsum(rng.uniform(0.5e-3, 1.5e-3, size=T))
+    r = np.cumsum(rng.normal(scale=0.8e-3, size=(T, 3)), axis=0)
+    r[[50, 51, 200], [0, 2, 1]] = np.nan
+    imp, dr = _run(t, r, jnp.asarray(r_b))
+    d = jax.jit(detect_log)(jnp.asarray(t), jnp.asarray(r), jnp.asarray(r_b))
+    assert 5 < imp.sum() < T // 2
+    np.testing.assert_array_equal(np.asarray(d.det), imp)
+    dr_log = np.where(np.arange(T)[:, None] > 0, np.asarray(d.adr), 0.0)
+    np.testing.assert_array_equal(dr_log, np.abs(dr))  # NaN where the step's dr is NaN
+    np.testing.assert_array_equal(np.asarray(d.dt)[1:], np.diff(t))
