@@ -38,8 +38,8 @@ the time. :func:`read_robot_log` is strict by default (``max_gap=0``); ``jaxmon 
 bag (:mod:`jaxmon.franka_bag`), told apart by suffix and header (:func:`detect_format`).
 
 Everything here is NumPy only (:func:`write_robot_log`, the writer of a simulated ``jaxmon.Log``,
-imports the JAX side when it is called). Errors are :class:`LogError` (a ``ValueError``) with ONE line that
-names the file, and the line / sample and column or the sidecar key.
+imports the JAX side when it is called). Errors are :class:`LogError` (a ``ValueError``) with
+ONE line that names the file, and the line / sample and column or the sidecar key.
 """
 
 from __future__ import annotations

@@ -52,10 +52,6 @@ import numpy as np
 
 from jaxmon import batching
 from jaxmon.classifier import Mode
-
-# TEMPORARY: the --param flag moved to jaxmon.cli.params; re-exported for jaxmon.sensitivity_cli
-# until its command moves to jaxmon.cli.sensitivity
-from jaxmon.cli.params import add_param_flag, params_from_args  # noqa: F401
 from jaxmon.grids import GRID_NAMES, Grid, get_grid
 from jaxmon.margin import margin_parts
 from jaxmon.params import Params, astype, leaves, resolve, validate

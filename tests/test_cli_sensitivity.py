@@ -9,7 +9,7 @@ import pytest
 import jaxmon as jm
 from jaxmon.classifier import Mode
 from jaxmon.cli import main
-from jaxmon.sensitivity_cli import BOUNDARY_COLUMNS, CSV_COLUMNS
+from jaxmon.sensitivity_grid import BOUNDARY_COLUMNS, CSV_COLUMNS
 from jaxmon.simulate import _simulate
 
 H = 1e-3  # deg, finite-difference step

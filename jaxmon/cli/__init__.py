@@ -25,9 +25,9 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "sweep": ("jaxmon.cli.sweep", "Monte Carlo sweep of scenarios x tunings -> results CSV, Fig. 7 PNG"),
     "crosscheck": ("jaxmon.cli.crosscheck", "cross-check the plant and contact dynamics against MuJoCo C and MJX"),
     "bench": ("jaxmon.cli.bench", "benchmark the paper sweep against MuJoCo C, the NumPy reference and MJX"),
-    "tune": ("jaxmon.tune", "batch-tune the classifier's thresholds to a wanted band of beta -> TOML, Fig. 7 PNG"),
+    "tune": ("jaxmon.cli.tune", "batch-tune the classifier's thresholds to a wanted band of beta -> TOML, Fig. 7 PNG"),
     "params": ("jaxmon.cli.params", "list the physical parameters (jm.Params leaves) with their defaults"),
-    "sensitivity": ("jaxmon.sensitivity_cli", "d margin / d(scenario, tuning) over a grid -> CSV, heat map; --boundary: the beta where mu = 0"),
+    "sensitivity": ("jaxmon.cli.sensitivity", "d margin / d(scenario, tuning) over a grid -> CSV, heat map; --boundary: the beta where mu = 0"),
 }
 
 

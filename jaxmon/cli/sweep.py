@@ -1,6 +1,6 @@
-"""``jaxmon sweep``: a Monte Carlo sweep of scenarios x tunings -> results.csv, expected_vs_beta.csv,
-fig7.png, run.json (the library: :func:`jaxmon.sweep.sweep`); several processes with
-``--coordinator`` / ``--num-processes`` / ``--process-id`` or ``--distributed``."""
+"""``jaxmon sweep``: a Monte Carlo sweep of scenarios x tunings -> results.csv,
+expected_vs_beta.csv, fig7.png, run.json (the library: :func:`jaxmon.sweep.sweep`); several
+processes with ``--coordinator`` / ``--num-processes`` / ``--process-id`` or ``--distributed``."""
 
 from __future__ import annotations
 
