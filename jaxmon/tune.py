@@ -767,12 +767,16 @@ def _pct(exp: np.ndarray, ok: np.ndarray, beta: np.ndarray, betas: np.ndarray) -
 
 
 def _values(name, values, kind, extra, pred, allowed) -> list:
+    if isinstance(values, (str, bytes)) or not hasattr(values, "__iter__"):
+        raise TuneError(f"{name} search values {values!r}: not a sequence of numbers "
+                        f"(e.g. [{values!r}]); allowed: {allowed}")
+    values = list(values)
     try:
         vals = [kind(v) for v in values]
         if kind is int and any(float(v) != int(float(v)) for v in values):
             raise ValueError
     except (TypeError, ValueError):
-        raise TuneError(f"{name} search values {list(values)!r}; allowed: {allowed}") from None
+        raise TuneError(f"{name} search values {values!r}; allowed: {allowed}") from None
     if extra is not None:
         vals.append(kind(np.asarray(extra).item()))
     if not vals or not all(pred(v) for v in vals):

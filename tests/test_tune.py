@@ -235,3 +235,12 @@ def test_library_refuses_a_request_too_big_for_memory(logs, monkeypatch):
         tune_mod.tune(1, logs=logs, **SEARCH)
     with pytest.raises(tune_mod.TuneError, match="the tuning run needs about"):
         tune_mod.simulate_logs(GRID, config=CONFIG)
+
+
+@pytest.mark.parametrize("bad", [5.0, "5.0"])
+def test_search_values_not_a_sequence(logs, bad):
+    # a scalar where a list of search values belongs: one-line TuneError naming the value
+    args = dict(SEARCH)
+    args["a"] = bad
+    with pytest.raises(tune_mod.TuneError, match=r"a search values .*not a sequence"):
+        tune_mod.tune(2, logs=logs, **args)
