@@ -17,9 +17,10 @@ import time
 
 import numpy as np
 
-from jaxmon.reference.monitor import Monitor, load_tuning
+from jaxmon.reference.monitor import Monitor
 from jaxmon.reference.online import OnlineMonitor, Sample
 from jaxmon.reference.robot import gravity, load_robot
+from jaxmon.reference.tuning import load_tuning
 
 Q0 = {
     "panda_planar": np.array([0.33, -2.07, 2.40]),

@@ -113,7 +113,8 @@ class Reference:
 
 def first_impact_index(log: RobotLog) -> int | None:
     """Index of the log's first detected impact (eq. 6-9, as ``jaxmon monitor``), or None."""
-    from jaxmon.reference.monitor import detect_impacts, momentum_observer
+    from jaxmon.reference.monitor import detect_impacts
+    from jaxmon.reference.observer import momentum_observer
 
     r = momentum_observer(log.robot, log.K_O, log.t, log.q, log.dq, log.tau_J, log.dtau_J)
     hit = np.flatnonzero(detect_impacts(log.t, r, log.r_b))

@@ -20,9 +20,11 @@ from _cli import run_cli as _run
 
 import jaxmon as jm
 from jaxmon.logs import read_robot_log, sidecar_path, write_log_csv
-from jaxmon.reference.monitor import Mode, load_tuning, momentum_observer
+from jaxmon.reference.monitor import Mode
+from jaxmon.reference.observer import momentum_observer
 from jaxmon.reference.online import MODE_NAMES, OnlineMonitor, Sample
 from jaxmon.reference.robot import gravity, load_robot
+from jaxmon.reference.tuning import load_tuning
 
 #: (alpha_deg, x_imp, beta_deg, noise seed or None)
 SCENARIOS = {

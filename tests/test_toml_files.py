@@ -6,7 +6,7 @@ import pytest
 
 from jaxmon.cli import main
 from jaxmon.grids import get_grid
-from jaxmon.reference.monitor import load_tuning as ref_load_tuning
+from jaxmon.reference.tuning import load_tuning as ref_load_tuning
 from jaxmon.tuning import load_tuning
 from jaxmon.uncertainty import load_uncertainty
 

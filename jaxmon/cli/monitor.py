@@ -99,7 +99,7 @@ def read_log_args(args: argparse.Namespace, path: pathlib.Path, sidecar=None):
 
 
 def _tuning(spec: str):
-    from jaxmon.reference.monitor import load_tuning
+    from jaxmon.reference.tuning import load_tuning
 
     try:
         return load_tuning(spec)

@@ -13,17 +13,13 @@ JAX model; to load the reference without JAX, see ``tests/test_reference_monitor
 
 from jaxmon.reference.monitor import (
     Mode,
-    MomentumObserver,
     Monitor,
     MonitorResult,
-    TuningParams,
-    as_tuning,
     detect_impacts,
     envelope,
-    load_tuning,
-    momentum_observer,
     run_monitor,
 )
+from jaxmon.reference.observer import MomentumObserver, momentum_observer
 from jaxmon.reference.plant import PlanarChain, PlantParams, planar_chain
 from jaxmon.reference.robot import (
     RobotModel,
@@ -57,6 +53,7 @@ from jaxmon.reference.simulate import (
     simulate,
 )
 from jaxmon.reference.trajectory import Plan, impact_map
+from jaxmon.reference.tuning import TuningParams, as_tuning, load_tuning
 
 __all__ = [
     "STATUS_NAMES",

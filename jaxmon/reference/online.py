@@ -39,8 +39,9 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from jaxmon.reference.monitor import Mode, Monitor, as_tuning, load_tuning
+from jaxmon.reference.monitor import Mode, Monitor
 from jaxmon.reference.robot import RobotModel
+from jaxmon.reference.tuning import as_tuning, load_tuning
 
 __all__ = ["MODE_NAMES", "Failure", "OnlineMonitor", "Sample", "classify_log"]
 

@@ -70,8 +70,9 @@ import numpy as np
 
 from jaxmon.models import path as _model_path
 from jaxmon.models import read_toml as _read_model_toml
-from jaxmon.reference.monitor import MomentumObserver, MonitorResult, as_tuning, load_tuning
+from jaxmon.reference.monitor import MonitorResult
 from jaxmon.reference.monitor import run_monitor as _run_monitor
+from jaxmon.reference.observer import MomentumObserver
 from jaxmon.reference.plant import (
     PlanarChain,
     PlantParams,
@@ -85,6 +86,7 @@ from jaxmon.reference.plant import (
 )
 from jaxmon.reference.robot import load_robot
 from jaxmon.reference.trajectory import Plan, plan, references
+from jaxmon.reference.tuning import as_tuning, load_tuning
 
 __all__ = [
     "STATUS_DIVERGED",
