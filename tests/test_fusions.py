@@ -37,7 +37,7 @@ import jax
 jax.config.update("jax_enable_x64", True)
 import numpy as np
 import jaxmon as jm
-from jaxmon.bench import loop_fusions
+from jaxmon.hlo import loop_fusions
 from jaxmon.scenario import Scenario
 sw = importlib.import_module("jaxmon.sweep")
 cfg = jm.SimConfig(sensor_noise=False)
