@@ -313,18 +313,13 @@ def _st2(rows):
     return jnp.stack([jnp.stack(r) for r in rows])
 
 
-def model_terms(c: Any, q: jax.Array, qd: jax.Array, phi0, pred=None) -> ModelTerms:
-    """M, C qd + g, C^T qd - g and the task kinematics at (q, qd), computed once.
-
-    ``pred``: a runtime, unbatched True enables the fusion barrier (``perf.fusion_barrier``).
-    """
+def model_terms(c: Any, q: jax.Array, qd: jax.Array, phi0) -> ModelTerms:
+    """M, C qd + g, C^T qd - g and the task kinematics at (q, qd), computed once."""
     n = len(c.mass)
     ql = [q[i] for i in range(n)]
     qdl = [qd[i] for i in range(n)]
     kin = chain(c, ql)
-    cps, sps, o, com = kin.cps, kin.sps, kin.o, kin.com
-    if pred is not None:
-        cps, sps, o, com = perf.fusion_barrier((cps, sps, o, com), pred)
+    cps, sps, o, com = perf.barrier((kin.cps, kin.sps, kin.o, kin.com))
     M = mass(c, o, com)
     hb = bias(c, o, com, qdl)
     Mdot = mass_rate(c, ql, qdl)

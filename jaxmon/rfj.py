@@ -13,7 +13,7 @@ Written once, on Python lists of scalars, on the planar model's closed-form dyna
 (``jaxmon.planar``'s list form; see there why): ``integrate`` runs it in the closed loop with the
 chain's constants folded in (``planar.ChainConsts``), ``step`` / ``contact`` / ``energy`` are the
 array API of the same code on traced ``planar.PlanarParams``. The linear solve is an unrolled
-Cholesky factorisation so that XLA fuses it with the rest of the step; the fusion barrier is
+Cholesky factorisation so that XLA fuses it with the rest of the step; the fusion barriers are
 ``jaxmon.perf``'s.
 """
 
@@ -103,7 +103,7 @@ def _contact(c, p: PlantParams, kin: planar.Chain, qd: list):
     return forces, tau_ext
 
 
-def _step(c, p: PlantParams, x: tuple, tau: tuple, h, pred: jax.Array | None = None) -> tuple:
+def _step(c, p: PlantParams, x: tuple, tau: tuple, h) -> tuple:
     """One semi-implicit Euler step on scalars; x = (q..., qd..., theta..., theta_d...).
 
     ``c``: the chain's constants (``planar.ChainConsts`` or ``planar.PlanarParams``). Returns
@@ -112,17 +112,14 @@ def _step(c, p: PlantParams, x: tuple, tau: tuple, h, pred: jax.Array | None = N
     n = len(c.mass)
     q, qd, th, thd = x[:n], x[n : 2 * n], x[2 * n : 3 * n], x[3 * n :]
     kin = planar.chain(c, q)
-    cps, sps, o, com = kin.cps, kin.sps, kin.o, kin.com
-    if pred is not None:
-        cps, sps, o, com = perf.fusion_barrier((cps, sps, o, com), pred)
+    cps, sps, o, com = perf.barrier((kin.cps, kin.sps, kin.o, kin.com))
     M = planar.mass(c, o, com)
     hb = planar.bias(c, o, com, qd)
     forces, tau_ext = _contact(c, p, planar.Chain(kin.psi, cps, sps, o, com), qd)
     tau_J = [p.K[i] * (th[i] - q[i]) for i in range(n)]
     tau_D = [p.D[i] * (thd[i] - qd[i]) for i in range(n)]  # = D K^-1 dtau_J
     rhs = [tau_J[i] + tau_D[i] + tau_ext[i] - hb[i] for i in range(n)]
-    if pred is not None:
-        M, rhs = perf.fusion_barrier((M, rhs), pred)
+    M, rhs = perf.barrier((M, rhs))
     qdd = spd_solve_list(M, rhs)
     out_qd = [qd[i] + h * qdd[i] for i in range(n)]
     out_thd = [thd[i] + h * (tau[i] - tau_J[i] - tau_D[i]) / p.B[i] for i in range(n)]
@@ -165,16 +162,15 @@ def energy(p: PlantParams, s: PlantState) -> jax.Array:
 
 def integrate(
     cc: planar.ChainConsts, p: PlantParams, s: PlantState, tau_act: jax.Array, h: float,
-    substeps: int, pred: jax.Array | None = None,
+    substeps: int,
 ) -> tuple[PlantState, jax.Array]:
     """``substeps`` semi-implicit Euler steps of length ``h`` with the chain's constants ``cc``
     folded in (the closed loop's form).
 
-    Returns the new state and the corner forces [n_c] at the initial state. ``pred`` must be a
-    runtime, unbatched True (e.g. from a loop counter) to enable the fusion barriers.
+    Returns the new state and the corner forces [n_c] at the initial state.
     """
     n = s.q.shape[0]
     tau = tuple(tau_act[i] for i in range(n))
-    x, forces = _step(cc, p, _flat(s), tau, h, pred)
-    x = jax.lax.fori_loop(1, substeps, lambda i, y: _step(cc, p, y, tau, h, i >= 0)[0], x)
+    x, forces = _step(cc, p, _flat(s), tau, h)
+    x = jax.lax.fori_loop(1, substeps, lambda i, y: _step(cc, p, y, tau, h)[0], x)
     return _state(x, n), jnp.stack(forces)

@@ -22,7 +22,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jaxmon import planar, rfj
+from jaxmon import perf, planar, rfj
 from jaxmon.contact import surface_normal_xz
 from jaxmon.control import Phase, contact_wrench, impedance, lies_flat, torque_control
 from jaxmon.detector import detector_init, detector_step
@@ -173,7 +173,7 @@ def _simulate(scenario: Scenario, config: SimConfig, params: Params | None = Non
     cc_true = planar.with_last_body(cc_static, pparams.pp)  # world
     half_length = 0.5 * abs(cc_static.corners[-1][0] - cc_static.corners[0][0])
 
-    def step(c: _Carry, xs):
+    def closed_loop_step(c: _Carry, xs):
         tk, ax, av, aa, px, pv, pa, nz = xs
         s = c.plant
         # 1. sensors
@@ -184,8 +184,7 @@ def _simulate(scenario: Scenario, config: SimConfig, params: Params | None = Non
         tau_J = tau_J_true + nz[3]
         dtau_J = pparams.K * (s.theta_d - s.qd)
         # model terms at the measured state, shared by observer and controller
-        barrier = tk >= 0  # a runtime, unbatched True: enables the fusion barriers
-        terms = planar.model_terms(cc_model, q_m, qd_m, chain.phi0, barrier)
+        terms = planar.model_terms(cc_model, q_m, qd_m, chain.phi0)
         # 2. observer and detector (nominal model)
         obs, r = observer_step(
             robot, K_O, c.obs, tk, q_m, qd_m, tau_J, dtau_J,
@@ -216,9 +215,14 @@ def _simulate(scenario: Scenario, config: SimConfig, params: Params | None = Non
         )
         tau_act = torque_control(tau_cmd, tau_J, ctl.k_T, dtau_J, ctl.k_S)
         # 5. plant (and the contact forces at t_k)
-        s_next, F_now = rfj.integrate(cc_true, pparams, s, tau_act, h, config.substeps, barrier)
+        s_next, F_now = rfj.integrate(cc_true, pparams, s, tau_act, h, config.substeps)
         out = (q_m, qd_m, th_m, tau_J, dtau_J, r, F_now, dout.impact, post, phase, jnp.max(jnp.abs(s.qd)))
         return _Carry(s_next, obs, det, phase, t_first, x_shift), out
+
+    def step(c: _Carry, xs):
+        # the physics' fusion barriers (jaxmon.perf) take the scan's time t_k: runtime, unbatched
+        with perf.fusion_barriers(xs[0]):
+            return closed_loop_step(c, xs)
 
     if config.checkpoint:
         step = jax.checkpoint(step)

@@ -32,7 +32,8 @@ def _integrate_in_loop(cc, p, s, tau, h, substeps):
     """``rfj.integrate`` as the closed loop runs it: jitted, barriers on (a runtime counter)."""
 
     def f(s, p, k):
-        return rfj.integrate(cc, p, s, tau, h, substeps, k >= 0)
+        with perf.fusion_barriers(k):
+            return rfj.integrate(cc, p, s, tau, h, substeps)
 
     return jax.jit(f)(s, p, jnp.int32(0))
 
@@ -81,13 +82,13 @@ def test_model_terms_match_robot_functions(planar, rng):
         np.testing.assert_allclose(t.Jdot_qd, Jdq, atol=TOL)
 
 
-def test_fusion_barrier_survives_compilation(planar, monkeypatch):
+def test_fusion_barrier_survives_compilation(planar):
     """Every fusion barrier of the plant stays in the optimised HLO, and does its job.
 
-    As the closed loop calls it: vmapped over a block, the predicate unbatched and traced (a
-    loop counter). Each substep has two barriers (after the kinematics, before the
+    As the closed loop calls it: vmapped over a block, inside ``perf.fusion_barriers`` with an
+    unbatched, traced counter. Each substep has two barriers (after the kinematics, before the
     solve): the first substep's and the fori_loop body's give 4 conditionals. The control is the
-    same function with ``perf.fusion_barrier`` an identity: no
+    same function outside ``perf.fusion_barriers`` (``perf.barrier`` an identity): no
     conditional at all (so the 4 are the barriers), and XLA duplicates sin / cos into the
     consumer fusions (here 78 against 22 with the barriers, jax 0.10.2); at least twice as many
     is required.
@@ -97,15 +98,18 @@ def test_fusion_barrier_survives_compilation(planar, monkeypatch):
 
     def counts(on):
         def one(b, k):
-            return rfj.integrate(cc, p, s, jnp.zeros(3) + b, 1e-4, 4, k >= 0)
+            if not on:
+                return rfj.integrate(cc, p, s, jnp.zeros(3) + b, 1e-4, 4)
+            with perf.fusion_barriers(k):
+                return rfj.integrate(cc, p, s, jnp.zeros(3) + b, 1e-4, 4)
 
         f = jax.jit(jax.vmap(one, in_axes=(0, None)))
         hlo = f.lower(jnp.zeros((8, 3)), jnp.int32(0)).compile().as_text()
         return hlo.count("conditional("), len(re.findall(r"\b(?:sine|cosine)\(", hlo))
 
     n_cond, n_trig = counts(True)
-    monkeypatch.setattr(perf, "fusion_barrier", lambda tree, pred: tree)
     n_cond0, n_trig0 = counts(False)
     assert n_cond0 == 0, n_cond0
     assert n_cond == 4, n_cond
     assert 2 * n_trig <= n_trig0, (n_trig, n_trig0)
+    assert not perf._stack()  # the block ended with the trace
