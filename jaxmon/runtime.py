@@ -196,7 +196,7 @@ def tune_memory(n_scenarios: int, n_steps: int, n_joints: int, block: int, n_dev
     """Estimated peak bytes of ``jaxmon tune`` (:func:`jaxmon.tune.tune`; with no search values,
     of :func:`jaxmon.tune.simulate_logs` alone): BASE_BYTES + the whole logs (r, q, e_vel and
     t per scenario and step, every row padded to whole blocks per device) twice (the host copy
-    and the device's) + the thresholds of every candidate (:class:`jaxmon.tune.Needs`) twice +
+    and the device's) + the thresholds of every candidate (:class:`jaxmon.tune_logs.Needs`) twice +
     the larger of the simulation's and the threshold pass's temporaries of one block per device.
 
     Args:
