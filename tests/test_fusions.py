@@ -9,8 +9,9 @@ margin's envelope. Each fusion is one pass over the block in memory, so their co
 what the speed issue (14) drives down. Counted when this test was written (jax 0.10.2, issue
 14): 113 fusions in the step + 45 in the substep body (x 9) + 30 in the monitor + 4 in the
 margin = 552 per step; 11 sin + 11 cos per substep where the planar chain needs 3 + 3 (the
-paper sweep's block of 256 with 3 tunings: 115 + 45 x 9). Lower counts pass (then lower the
-numbers here); more than today's + SLACK fail.
+paper sweep's block of 256 with 3 tunings: 115 + 45 x 9). Since the fusion barrier moved behind
+jaxmon.perf's seam (issue 13), the substep body has 44 (543 per step). Lower counts pass (then
+lower the numbers here); more than today's + SLACK fail.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ import sys
 
 #: today's counts (see the module docstring)
 STEP_FUSIONS = 113
-SUBSTEP_FUSIONS = 45
+SUBSTEP_FUSIONS = 44
 MONITOR_FUSIONS = 30
 MARGIN_FUSIONS = 4
 SUBSTEP_SIN = SUBSTEP_COS = 11
