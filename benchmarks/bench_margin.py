@@ -24,8 +24,8 @@ import numpy as np
 jax.config.update("jax_enable_x64", True)
 
 import jaxmon as jm
-from jaxmon.margin import margin
-from jaxmon.sensitivity import margin_and_grad
+from jaxmon._src.analysis.margin import margin
+from jaxmon._src.analysis.sensitivity import margin_and_grad
 
 GRID = 7161
 

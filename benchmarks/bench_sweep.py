@@ -1,4 +1,4 @@
-"""The paper sweep's speed against MuJoCo C, the NumPy reference and MJX (see ``jaxmon.bench``).
+"""The paper sweep's speed against MuJoCo C, the NumPy reference and MJX (see ``jaxmon._src.analysis.bench``).
 
     python benchmarks/bench_sweep.py [--quick] [--grid paper|small] [--out FILE.json]
 
@@ -7,7 +7,7 @@ is ``jaxmon bench`` with the same arguments. Not a test.
 
 import sys
 
-from jaxmon.bench import _main
+from jaxmon._src.analysis.bench import _main
 
 if __name__ == "__main__":
     sys.exit(_main(sys.argv[1:]))

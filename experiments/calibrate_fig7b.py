@@ -111,7 +111,7 @@ def sample(rng: np.random.Generator, around: dict | None = None, spread: float =
 
 def default_values(params, ranges: tuple = RANGES) -> dict:
     """The defaults' value of every searched leaf (groups: K_x[0], D_x[0], scale 1)."""
-    from jaxmon.params import get_leaf
+    from jaxmon._src.model.params import get_leaf
 
     out = {}
     for name, _, _, _ in ranges:
@@ -128,7 +128,7 @@ def default_values(params, ranges: tuple = RANGES) -> dict:
 
 def apply(params, cand: dict):
     """The params with a candidate's values (groups expanded; ValueError for an unknown leaf)."""
-    from jaxmon.params import get_leaf, set_leaf
+    from jaxmon._src.model.params import get_leaf, set_leaf
 
     for name, v in cand.items():
         if name == "K_xz":
@@ -183,7 +183,7 @@ def make_fidelity_runner(config):
     import jax
     import jax.numpy as jnp
 
-    from jaxmon.simulate import _simulate
+    from jaxmon._src.plant.simulate import _simulate
 
     n = len(FIDELITY_PAIRS)
     sc = _batch(FIDELITY_PAIRS)
@@ -223,7 +223,7 @@ def make_robust_runner(config):
     import jax
     import jax.numpy as jnp
 
-    from jaxmon.simulate import _simulate
+    from jaxmon._src.plant.simulate import _simulate
 
     n = len(ROBUST_CASES)
     sc = _batch(ROBUST_CASES)
@@ -245,7 +245,7 @@ def robust_violations(rrun, params, cand: dict) -> list[str]:
     """Model-error variants under which a candidate's closed loop diverges or oscillates."""
     import jax
 
-    from jaxmon.params import get_leaf, set_leaf
+    from jaxmon._src.model.params import get_leaf, set_leaf
 
     base = apply(params, cand)
     _, err0 = jax.tree_util.tree_map(np.asarray, rrun(base))  # the same cases, no model error
@@ -266,7 +266,7 @@ def fidelity_violations(frun, params, cand: dict) -> list[str]:
     """Issue 12's physics requirements a candidate breaks (empty: admissible)."""
     import jax
 
-    from jaxmon.contact_state import contact_completion
+    from jaxmon._src.plant.contact_state import contact_completion
 
     status, loaded, det, touching, rel = jax.tree_util.tree_map(np.asarray,
                                                                 frun(apply(params, cand)))
@@ -299,8 +299,8 @@ def make_runner(grid, config):
     import jax.numpy as jnp
 
     import jaxmon as jm
-    from jaxmon.simulate import _simulate
-    from jaxmon.sweep import grid_scenarios
+    from jaxmon._src.analysis.sweep import grid_scenarios
+    from jaxmon._src.plant.simulate import _simulate
 
     sc = grid_scenarios(grid, config=config)
     tus = [jm.tuning(k) for k in TUNINGS]

@@ -12,8 +12,9 @@ each isolating one path:
 - ``k_m_post_0``: the post mode's contact-moment feedback off (``control.k_m_post = 0``);
 - ``k_S_0.01`` / ``k_S_0.02``: the torque loop's derivative term on.
 
-Measured (see README, "Known limits"): ``believed_follows`` and ``k_m_post_0`` stay stable down to
-D x 0.4, the defaults do not below ~0.8. The destabilising path is the MODEL ERROR through the
+Measured (see README, "Known limits"): ``k_m_post_0`` stays stable down to D x 0.4,
+``believed_follows`` down to 0.6 (at 0.4 it oscillates, 3-4 rad/s, without diverging); the
+defaults oscillate at 0.8 and diverge at 0.6. The destabilising path is the MODEL ERROR through the
 observer: its residual r carries (D_believed - D_true) (theta_d - q_d), the contact moment
 estimated from r is fed back with k_m_post after the impact, and the torque loop amplifies the
 commanded torque (1 + k_T) = 12.9 times at the joints' elastic modes.
@@ -67,7 +68,7 @@ def main(argv: list[str] | None = None) -> int:
     import numpy as np
 
     import jaxmon as jm
-    from jaxmon.params import get_leaf, set_leaf
+    from jaxmon._src.model.params import get_leaf, set_leaf
 
     config = jm.SimConfig(sensor_noise=False)
     base = jm.default_params(config)

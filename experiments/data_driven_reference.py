@@ -17,12 +17,12 @@ own residual (the detection, hence t_j, is the same for all three):
 
 - **model-based**: qd_d of the log, the reference-spreading post-impact reference (eq. 4);
 - **data-driven**: from the run's first detected impact on, the mean post-impact dq of the
-  training runs aligned at THEIR first detected impacts (``jaxmon.datadriven.build_reference``,
+  training runs aligned at THEIR first detected impacts (``jaxmon._src.monitor.datadriven.build_reference``,
   what ``jaxmon reference`` builds from logs) over the window [0, ``--window``] (default
   0.2 s: the verdict is final xi = 0.1 s after the last impact; later, a model draw with a
   growing post-contact oscillation would dominate the spread), held after it;
 - **data-driven, biased**: the same with the velocity jump scaled by 1 + b for each ``--bias``
-  (``jaxmon.datadriven.biased``): a prediction that over- or under-estimates the jump.
+  (``jaxmon._src.monitor.datadriven.biased``): a prediction that over- or under-estimates the jump.
 
 Writes into DIR (default ``out/data_driven_reference``): ``runs.csv`` (one row per test run and
 reference: beta, seed, status, verdict, margin, first detected impact), ``expected_vs_beta.csv``
@@ -103,15 +103,20 @@ def main(argv: list[str] | None = None) -> int:
     args = _parse(argv)
     import jax
 
-    from jaxmon.sweep import setup_runtime
+    from jaxmon._src.analysis.sweep import setup_runtime
 
     setup_runtime(split_cpu=False)
     import jax.numpy as jnp
 
     import jaxmon as jm
-    from jaxmon import plots
-    from jaxmon.datadriven import biased, build_reference, reference_values, save_reference
-    from jaxmon.results import Table, expected_vs_beta, plot_expected_vs_beta
+    from jaxmon._src.io import plots
+    from jaxmon._src.io.results import Table, expected_vs_beta, plot_expected_vs_beta
+    from jaxmon._src.monitor.datadriven import (
+        biased,
+        build_reference,
+        reference_values,
+        save_reference,
+    )
 
     t_start = time.time()
     config = jm.SimConfig()

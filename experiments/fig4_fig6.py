@@ -8,7 +8,7 @@ into OUT_DIR:
 - ``fig6a.png``: e_vel with its envelope, expected (left) and unexpected (right);
 - ``fig4_<case>.csv``: time, r_i, dr_i (eq. 8), detected;
 - ``fig6a_<case>.csv``: time, e_vel_i, lb_i, ub_i, shown, checked, fails_i (see
-  :func:`jaxmon.plots.fig6a_data`);
+  :func:`jaxmon._src.io.plots.fig6a_data`);
 - ``summary.json``: per case the verdict, detected impact times, first contact time, margin.
 
 Usage::
@@ -64,7 +64,7 @@ def main(argv: list[str] | None = None) -> int:
     import matplotlib.pyplot as plt
 
     import jaxmon as jm
-    from jaxmon import plots
+    from jaxmon._src.io import plots
 
     tuning = (
         jm.load_tuning(args.tuning) if args.tuning.endswith(".toml") else jm.tuning(args.tuning)

@@ -1,5 +1,5 @@
 """Fig. 7 with batch-tuned thresholds: tunings for the bands |beta| <= 0, 2, 4 deg found by
-``jaxmon.tune`` over one simulation of the grid, next to what the paper's own Tab. 1 tunings
+``jaxmon._src.analysis.tune`` over one simulation of the grid, next to what the paper's own Tab. 1 tunings
 (fig7a, fig7b, fig7c) give in our simulator.
 
     python experiments/fig7_tuned.py [--grid paper|small|FILE.toml] [--bands 0,2,4] [--out DIR]
@@ -43,8 +43,15 @@ def main(argv: list[str] | None = None) -> int:
 
     setup_runtime(x64=True, cpu_devices=os.cpu_count() or 1)
     import jaxmon as jm
-    from jaxmon.results import Table, plot_expected_vs_beta
-    from jaxmon.tune import band_stats, classify_logs, curve, simulate_logs, tune, widest_full_run
+    from jaxmon._src.analysis.tune import (
+        band_stats,
+        classify_logs,
+        curve,
+        simulate_logs,
+        tune,
+        widest_full_run,
+    )
+    from jaxmon._src.io.results import Table, plot_expected_vs_beta
 
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -33,8 +33,8 @@ def main(argv: list[str] | None = None) -> int:
     import matplotlib.pyplot as plt
 
     import jaxmon as jm
-    from jaxmon.simulate import _simulate
-    from jaxmon.sweep import grid_scenarios
+    from jaxmon._src.analysis.sweep import grid_scenarios
+    from jaxmon._src.plant.simulate import _simulate
 
     cfg = jm.SimConfig(sensor_noise=False)
     grid = jm.Grid(np.arange(60.0, 121.0, 10.0), (0.2, 0.3, 0.4), np.arange(-10.0, 10.5, 1.0))

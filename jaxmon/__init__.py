@@ -1,51 +1,60 @@
 """jaxmon: aim-aware collision monitoring (JAX differentiable simulator + NumPy reference).
 
-The public API is re-exported here from one-stage-per-module private homes (MJX style). The
-exports are resolved lazily (PEP 562): ``import jaxmon.reference`` (the NumPy reference a
-robot's 1 kHz loop runs) does not import JAX, while ``jm.simulate`` & co. import their module on
-first use. Some functions share their module's name (``jm.simulate`` lives in
-``jaxmon/simulate.py``); the package keeps the function under that name, also after the
-submodule has been imported.
+The public API is re-exported here, once, from the private implementation modules under
+``jaxmon/_src/`` (MJX style), one subpackage per stage of the pipeline: ``model`` (the robot,
+the impact map, parameters, scenarios), ``plant`` (contact, the flexible-joint plant,
+trajectories, control, the closed loop), ``monitor`` (observer, detector, Algorithm 1, tunings),
+``analysis`` (batching, sweeps, margins, sensitivity, tuning, benchmarks, the MuJoCo cross-check)
+and ``io`` (logs, tables, plots). Public modules: ``jaxmon.cli`` (one module per command),
+``jaxmon.runtime`` (entry-point setup), ``jaxmon.reference`` (the NumPy reference) and
+``jaxmon.models`` (the model files). The exports are resolved lazily (PEP 562): ``import
+jaxmon.reference`` (the NumPy reference a robot's 1 kHz loop runs) does not import JAX, while
+``jm.simulate`` & co. import their module on first use.
 """
 
 from __future__ import annotations
 
 import importlib
-import sys
-import types
 
 __version__ = "0.1.0"
 
 _MODULE_EXPORTS: dict[str, tuple[str, ...]] = {
-    "classifier": ("ClassifierState", "Mode", "classifier_init", "classifier_step"),
-    "contact_state": ("ContactCompletion", "contact_completion", "contact_completions"),
-    "control": ("Phase",),
-    "detector": ("DetectorState", "detector_init", "detector_step"),
-    "envelope": ("EnvelopeState", "envelope", "envelope_init", "envelope_step"),
-    "grids": ("Grid", "get_grid", "load_grid"),
-    "impact_map": (
+    "_src.monitor.classifier": ("ClassifierState", "Mode", "classifier_init", "classifier_step"),
+    "_src.plant.contact_state": ("ContactCompletion", "contact_completion", "contact_completions"),
+    "_src.plant.control": ("Phase",),
+    "_src.monitor.detector": ("DetectorState", "detector_init", "detector_step"),
+    "_src.monitor.envelope": ("EnvelopeState", "envelope", "envelope_init", "envelope_step"),
+    "_src.analysis.grids": ("Grid", "get_grid", "load_grid"),
+    "_src.model.impact_map": (
         "contact_normal_jacobian", "corner_gaps", "impact_map", "kinetic_energy", "surface_normal",
     ),
-    "margin": ("MarginParts", "margin", "margin_parts", "margins"),
-    "monitor": (
+    "_src.analysis.margin": ("MarginParts", "margin", "margin_parts", "margins"),
+    "_src.monitor.monitor": (
         "MonitorOutput", "MonitorParams", "MonitorSample", "MonitorState", "MonitorStepOutput",
         "monitor_init", "monitor_step", "run_monitor",
     ),
-    "observer": ("ObserverState", "observer_init", "observer_step"),
-    "params": ("Params", "default_params"),
-    "results": ("Table", "read_csv"),
-    "robot": (
+    "_src.monitor.observer": ("ObserverState", "observer_init", "observer_step"),
+    "_src.model.params": ("Params", "default_params", "get_leaf", "set_leaf"),
+    "_src.io.results": ("Table", "expected_vs_beta_figure", "read_csv"),
+    "_src.model.robot": (
         "Robot", "bias_forces", "body_frames", "coriolis_matrix", "coriolis_transpose_qd",
         "corner_jacobians", "corner_positions", "ee_jacobian", "ee_pose", "gravity",
         "inverse_dynamics", "load_robot", "mass_matrix", "planar_pose",
     ),
-    "scenario": ("Scenario", "SimConfig"),
-    "sensitivity": ("Boundary", "MarginGrad", "boundary", "margin_and_grad", "sensitivity"),
-    "simulate": ("STATUS_NAMES", "Log", "classify", "simulate"),
-    "sweep": ("SweepResult", "sweep"),
-    "tune": ("TuneResult", "tune"),
-    "uncertainty": ("Uncertainty", "load_uncertainty"),
-    "tuning": (
+    "_src.model.scenario": ("Scenario", "SimConfig"),
+    "_src.analysis.sensitivity": ("Boundary", "MarginGrad", "boundary", "margin_and_grad", "sensitivity"),
+    "_src.plant.simulate": ("STATUS_NAMES", "Log", "classify", "simulate"),
+    "_src.analysis.sweep": ("SweepResult", "sweep"),
+    "_src.analysis.tune": ("TuneResult", "tune"),
+    "_src.analysis.tune_logs": ("Logs", "classify_logs", "compute_needs", "simulate_logs"),
+    "_src.io.logs": ("LogError", "RobotLog", "bridge_gaps", "read_log", "read_robot_log", "write_log_csv"),
+    "_src.io.plots": ("fig4", "fig6a"),
+    "_src.monitor.datadriven": (
+        "Reference", "apply_reference", "biased", "load_reference", "reference_from_logs",
+        "save_reference",
+    ),
+    "_src.model.uncertainty": ("Uncertainty", "load_uncertainty"),
+    "_src.monitor.tuning": (
         "TUNING_NAMES", "Tuning", "load_tuning", "save_tuning", "stack_tunings", "tuning",
     ),
 }
@@ -66,15 +75,3 @@ def __getattr__(name: str):
 def __dir__() -> list[str]:
     return sorted(set(globals()) | set(_EXPORTS))
 
-
-class _Package(types.ModuleType):
-    """Keeps an exported function when its same-named submodule is imported afterwards."""
-
-    def __setattr__(self, name: str, value) -> None:
-        if name in _EXPORTS and isinstance(value, types.ModuleType):
-            self.__dict__.pop(name, None)  # resolved again (the function) by __getattr__
-            return
-        super().__setattr__(name, value)
-
-
-sys.modules[__name__].__class__ = _Package

@@ -2,7 +2,7 @@
 
 Called from the entry points only (``jaxmon sweep | tune | sensitivity | bench`` and the
 experiments), never on import: importing jaxmon changes no global state, and the physics
-(:mod:`jaxmon.simulate`, :mod:`jaxmon.rfj`, ...) never sees any of it.
+(:mod:`jaxmon._src.plant.simulate`, :mod:`jaxmon._src.plant.rfj`, ...) never sees any of it.
 
 - x64 on or off (``jax_enable_x64``);
 - the XLA CPU flags of :data:`XLA_CPU_FLAGS`, appended to the user's ``XLA_FLAGS`` before the
@@ -174,11 +174,11 @@ GRAD_TEMP_BYTES_PER_STEP = 4000.0
 HOST_BYTES_PER_GRAD_ROW = 4000.0
 
 
-#: ``jaxmon tune``: XLA's temporaries of the simulation block (:func:`jaxmon.tune.simulate_logs`)
+#: ``jaxmon tune``: XLA's temporaries of the simulation block (:func:`jaxmon._src.analysis.tune.simulate_logs`)
 #: per scenario and 1 kHz step [bytes], float64, rounded up from ``compiled.memory_analysis()``
 #: (330 B for a block of 16, 601 steps)
 TUNE_SIM_TEMP_BYTES_PER_STEP = 400.0
-#: ``jaxmon tune``: the threshold pass's temporaries (:func:`jaxmon.tune.compute_needs`) per
+#: ``jaxmon tune``: the threshold pass's temporaries (:func:`jaxmon._src.analysis.tune.compute_needs`) per
 #: scenario and step, in floats: about 4 W n (the running min / max over every window age, eq.
 #: 15) + 2 C_m n (each m_max's window) + C_a C_m (n per joint) (the envelope's g, eq. 16-17),
 #: plus a fixed part [bytes]. Rounded up from ``compiled.memory_analysis()`` (601 steps, block
@@ -193,10 +193,10 @@ TUNE_NEEDS_TEMP_BYTES = 400.0
 def tune_memory(n_scenarios: int, n_steps: int, n_joints: int, block: int, n_devices: int,
                 n_a: int = 0, n_m_max: int = 0, n_m_c: int = 0, n_xi: int = 0, window: int = 0,
                 per_joint: bool = False, itemsize: int = 8) -> float:
-    """Estimated peak bytes of ``jaxmon tune`` (:func:`jaxmon.tune.tune`; with no search values,
-    of :func:`jaxmon.tune.simulate_logs` alone): BASE_BYTES + the whole logs (r, q, e_vel and
+    """Estimated peak bytes of ``jaxmon tune`` (:func:`jaxmon._src.analysis.tune.tune`; with no search values,
+    of :func:`jaxmon._src.analysis.tune.simulate_logs` alone): BASE_BYTES + the whole logs (r, q, e_vel and
     t per scenario and step, every row padded to whole blocks per device) twice (the host copy
-    and the device's) + the thresholds of every candidate (:class:`jaxmon.tune_logs.Needs`) twice +
+    and the device's) + the thresholds of every candidate (:class:`jaxmon._src.analysis.tune_logs.Needs`) twice +
     the larger of the simulation's and the threshold pass's temporaries of one block per device.
 
     Args:
@@ -248,7 +248,7 @@ def sweep_memory(n_scenarios: int, n_tunings: int, block: int, chunk: int, n_dev
 
 def sensitivity_memory(n_points: int, n_tunings: int, block: int, n_steps: int,
                        itemsize: int = 8) -> float:
-    """Estimated peak bytes of a gradient pass (:func:`jaxmon.sensitivity.sensitivity`,
+    """Estimated peak bytes of a gradient pass (:func:`jaxmon._src.analysis.sensitivity.sensitivity`,
     ``jaxmon sensitivity``): BASE_BYTES + one block's reverse-pass temporaries + every row on
     the host."""
     temp = block * n_steps * GRAD_TEMP_BYTES_PER_STEP * itemsize / 8.0
@@ -268,7 +268,7 @@ def check_memory(need: float, what: str, size: str, allowed: str,
                  available: float | None = None) -> None:
     """Refuse a request, before anything is allocated, whose estimated peak ``need`` [bytes]
     exceeds the available memory (``available`` or :func:`available_memory`; unknown: nothing
-    is refused). The one check of every batched request (:mod:`jaxmon.batching`).
+    is refused). The one check of every batched request (:mod:`jaxmon._src.analysis.batching`).
 
     Raises:
         ValueError: one line, "``what`` needs about N (``size``), more than the M available;

@@ -8,8 +8,8 @@ import sys
 import jax
 import jax.numpy as jnp
 
+from jaxmon._src.analysis.hlo import hlo_flops
 from jaxmon.cli import main
-from jaxmon.hlo import hlo_flops
 
 
 def _f(x):

@@ -5,7 +5,7 @@ Independent references:
 - ``jaxmon.reference.run_monitor`` (NumPy / plain Python, the online :class:`Monitor`'s step,
   no code shared with the JAX side): Impact / Inst / Post modes at every sample EXACTLY equal,
   the envelope lb / ub and the hard margin bitwise equal (the JAX side rounds a * dt and
-  m_c dt as NumPy does: ``jaxmon.numerics.rounded``, in ``jaxmon/algorithm1.py``'s
+  m_c dt as NumPy does: ``jaxmon._src.numerics.rounded``, in ``jaxmon/_src/monitor/algorithm1.py``'s
   ``decay_weights`` and ``holds18``), on hand-built logs that exercise each
   condition (10), (11), (12), (17)-(18) and the final verdict at t_j + xi;
 - closed forms of the same logs: which verdict each must give, the step where Post turns

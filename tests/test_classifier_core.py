@@ -1,6 +1,6 @@
-"""The shared Algorithm 1 functions (:mod:`jaxmon.algorithm1`) agree across their three users.
+"""The shared Algorithm 1 functions (:mod:`jaxmon._src.monitor.algorithm1`) agree across their three users.
 
-- eq. (15): the online ring buffer (:func:`jaxmon.envelope.envelope_window_minmax`), the margin's
+- eq. (15): the online ring buffer (:func:`jaxmon._src.monitor.envelope.envelope_window_minmax`), the margin's
   gathered windows (:func:`window_bounds_log`) and the tuner's running min by age
   (:func:`window_bounds_by_age`) give bitwise the same x_min / x_max for Algorithm 1's growing,
   resetting window (a min / max of the same samples: no rounding);
@@ -15,8 +15,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxmon import algorithm1 as A1
-from jaxmon.envelope import envelope_init, envelope_step, envelope_window_minmax
+from jaxmon._src.monitor import algorithm1 as A1
+from jaxmon._src.monitor.envelope import envelope_init, envelope_step, envelope_window_minmax
 
 W = 8
 

@@ -11,7 +11,7 @@ import json
 import pytest
 from _cli import run_cli as _run
 
-from jaxmon.logs import sidecar_path
+from jaxmon._src.io.logs import sidecar_path
 
 
 @pytest.fixture(scope="module")

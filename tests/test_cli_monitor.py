@@ -19,7 +19,7 @@ import pytest
 from _cli import run_cli as _run
 
 import jaxmon as jm
-from jaxmon.logs import read_robot_log, sidecar_path, write_log_csv
+from jaxmon._src.io.logs import read_robot_log, sidecar_path, write_log_csv
 from jaxmon.reference.monitor import Mode
 from jaxmon.reference.observer import momentum_observer
 from jaxmon.reference.online import MODE_NAMES, OnlineMonitor, Sample
@@ -43,7 +43,7 @@ R_ATOL = 1e-8  # Nm; observed ~1e-13 with |r| up to ~120 Nm
 @pytest.fixture(scope="module")
 def sims(tmp_path_factory):
     """{name: (csv path, jm.Log)}: each scenario written by ``jaxmon simulate --log``."""
-    from jaxmon.scenario import scenario_with_noise
+    from jaxmon._src.model.scenario import scenario_with_noise
 
     d = tmp_path_factory.mktemp("monitor")
     cfg = jm.SimConfig()
@@ -373,14 +373,14 @@ def test_online_bad_sample_leaves_state():
 
 
 def test_online_and_logs_run_without_jax(tmp_path):
-    """A robot PC needs only NumPy: jaxmon.logs and the online monitor never load jax."""
+    """A robot PC needs only NumPy: jaxmon._src.io.logs and the online monitor never load jax."""
     root = pathlib.Path(__file__).resolve().parent.parent
     path = _good(tmp_path)
     code = f"""
 import sys, types
 pkg = types.ModuleType("jaxmon"); pkg.__path__ = [{str(root / "jaxmon")!r}]
 sys.modules["jaxmon"] = pkg
-from jaxmon.logs import read_robot_log
+from jaxmon._src.io.logs import read_robot_log
 from jaxmon.reference.online import OnlineMonitor, Sample
 lg = read_robot_log({str(path)!r})
 mon = OnlineMonitor("fig7b", lg.t_d, lg.q_d_impact, lg.r_b, lg.robot, lg.K_O)

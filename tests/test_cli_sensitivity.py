@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 
 import jaxmon as jm
-from jaxmon.classifier import Mode
+from jaxmon._src.analysis.sensitivity_grid import BOUNDARY_COLUMNS, CSV_COLUMNS
+from jaxmon._src.monitor.classifier import Mode
+from jaxmon._src.plant.simulate import _simulate
 from jaxmon.cli import main
-from jaxmon.sensitivity_grid import BOUNDARY_COLUMNS, CSV_COLUMNS
-from jaxmon.simulate import _simulate
 
 H = 1e-3  # deg, finite-difference step
 B0 = 0.5  # deg: at beta 0 the active slack is a discrete one (d mu / d beta = 0 there)
@@ -68,7 +68,7 @@ def test_dmu_dparams_match_central_difference(run_dir):
     differences of jm.margin with the params changed (the CSV's default temperature 0)."""
     import jax
 
-    from jaxmon.params import get_leaf, set_leaf
+    from jaxmon._src.model.params import get_leaf, set_leaf
 
     rows = {float(r["beta_deg"]): r for r in _rows(run_dir / "sensitivity.csv")}
     cfg = jm.SimConfig(checkpoint=True, sensor_noise=False, duration=float(DURATION))

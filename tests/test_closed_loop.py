@@ -17,9 +17,16 @@ import numpy as np
 import pytest
 
 import jaxmon as jm
-from jaxmon import planar, rfj
-from jaxmon.simulate import STATUS_INVALID, STATUS_OK, _robot, initial_state, plant_params
-from jaxmon.trajectory import plan, planar_chain, planar_ik
+from jaxmon._src.model import planar
+from jaxmon._src.plant import rfj
+from jaxmon._src.plant.simulate import (
+    STATUS_INVALID,
+    STATUS_OK,
+    _robot,
+    initial_state,
+    plant_params,
+)
+from jaxmon._src.plant.trajectory import plan, planar_chain, planar_ik
 
 CFG = jm.SimConfig()
 PAR = jm.default_params(CFG)

@@ -1,4 +1,4 @@
-"""The Hunt-Crossley contact law on its own (``jaxmon.contact``).
+"""The Hunt-Crossley contact law on its own (``jaxmon._src.plant.contact``).
 
 Independent references:
 
@@ -25,7 +25,7 @@ import pytest
 
 import jaxmon as jm
 from jaxmon import reference as ref
-from jaxmon.contact import hunt_crossley, softplus_gap, surface_normal_xz
+from jaxmon._src.plant.contact import hunt_crossley, softplus_gap, surface_normal_xz
 from jaxmon.reference.plant import PlantParams, contact_forces
 
 _P = jm.default_params().world

@@ -1,4 +1,4 @@
-"""The controller stage on its own (``jaxmon.control``): impedance with reference spreading,
+"""The controller stage on its own (``jaxmon._src.plant.control``): impedance with reference spreading,
 the contact-wrench estimate, the flat-contact test and the joint torque loop.
 
 Independent reference: closed forms written here in NumPy from the formulas of the module
@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 
 import jaxmon as jm
-from jaxmon.control import contact_wrench, impedance, lies_flat, torque_control
-from jaxmon.planar import ModelTerms
+from jaxmon._src.model.planar import ModelTerms
+from jaxmon._src.plant.control import contact_wrench, impedance, lies_flat, torque_control
 
 RTOL = 1e-12
 K_X = np.array([900.0, 1200.0, 60.0])

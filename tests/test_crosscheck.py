@@ -6,20 +6,20 @@ import mujoco
 import numpy as np
 import pytest
 
-from jaxmon import crosscheck as cc
+from jaxmon._src.analysis import crosscheck as cc
+from jaxmon._src.model.mjcf import SCENE_FILES, SCENE_KINDS, scene_mjmodel, scene_xml
 from jaxmon.cli import main
-from jaxmon.mjcf import SCENE_FILES, SCENE_KINDS, scene_mjmodel, scene_xml
 from jaxmon.models import read_toml
 
 
 @pytest.mark.parametrize("kind", SCENE_KINDS)
 def test_scene_files_up_to_date(kind):
-    """jaxmon/models/*.xml are what the generator writes (regenerate: python -m jaxmon.mjcf)."""
+    """jaxmon/models/*.xml are what the generator writes (regenerate: python -m jaxmon._src.model.mjcf)."""
     assert SCENE_FILES[kind].read_text() == scene_xml(kind)
 
 
 def test_scene_mass_matrix_matches_jaxmon(planar):
-    from jaxmon import planar as pl
+    from jaxmon._src.model import planar as pl
 
     q = np.array([0.3, -2.0, 2.0])
     Mj = np.asarray(pl.mass_matrix(planar.pp, q))

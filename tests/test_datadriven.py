@@ -1,4 +1,4 @@
-"""Data-driven post-impact reference (issue 15, paper Sec. IV-B): ``jaxmon.datadriven`` and
+"""Data-driven post-impact reference (issue 15, paper Sec. IV-B): ``jaxmon._src.monitor.datadriven`` and
 ``jaxmon reference`` / ``jaxmon monitor --reference``.
 
 Simulated logs (``jaxmon simulate --log``, in-process): a noise-free nominal run, three noisy
@@ -15,7 +15,8 @@ import pytest
 from _cli import run_cli as _run
 
 import jaxmon as jm
-from jaxmon.datadriven import (
+from jaxmon._src.io.logs import read_robot_log, sidecar_path
+from jaxmon._src.monitor.datadriven import (
     apply_reference,
     biased,
     first_impact_index,
@@ -23,7 +24,6 @@ from jaxmon.datadriven import (
     reference_from_logs,
     save_reference,
 )
-from jaxmon.logs import read_robot_log, sidecar_path
 
 RUNS = {  # name: (beta, noise seed or None)
     "b0": (0.0, None),

@@ -3,7 +3,7 @@
 Independent references:
 
 - ``jaxmon.reference.envelope`` (NumPy; sliding-window min / max and the recursion written with
-  no code shared with the JAX side): BITWISE equal, as ``jaxmon/envelope.py`` promises (its
+  no code shared with the JAX side): BITWISE equal, as ``jaxmon/_src/monitor/envelope.py`` promises (its
   ``_rounded`` keeps XLA from fusing a * b + c into one FMA, so the last bit matches NumPy).
 - closed forms of a constant, a step, a ramp and a single spike (hand-derived below), to 1e-13
   absolute (the recursions are a few hundred roundings of numbers of order 1);

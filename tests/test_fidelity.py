@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 import jaxmon as jm
-from jaxmon.contact_state import contact_completion, contact_completions
-from jaxmon.simulate import _simulate
+from jaxmon._src.plant.contact_state import contact_completion, contact_completions
+from jaxmon._src.plant.simulate import _simulate
 
 CFG = jm.SimConfig(sensor_noise=False)
 ALPHAS = (60.0, 90.0, 120.0)

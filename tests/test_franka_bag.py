@@ -16,8 +16,8 @@ pytest.importorskip("rosbags")
 
 from _cli import run_cli as _run  # noqa: E402
 
-from jaxmon.franka_bag import MSGTYPE, read_franka_bag  # noqa: E402
-from jaxmon.logs import LogError, detect_format, read_robot_log, sidecar_path  # noqa: E402
+from jaxmon._src.io.franka_bag import MSGTYPE, read_franka_bag  # noqa: E402
+from jaxmon._src.io.logs import LogError, detect_format, read_robot_log, sidecar_path  # noqa: E402
 
 #: the fields of franka_msgs/FrankaState the monitor reads, plus a few it does not
 STATE_MSG = """std_msgs/Header header

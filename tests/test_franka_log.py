@@ -1,4 +1,4 @@
-"""Logs as libfranka writes them (issue 15): ``jaxmon.franka_log``, the gap policy, auto-detection.
+"""Logs as libfranka writes them (issue 15): ``jaxmon._src.io.franka_log``, the gap policy, auto-detection.
 
 A test helper turns a ``jaxmon simulate --log`` log into the CSV of libfranka's ``logToCSV``
 (header of ``src/logging/robot_state_log.cpp``: ``time`` in integer ms on the robot clock,
@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 from _cli import run_cli as _run
 
-from jaxmon.franka_log import FRANKA_FORMAT, franka_header, read_franka_log
-from jaxmon.logs import (
+from jaxmon._src.io.franka_log import FRANKA_FORMAT, franka_header, read_franka_log
+from jaxmon._src.io.logs import (
     LogError,
     detect_format,
     read_log,

@@ -1,6 +1,6 @@
 """The sweep program's compiled size: fusions (XLA kernels) per 1 kHz step must not grow back.
 
-The optimised HLO of the sweep's block program (:func:`jaxmon.sweep._sweep_block`: a block of 8
+The optimised HLO of the sweep's block program (:func:`jaxmon._src.analysis.sweep._sweep_block`: a block of 8
 scenarios, tuning fig7b, float64, compiled with the entry points' XLA flags,
 :data:`jaxmon.runtime.XLA_CPU_FLAGS`, in a fresh process) has four loops of 1 kHz: the
 closed-loop step (sensors, model terms, observer, detector, control, one plant substep), the
@@ -10,7 +10,7 @@ what the speed issue (14) drives down. Counted when this test was written (jax 0
 14): 113 fusions in the step + 45 in the substep body (x 9) + 30 in the monitor + 4 in the
 margin = 552 per step; 11 sin + 11 cos per substep where the planar chain needs 3 + 3 (the
 paper sweep's block of 256 with 3 tunings: 115 + 45 x 9). Since the fusion barrier moved behind
-jaxmon.perf's seam (issue 13), the substep body has 44 (543 per step). Lower counts pass (then
+jaxmon._src.perf's seam (issue 13), the substep body has 44 (543 per step). Lower counts pass (then
 lower the numbers here); more than today's + SLACK fail.
 """
 
@@ -38,9 +38,9 @@ import jax
 jax.config.update("jax_enable_x64", True)
 import numpy as np
 import jaxmon as jm
-from jaxmon.hlo import loop_fusions
-from jaxmon.scenario import Scenario
-sw = importlib.import_module("jaxmon.sweep")
+from jaxmon._src.analysis.hlo import loop_fusions
+from jaxmon._src.model.scenario import Scenario
+sw = importlib.import_module("jaxmon._src.analysis.sweep")
 cfg = jm.SimConfig(sensor_noise=False)
 named = sw.resolve_tunings(["fig7b"])
 par = jm.default_params(cfg)

@@ -12,7 +12,7 @@ def _run(code: str) -> str:
 
 def test_reference_and_online_monitor_import_no_jax():
     out = _run(
-        "import sys, jaxmon.reference, jaxmon.reference.online, jaxmon.logs\n"
+        "import sys, jaxmon.reference, jaxmon.reference.online, jaxmon._src.io.logs\n"
         "print('jax' in sys.modules)"
     )
     assert out == "False"
@@ -21,9 +21,9 @@ def test_reference_and_online_monitor_import_no_jax():
 def test_exported_functions_survive_their_submodule_import():
     out = _run(
         "import types, jaxmon as jm\n"
-        "from jaxmon.simulate import _simulate\n"
-        "from jaxmon.tuning import TUNING_NAMES\n"
-        "import jaxmon.margin, jaxmon.sweep, jaxmon.envelope\n"
+        "from jaxmon._src.plant.simulate import _simulate\n"
+        "from jaxmon._src.monitor.tuning import TUNING_NAMES\n"
+        "import jaxmon._src.analysis.margin, jaxmon._src.analysis.sweep, jaxmon._src.monitor.envelope\n"
         "fs = [jm.simulate, jm.tuning, jm.margin, jm.sweep, jm.envelope, jm.tune, jm.sensitivity]\n"
         "print(all(callable(f) and not isinstance(f, types.ModuleType) for f in fs))"
     )

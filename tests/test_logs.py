@@ -1,4 +1,4 @@
-"""Robot log reading / writing (``jaxmon.logs``, issue 8): the format, its options and checks.
+"""Robot log reading / writing (``jaxmon._src.io.logs``, issue 8): the format, its options and checks.
 
 No simulation here (fast): synthetic logs written by ``write_log_csv``. The CLI's exit codes on
 bad logs are in ``test_cli_monitor.py``.
@@ -11,7 +11,7 @@ import json
 import numpy as np
 import pytest
 
-from jaxmon.logs import (
+from jaxmon._src.io.logs import (
     LOG_FORMAT,
     RATE_TOL,
     LogError,

@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 
 import jaxmon as jm
-from jaxmon.classifier import Mode
-from jaxmon.margin import margin, margin_parts, margins
-from jaxmon.sensitivity import margin_and_grad
-from jaxmon.simulate import _simulate
+from jaxmon._src.analysis.margin import margin, margin_parts, margins
+from jaxmon._src.analysis.sensitivity import margin_and_grad
+from jaxmon._src.monitor.classifier import Mode
+from jaxmon._src.plant.simulate import _simulate
 
 TUNINGS = ("fig7a", "fig7b", "fig7c")
 CFG = jm.SimConfig(sensor_noise=False)

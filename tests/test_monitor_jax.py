@@ -12,7 +12,7 @@ import pytest
 
 import jaxmon as jm
 from jaxmon import Mode
-from jaxmon.monitor import _TRACES
+from jaxmon._src.monitor.monitor import _TRACES
 
 DT = 2.0**-10
 N = 2

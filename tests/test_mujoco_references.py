@@ -1,9 +1,9 @@
 """Independent references (MuJoCo C, Pinocchio) for the rigid-body tests, and tests of ``mjcf``.
 
 The helpers here build, from the same example-robot-data URDF, the MuJoCo model of
-``jaxmon.mjcf`` and a Pinocchio model (locked joints reduced away, the plate appended as an
+``jaxmon._src.model.mjcf`` and a Pinocchio model (locked joints reduced away, the plate appended as an
 inertia on ``panda_hand``'s parent joint, frames at the corners and the plate centre), and
-evaluate on them what ``jaxmon.robot`` computes. ``test_robot.py`` and ``test_impact_map.py``
+evaluate on them what ``jaxmon._src.model.robot`` computes. ``test_robot.py`` and ``test_impact_map.py``
 import them.
 """
 
@@ -18,8 +18,8 @@ import pinocchio as pin
 import pytest
 
 import jaxmon as jm
-from jaxmon import mjcf
-from jaxmon.robot import MODELS_DIR, panda_urdf_path
+from jaxmon._src.model import mjcf
+from jaxmon._src.model.robot import MODELS_DIR, panda_urdf_path
 
 #: (robot name, end effector) pairs every rigid-body test runs on.
 CASES = [
@@ -33,7 +33,7 @@ CASE_IDS = [f"{n}-{e or 'none'}" for n, e in CASES]
 
 @functools.cache
 def mujoco_model(name: str, end_effector: str | None) -> tuple[mujoco.MjModel, mjcf.MjInfo]:
-    """The compiled MuJoCo model of ``jaxmon.mjcf`` (cached per case)."""
+    """The compiled MuJoCo model of ``jaxmon._src.model.mjcf`` (cached per case)."""
     return mjcf.panda_mjmodel(name, end_effector)
 
 
@@ -150,7 +150,7 @@ def pinocchio_terms(name: str, end_effector: str | None, q: np.ndarray, qd: np.n
 
 
 # ------------------------------------------------------------------------------------------
-# Tests of jaxmon.mjcf itself
+# Tests of jaxmon._src.model.mjcf itself
 # ------------------------------------------------------------------------------------------
 
 

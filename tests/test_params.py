@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 import jaxmon as jm
-from jaxmon.params import (
+from jaxmon._src.model.params import (
     get_leaf,
     leaf_names,
     leaves,
@@ -24,7 +24,7 @@ from jaxmon.params import (
     set_leaf,
     validate,
 )
-from jaxmon.simulate import _simulate
+from jaxmon._src.plant.simulate import _simulate
 
 CFG = jm.SimConfig(sensor_noise=False)
 

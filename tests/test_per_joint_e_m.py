@@ -22,12 +22,12 @@ import numpy as np
 import pytest
 
 import jaxmon as jm
+from jaxmon._src.analysis.margin import margin_parts
+from jaxmon._src.monitor.monitor import run_monitor
 from jaxmon.cli import main
-from jaxmon.margin import margin_parts
-from jaxmon.monitor import run_monitor
 
 reference = importlib.import_module("jaxmon.reference")
-tune_mod = importlib.import_module("jaxmon.tune")
+tune_mod = importlib.import_module("jaxmon._src.analysis.tune")
 
 N = 3
 E, U, Y = int(jm.Mode.Expected), int(jm.Mode.Unexpected), int(jm.Mode.YetUnknown)
@@ -231,7 +231,7 @@ def test_jax_equals_reference_with_per_joint_e_m(n, count):
     verdicts = _compare(cases)
     seen = {v for _, v in verdicts}
     assert E in seen and U in seen, seen
-    # and the hard margin's sign is the verdict (jaxmon.margin, decided logs)
+    # and the hard margin's sign is the verdict (jaxmon._src.analysis.margin, decided logs)
     for tu, a, _ in cases[:40]:
         lg = _Log(*a, status=0)
         p = margin_parts(tu, lg, max_window=16)
@@ -336,7 +336,7 @@ def test_tune_per_joint_vs_scalar(logs):
         assert rp[k]["n_expected_outside_band"] <= c["n_expected_outside_band"]
     assert (pj.stats["neg"]["spill"] + pj.stats["pos"]["spill"]
             <= sc.stats["neg"]["spill"] + sc.stats["pos"]["spill"])
-    # the per-joint thresholds are the in-band maxima of need_e_m_joint (jaxmon.margin)
+    # the per-joint thresholds are the in-band maxima of need_e_m_joint (jaxmon._src.analysis.margin)
     tu = pj.tuning
     inb = np.abs(logs.beta_deg) <= 1
     need = []

@@ -9,12 +9,13 @@ import numpy as np
 
 import jaxmon as jm
 import jaxmon.reference as ref
-from jaxmon import perf, rfj
-from jaxmon import planar as planar_mod  # the module (``planar`` is the robot fixture)
+from jaxmon._src import perf
+from jaxmon._src.model import planar as planar_mod  # the module (``planar`` is the robot fixture)
+from jaxmon._src.model.scenario import Scenario, SimConfig
+from jaxmon._src.plant import rfj
+from jaxmon._src.plant.simulate import initial_state, plant_params
+from jaxmon._src.plant.trajectory import plan, planar_chain, planar_fk, planar_ik
 from jaxmon.reference import plant as ref_plant
-from jaxmon.scenario import Scenario, SimConfig
-from jaxmon.simulate import initial_state, plant_params
-from jaxmon.trajectory import plan, planar_chain, planar_fk, planar_ik
 
 TOL = 1e-12
 

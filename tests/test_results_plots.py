@@ -1,4 +1,4 @@
-"""jaxmon.results.Table.to_pandas (pandas imported lazily, a clear error without it) and the
+"""jaxmon._src.io.results.Table.to_pandas (pandas imported lazily, a clear error without it) and the
 library plots: matplotlib Figures built without pyplot, no backend forced on the caller."""
 
 import json
@@ -9,7 +9,7 @@ import sys
 import numpy as np
 import pytest
 
-from jaxmon.results import RESULT_COLUMNS, Table, expected_vs_beta, read_csv
+from jaxmon._src.io.results import RESULT_COLUMNS, Table, expected_vs_beta, read_csv
 
 
 def _results() -> Table:
@@ -81,8 +81,8 @@ import numpy as np
 import matplotlib
 before = dict.__getitem__(matplotlib.rcParams, "backend")
 from matplotlib.figure import Figure
-from jaxmon import plots
-from jaxmon.results import expected_vs_beta_figure, plot_expected_vs_beta, Table
+from jaxmon._src.io import plots
+from jaxmon._src.io.results import expected_vs_beta_figure, plot_expected_vs_beta, Table
 
 T, n = 400, 3
 t = np.arange(T) * 1e-3

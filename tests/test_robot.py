@@ -1,4 +1,4 @@
-"""jaxmon.robot against MuJoCo C and Pinocchio, and its structural properties (float64).
+"""jaxmon._src.model.robot against MuJoCo C and Pinocchio, and its structural properties (float64).
 
 Compile time dominates here (robot.py unrolls the chain; XLA on this CPU takes seconds per
 graph), so all quantities come from ONE jitted, vmapped function per model and dtype: the

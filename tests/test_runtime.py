@@ -33,7 +33,7 @@ def test_flags_set_by_the_entry_point_only():
     """Importing jaxmon (and its sweep) leaves XLA_FLAGS alone; setup_runtime, before the
     backend starts, appends the flags; after, it leaves the variable alone."""
     code = (
-        "import os, sys, jax, jaxmon.sweep, jaxmon.runtime as rt\n"
+        "import os, sys, jax, jaxmon._src.analysis.sweep, jaxmon.runtime as rt\n"
         "print(os.environ.get('XLA_FLAGS', ''))\n"
         "rt.setup_runtime(cache=False)\n"
         "print(os.environ['XLA_FLAGS'])\n"

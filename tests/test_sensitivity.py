@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 
 import jaxmon as jm
-from jaxmon.classifier import Mode
-from jaxmon.sensitivity import SCENARIO_FLOAT_FIELDS, boundary, sensitivity
-from jaxmon.simulate import _simulate
+from jaxmon._src.analysis.sensitivity import SCENARIO_FLOAT_FIELDS, boundary, sensitivity
+from jaxmon._src.monitor.classifier import Mode
+from jaxmon._src.plant.simulate import _simulate
 
 
 @pytest.mark.slow

@@ -1,4 +1,4 @@
-"""jaxmon.sweep: grids, one compile per sweep, simulate-once / classify-with-every-tuning,
+"""jaxmon._src.analysis.sweep: grids, one compile per sweep, simulate-once / classify-with-every-tuning,
 agreement with the single-scenario path, flagged invalid scenarios, reruns, resume on disk."""
 
 import importlib
@@ -10,10 +10,11 @@ import numpy as np
 import pytest
 
 import jaxmon as jm
-from jaxmon.grids import inclusive_range, load_grid, paper_grid, small_grid
-from jaxmon.results import Table, expected_vs_beta, read_csv
+from jaxmon._src.analysis.grids import inclusive_range, load_grid, paper_grid, small_grid
+from jaxmon._src.io.results import Table, expected_vs_beta, read_csv
+from jaxmon._src.model.scenario import scenario_with_noise
 
-sweep_mod = importlib.import_module("jaxmon.sweep")  # `jaxmon.sweep` the attribute is the function
+sweep_mod = importlib.import_module("jaxmon._src.analysis.sweep")  # `jaxmon._src.analysis.sweep` the attribute is the function
 
 CONFIG = jm.SimConfig(duration=0.45)
 TUNINGS = ("fig7a", "fig7c")
@@ -142,7 +143,7 @@ def test_rows_match_single_scenario_simulate_and_classify(result):
     for seed, alpha, beta in ((0, 100.0, -2.0), (1, 80.0, 2.0)):
         sc = jm.Scenario(alpha_deg=alpha, x_imp=0.3, beta_deg=beta, seed=seed)
         if seed:
-            sc = jm.scenario.scenario_with_noise(sc, CONFIG)
+            sc = scenario_with_noise(sc, CONFIG)
         log = jm.simulate(sc, CONFIG)
         for name in TUNINGS:
             out = jm.classify(jm.tuning(name), log)
@@ -245,7 +246,7 @@ def test_processes_share_the_chunks(tmp_path, result):
 
 def test_grid_scenarios_rows():
     """grid_scenarios: seed outermost, the grid's points in order, noise only from seed 1."""
-    from jaxmon.sweep import grid_scenarios
+    from jaxmon._src.analysis.sweep import grid_scenarios
 
     cfg = jm.SimConfig()
     grid = jm.Grid((60.0, 90.0), (0.3,), (-2.0, 0.0, 2.0))
@@ -262,8 +263,8 @@ def test_uncertainty_rows_reproduce_from_their_columns(tmp_path):
     """--uncertainty default: seed 0 nominal (scale 1, offset 0 exactly); seeds >= 1 drawn; a row
     rebuilt from its own columns (params = nominal x scale / + offset, scenario with the noise
     of its seed) gives its verdict and margin; reruns and a resumed run are identical."""
-    from jaxmon.params import get_leaf, set_leaf
-    from jaxmon.scenario import scenario_with_noise
+    from jaxmon._src.model.params import get_leaf, set_leaf
+    from jaxmon._src.model.scenario import scenario_with_noise
 
     grid = jm.Grid((70.0, 100.0), (0.3,), (-2.0, 3.0), name="unc")
     kw = {"config": CONFIG, "uncertainty": "default", "chunk": 4, "block": 2}
@@ -336,13 +337,13 @@ def test_truncated_chunk_is_reported_and_recomputed(tmp_path, result, capsys):
 
 
 def test_batching_plan_blocks_and_map_blocks():
-    """jaxmon.batching: a plan's chunks and padded blocks; map_blocks (shard_map over the local
+    """jaxmon._src.analysis.batching: a plan's chunks and padded blocks; map_blocks (shard_map over the local
     devices, lax.map over each device's blocks) gives the rows of a direct vmap, padding
     dropped; map_sequential the same on one device."""
     import jax
     import jax.numpy as jnp
 
-    from jaxmon import batching
+    from jaxmon._src.analysis import batching
 
     plan = batching.Plan.make(16, 2, 6)
     assert (plan.chunk, plan.n_chunks, plan.n_blocks) == (6, 3, 8)

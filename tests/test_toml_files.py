@@ -4,11 +4,11 @@ a traceback, and a range too long to build is refused before anything is allocat
 
 import pytest
 
+from jaxmon._src.analysis.grids import get_grid
+from jaxmon._src.model.uncertainty import load_uncertainty
+from jaxmon._src.monitor.tuning import load_tuning
 from jaxmon.cli import main
-from jaxmon.grids import get_grid
 from jaxmon.reference.tuning import load_tuning as ref_load_tuning
-from jaxmon.tuning import load_tuning
-from jaxmon.uncertainty import load_uncertainty
 
 AXES = {"alpha_deg": "90", "x_imp": "0.3", "beta_deg": "0"}
 TUNING = {"m_max": "10", "m_c": "10", "a": "30.0", "epsilon": "0.042", "zeta": "0.1", "xi": "0.1",

@@ -1,4 +1,4 @@
-"""Reference-spreading trajectories on their own (``jaxmon.trajectory``, Sec. III-A, eq. 4).
+"""Reference-spreading trajectories on their own (``jaxmon._src.plant.trajectory``, Sec. III-A, eq. 4).
 
 Independent references:
 
@@ -20,8 +20,7 @@ import pytest
 
 import jaxmon as jm
 from jaxmon import reference as ref
-from jaxmon.reference import trajectory as rtraj
-from jaxmon.trajectory import (
+from jaxmon._src.plant.trajectory import (
     ante_reference,
     plan,
     planar_chain,
@@ -33,6 +32,7 @@ from jaxmon.trajectory import (
     quintic_eval,
     references,
 )
+from jaxmon.reference import trajectory as rtraj
 
 SCENARIOS = [(90.0, 0.3), (62.0, 0.2), (118.0, 0.4)]
 

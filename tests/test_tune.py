@@ -1,4 +1,4 @@
-"""jaxmon.tune: exact per-scenario thresholds, the found tuning re-classified gives the reported
+"""jaxmon._src.analysis.tune: exact per-scenario thresholds, the found tuning re-classified gives the reported
 curve, the TOML runs with ``jaxmon sweep --tuning FILE``, bad input exits 2."""
 
 import importlib
@@ -10,11 +10,11 @@ import pytest
 from _cli import run_cli
 
 import jaxmon as jm
+from jaxmon._src.analysis.margin import margin_parts
+from jaxmon._src.monitor.monitor import run_monitor
 from jaxmon.cli import main
-from jaxmon.margin import margin_parts
-from jaxmon.monitor import run_monitor
 
-tune_mod = importlib.import_module("jaxmon.tune")  # `jaxmon.tune` the attribute is the function
+tune_mod = importlib.import_module("jaxmon._src.analysis.tune")  # `jaxmon._src.analysis.tune` the attribute is the function
 
 DURATION = 0.45
 CONFIG = jm.SimConfig(duration=DURATION)
@@ -58,7 +58,7 @@ def _verdict(logs, s, tu):
 
 
 def test_thresholds_equal_margin_parts(logs):
-    """The batched thresholds are jaxmon.margin's need_* (e_m bit-exact, the norm of (11) to the
+    """The batched thresholds are jaxmon._src.analysis.margin's need_* (e_m bit-exact, the norm of (11) to the
     last bit or two: XLA sums its 3 squares in an order of its own)."""
     A, M, MC, XI = [30.0, 18.0], [5, 15], [0, 15], [0.1]
     nd = tune_mod.compute_needs(logs, A, M, MC, XI)

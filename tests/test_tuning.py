@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import jaxmon as jm
-from jaxmon.tuning import TUNING_FIELDS
+from jaxmon._src.monitor.tuning import TUNING_FIELDS
 
 GOOD = {"m_max": 10, "m_c": 10, "a": 30.0, "epsilon": 0.042, "zeta": 0.1, "xi": 0.1, "e_m": 0.033,
         "iota": 0.1}

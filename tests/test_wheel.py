@@ -17,8 +17,8 @@ import subprocess
 import sys
 import zipfile
 
+from jaxmon._src.io.results import RESULT_COLUMNS
 from jaxmon.cli import COMMANDS
-from jaxmon.results import RESULT_COLUMNS
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 #: what a wheel must not be built from (the .gitignore'd build outputs, the VCS, a venv)

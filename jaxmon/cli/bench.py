@@ -1,5 +1,5 @@
 """``jaxmon bench``: the paper sweep's speed against MuJoCo C, the NumPy reference and MJX, as a
-table on stdout and optionally JSON (what is measured and how: :mod:`jaxmon.bench`)."""
+table on stdout and optionally JSON (what is measured and how: :mod:`jaxmon._src.analysis.bench`)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import json
 import os
 import pathlib
 
-from jaxmon.bench import measure
+from jaxmon._src.analysis.bench import measure
 from jaxmon.cli import UsageError
 from jaxmon.runtime import setup_runtime
 

@@ -1,6 +1,6 @@
 """``jaxmon crosscheck``: jaxmon's plant and contact dynamics against MuJoCo C and MJX over a few
 scenarios -> crosscheck.csv and impact plots (the checks and their tolerances:
-:mod:`jaxmon.crosscheck`). Exit 0 when every quantity is inside its tolerance, else 1."""
+:mod:`jaxmon._src.analysis.crosscheck`). Exit 0 when every quantity is inside its tolerance, else 1."""
 
 from __future__ import annotations
 
@@ -10,8 +10,7 @@ import pathlib
 import time
 from collections.abc import Sequence
 
-from jaxmon.cli import UsageError
-from jaxmon.crosscheck import (
+from jaxmon._src.analysis.crosscheck import (
     SCENARIOS,
     Row,
     _label,
@@ -20,6 +19,7 @@ from jaxmon.crosscheck import (
     plot_impact,
     write_csv,
 )
+from jaxmon.cli import UsageError
 
 
 def register(parser: argparse.ArgumentParser) -> None:

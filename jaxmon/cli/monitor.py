@@ -4,8 +4,8 @@
                    [--plot OUT.png] [--format auto|jaxmon|libfranka|franka_ros] [--max-gap K]
                    [--reference REF.json] [--exit-code]
 
-Reads and validates the log (:mod:`jaxmon.logs`: CSV + JSON sidecar; or libfranka's
-``logToCSV`` CSV, :mod:`jaxmon.franka_log`; or a franka_ros bag, :mod:`jaxmon.franka_bag`;
+Reads and validates the log (:mod:`jaxmon._src.io.logs`: CSV + JSON sidecar; or libfranka's
+``logToCSV`` CSV, :mod:`jaxmon._src.io.franka_log`; or a franka_ros bag, :mod:`jaxmon._src.io.franka_bag`;
 dropped packets bridged up to ``--max-gap`` samples), then feeds it sample by sample to
 :class:`jaxmon.reference.online.OnlineMonitor` (:func:`jaxmon.reference.online.classify_log`):
 the momentum observer eq. (6)-(7) on the logged q, dq, tau_J, dtau_J with the reference robot
@@ -13,7 +13,7 @@ model, the detector eq. (8)-(9) and Algorithm 1. Prints the verdict, the detecte
 and why (which condition failed); ``--json`` prints one JSON object instead; ``--plot`` writes a
 Fig. 6a-style plot of e_vel and its envelope. ``--reference REF.json`` (from ``jaxmon
 reference``) replaces the log's dq_d from its first detected impact on by the data-driven
-post-impact reference (:func:`jaxmon.datadriven.apply_reference`). Exit 0 with a verdict, 2 on
+post-impact reference (:func:`jaxmon._src.monitor.datadriven.apply_reference`). Exit 0 with a verdict, 2 on
 bad input (one line on stderr); with ``--exit-code`` the verdict is the exit code: 0 Expected,
 1 Unexpected, 3 YetUnknown (2 stays bad input).
 """
@@ -66,7 +66,7 @@ def register(parser: argparse.ArgumentParser) -> None:
 
 def add_log_flags(parser: argparse.ArgumentParser) -> None:
     """``--format`` and ``--max-gap``: how a log is read (``monitor`` and ``reference``)."""
-    from jaxmon.logs import DEFAULT_MAX_GAP, LOG_FORMATS
+    from jaxmon._src.io.logs import DEFAULT_MAX_GAP, LOG_FORMATS
 
     parser.add_argument(
         "--format",
@@ -88,7 +88,7 @@ def add_log_flags(parser: argparse.ArgumentParser) -> None:
 
 def read_log_args(args: argparse.Namespace, path: pathlib.Path, sidecar=None):
     """The :class:`RobotLog` at ``path`` read as ``--format`` / ``--max-gap`` say (UsageError)."""
-    from jaxmon.logs import LogError, read_log
+    from jaxmon._src.io.logs import LogError, read_log
 
     if args.max_gap < 0:
         raise UsageError(f"--max-gap = {args.max_gap}; allowed: an integer >= 0")
@@ -167,7 +167,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _with_reference(path: pathlib.Path, log):
     """The log with dq_d replaced by the data-driven reference at ``path`` (UsageError)."""
-    from jaxmon.datadriven import ReferenceError, apply_reference, load_reference
+    from jaxmon._src.monitor.datadriven import ReferenceError, apply_reference, load_reference
 
     try:
         return apply_reference(load_reference(path), log)
@@ -176,7 +176,7 @@ def _with_reference(path: pathlib.Path, log):
 
 
 def _plot(args, log, trace, tuning, verdict: str) -> None:
-    from jaxmon import plots
+    from jaxmon._src.io import plots
 
     case = {
         "t": log.t,

@@ -9,9 +9,9 @@ from typing import TYPE_CHECKING
 
 from jaxmon.cli import UsageError
 
-if TYPE_CHECKING:  # jaxmon.params imports JAX: only when a command runs
-    from jaxmon.params import Params
-    from jaxmon.scenario import SimConfig
+if TYPE_CHECKING:  # jaxmon._src.model.params imports JAX: only when a command runs
+    from jaxmon._src.model.params import Params
+    from jaxmon._src.model.scenario import SimConfig
 
 
 def register(parser: argparse.ArgumentParser) -> None:
@@ -24,8 +24,8 @@ def run(args: argparse.Namespace) -> int:
     jax.config.update("jax_enable_x64", args.dtype == "float64")
     import numpy as np
 
-    from jaxmon.params import default_params, leaves
-    from jaxmon.scenario import SimConfig
+    from jaxmon._src.model.params import default_params, leaves
+    from jaxmon._src.model.scenario import SimConfig
 
     lv = leaves(default_params(SimConfig(dtype=args.dtype)))
     width = max(len(k) for k in lv)
@@ -49,7 +49,7 @@ def add_param_flag(parser: argparse.ArgumentParser) -> None:
 
 def params_from_args(args: argparse.Namespace, config: SimConfig) -> Params:
     """The default ``jm.Params`` with the ``--param`` overrides; UsageError naming a bad one."""
-    from jaxmon.params import default_params, set_leaf, validate
+    from jaxmon._src.model.params import default_params, set_leaf, validate
 
     params = default_params(config)
     for item in getattr(args, "param", []) or []:

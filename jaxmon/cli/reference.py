@@ -8,7 +8,7 @@ sidecars), aligns them at each one's first detected impact (eq. 6-9, detected fr
 ``jaxmon monitor`` does), averages the measured joint velocity over the runs on the common grid
 of times since that impact, over [0, T] with T the end of the shortest run (or ``--window``),
 and writes the mean, the spread and the ante-impact velocity as JSON
-(:mod:`jaxmon.datadriven`). ``jaxmon monitor LOG --reference REF.json`` then classifies
+(:mod:`jaxmon._src.monitor.datadriven`). ``jaxmon monitor LOG --reference REF.json`` then classifies
 against it. ``--bias B`` scales the velocity jump by 1 + B (a deliberately biased prediction).
 Exit 0, or 2 on bad input (one line on stderr).
 """
@@ -59,7 +59,12 @@ def register(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Read the logs, extract and write the reference, print a summary."""
-    from jaxmon.datadriven import ReferenceError, biased, reference_from_logs, save_reference
+    from jaxmon._src.monitor.datadriven import (
+        ReferenceError,
+        biased,
+        reference_from_logs,
+        save_reference,
+    )
 
     if args.out.suffix.lower() != ".json":
         raise UsageError(f"--out {str(args.out)!r}: the file name must end in .json")

@@ -1,6 +1,6 @@
 """``jaxmon sensitivity``: d mu / d(scenario, tuning, jm.Params leaves) over a grid ->
 sensitivity.csv, dmu_dbeta.png, mu_vs_beta.png; with ``--boundary`` the beta where mu = 0 ->
-boundary.csv, boundary.png (the computation and the columns: :mod:`jaxmon.sensitivity_grid`)."""
+boundary.csv, boundary.png (the computation and the columns: :mod:`jaxmon._src.analysis.sensitivity_grid`)."""
 
 from __future__ import annotations
 
@@ -11,15 +11,10 @@ import time
 
 import numpy as np
 
-from jaxmon.batching import even_block
-from jaxmon.cli import UsageError
-from jaxmon.cli.params import add_param_flag, params_from_args
-from jaxmon.grids import GRID_NAMES, get_grid
-from jaxmon.params import default_t_d
-from jaxmon.runtime import DEFAULT_CACHE_DIR, setup_runtime
-from jaxmon.scenario import SimConfig
-from jaxmon.sensitivity import check_sensitivity_memory
-from jaxmon.sensitivity_grid import (
+from jaxmon._src.analysis.batching import even_block
+from jaxmon._src.analysis.grids import GRID_NAMES, get_grid
+from jaxmon._src.analysis.sensitivity import check_sensitivity_memory
+from jaxmon._src.analysis.sensitivity_grid import (
     CHUNK,
     grid_boundary,
     grid_sensitivity,
@@ -29,8 +24,13 @@ from jaxmon.sensitivity_grid import (
     plot_mu_vs_beta,
     wrt_columns,
 )
-from jaxmon.sweep import SweepInputError, check_out_dir, resolve_tunings
-from jaxmon.tuning import TUNING_NAMES
+from jaxmon._src.analysis.sweep import SweepInputError, check_out_dir, resolve_tunings
+from jaxmon._src.model.params import default_t_d
+from jaxmon._src.model.scenario import SimConfig
+from jaxmon._src.monitor.tuning import TUNING_NAMES
+from jaxmon.cli import UsageError
+from jaxmon.cli.params import add_param_flag, params_from_args
+from jaxmon.runtime import DEFAULT_CACHE_DIR, setup_runtime
 
 
 def register(parser: argparse.ArgumentParser) -> None:

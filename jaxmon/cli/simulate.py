@@ -5,7 +5,7 @@
 
 ``--out DIR`` writes ``fig4.png`` (residual, eq. 6-9) and ``fig6a.png`` (envelope of e_vel,
 eq. 14-17). ``--log FILE.csv`` writes the simulated scenario as a robot log (see
-:func:`jaxmon.logs.write_robot_log` and the README's "Robot log format"). ``--json`` prints ONE JSON object
+:func:`jaxmon._src.io.logs.write_robot_log` and the README's "Robot log format"). ``--json`` prints ONE JSON object
 instead of the text (scenario, status, verdict, inst, post, margin, impact_times, t_d,
 first_contact, tuning, written files); the exit code is the same (0, or 1 when the run diverged).
 """
@@ -20,9 +20,9 @@ from typing import Any
 
 import numpy as np
 
+from jaxmon._src.io.logs import sidecar_path, write_robot_log
 from jaxmon.cli import UsageError
 from jaxmon.cli.params import add_param_flag, params_from_args
-from jaxmon.logs import sidecar_path, write_robot_log
 
 
 def register(parser: argparse.ArgumentParser) -> None:
@@ -96,8 +96,8 @@ def run(args: argparse.Namespace) -> int:
 
     jax.config.update("jax_enable_x64", True)
     import jaxmon as jm
-    from jaxmon.scenario import scenario_with_noise
-    from jaxmon.simulate import STATUS_NAMES, STATUS_OK
+    from jaxmon._src.model.scenario import scenario_with_noise
+    from jaxmon._src.plant.simulate import STATUS_NAMES, STATUS_OK
 
     _check_args(args)
     tuning = _tuning(jm, args.tuning)
@@ -182,7 +182,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _plots(jm, args, log, out, tuning, verdict: str, say=print) -> list[str]:
-    from jaxmon import plots
+    from jaxmon._src.io import plots
     try:
         args.out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:

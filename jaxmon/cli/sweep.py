@@ -1,5 +1,5 @@
 """``jaxmon sweep``: a Monte Carlo sweep of scenarios x tunings -> results.csv,
-expected_vs_beta.csv, fig7.png, run.json (the library: :func:`jaxmon.sweep.sweep`); several
+expected_vs_beta.csv, fig7.png, run.json (the library: :func:`jaxmon._src.analysis.sweep.sweep`); several
 processes with ``--coordinator`` / ``--num-processes`` / ``--process-id`` or ``--distributed``."""
 
 from __future__ import annotations
@@ -10,18 +10,8 @@ from typing import Any
 
 import jax
 
-from jaxmon.cli import UsageError
-from jaxmon.cli.params import add_param_flag, params_from_args
-from jaxmon.grids import GRID_NAMES, get_grid
-from jaxmon.runtime import (
-    DEFAULT_CACHE_DIR,
-    finish_distributed,
-    init_distributed,
-    parse_coordinator,
-    setup_runtime,
-)
-from jaxmon.scenario import SimConfig
-from jaxmon.sweep import (
+from jaxmon._src.analysis.grids import GRID_NAMES, get_grid
+from jaxmon._src.analysis.sweep import (
     BLOCK,
     CHUNK_BLOCKS,
     MIN_BLOCK,
@@ -31,8 +21,18 @@ from jaxmon.sweep import (
     resolve_tunings,
     sweep,
 )
-from jaxmon.tuning import TUNING_NAMES
-from jaxmon.uncertainty import load_uncertainty
+from jaxmon._src.model.scenario import SimConfig
+from jaxmon._src.model.uncertainty import load_uncertainty
+from jaxmon._src.monitor.tuning import TUNING_NAMES
+from jaxmon.cli import UsageError
+from jaxmon.cli.params import add_param_flag, params_from_args
+from jaxmon.runtime import (
+    DEFAULT_CACHE_DIR,
+    finish_distributed,
+    init_distributed,
+    parse_coordinator,
+    setup_runtime,
+)
 
 
 def register(parser: argparse.ArgumentParser) -> None:
@@ -57,7 +57,7 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--uncertainty", metavar="default|none|FILE.toml", default="none",
                         help="model-uncertainty Monte Carlo: seeds >= 1 also draw the Params "
                              "leaves the file names (default file: models/uncertainty.toml; "
-                             "format: jaxmon/uncertainty.py); results.csv gets a scale_<leaf> "
+                             "format: jaxmon/_src/model/uncertainty.py); results.csv gets a scale_<leaf> "
                              "or offset_<leaf> column per drawn leaf (default none)")
     parser.add_argument("--no-sensor-noise", action="store_true",
                         help="seeds >= 1 without sensor noise (model draws only)")

@@ -1,5 +1,5 @@
 """``jaxmon tune``: batch-tune the classifier's thresholds to a wanted band of beta -> tuning.toml,
-fig7.png, expected_vs_beta.csv, tune.json (the search and why it is exact: :mod:`jaxmon.tune`)."""
+fig7.png, expected_vs_beta.csv, tune.json (the search and why it is exact: :mod:`jaxmon._src.analysis.tune`)."""
 
 from __future__ import annotations
 
@@ -7,13 +7,9 @@ import argparse
 from collections.abc import Sequence
 from typing import Any
 
-from jaxmon.cli import UsageError
-from jaxmon.grids import get_grid
-from jaxmon.params import default_t_d
-from jaxmon.runtime import setup_runtime
-from jaxmon.scenario import SimConfig
-from jaxmon.sweep import check_out_dir
-from jaxmon.tune import (
+from jaxmon._src.analysis.grids import get_grid
+from jaxmon._src.analysis.sweep import check_out_dir
+from jaxmon._src.analysis.tune import (
     TuneError,
     _check_request,
     _gname,
@@ -22,7 +18,11 @@ from jaxmon.tune import (
     tune,
     write_outputs,
 )
-from jaxmon.tuning import TUNING_NAMES
+from jaxmon._src.model.params import default_t_d
+from jaxmon._src.model.scenario import SimConfig
+from jaxmon._src.monitor.tuning import TUNING_NAMES
+from jaxmon.cli import UsageError
+from jaxmon.runtime import setup_runtime
 
 
 def register(parser: argparse.ArgumentParser) -> None:

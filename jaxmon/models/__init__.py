@@ -3,7 +3,7 @@
 ``panda_flexible.toml`` (the joints' B, K, D), ``flat_end_effector.toml`` (the plate),
 ``closed_loop.toml`` (the closed loop's defaults), ``tunings.toml`` (the paper's tunings),
 ``uncertainty.toml`` (the default uncertainty spec) and the MJCF contact scenes
-``panda_planar*_scene.xml`` (written by ``python -m jaxmon.mjcf``).
+``panda_planar*_scene.xml`` (written by ``python -m jaxmon._src.model.mjcf``).
 
 Standard library only: the NumPy reference (``jaxmon.reference``) reads the same files through
 this module without importing the JAX code.

@@ -2,13 +2,16 @@
 
 An independent second implementation: nothing here imports jaxmon's JAX code (or JAX).
 ``robot`` is the Panda's rigid-body model (CRBA, Newton-Euler, Christoffel-consistent Coriolis
-matrix, kinematics); ``monitor`` the momentum observer, impact detector, envelope filter and
-Algorithm 1, with an online :class:`Monitor` for a 1 kHz loop; ``plant`` (planar kinematics,
+matrix, kinematics), with ``codegen`` the observer's generated straight-line terms;
+``observer`` the momentum observer; ``tuning`` the classifier's thresholds; ``monitor`` the
+impact detector, envelope filter and Algorithm 1, with an online :class:`Monitor` for a 1 kHz
+loop (``online``: :class:`OnlineMonitor`, observer included); ``plant`` (planar kinematics,
 dynamics, Hunt-Crossley contact, the flexible-joint plant), ``trajectory`` (reference spreading,
 the impact map) and ``simulate`` (the closed loop, :func:`simulate` and :func:`classify`).
 
-Note: ``import jaxmon.reference`` runs ``jaxmon/__init__.py`` first, which (today) imports the
-JAX model; to load the reference without JAX, see ``tests/test_reference_monitor.py``.
+``import jaxmon.reference`` runs ``jaxmon/__init__.py`` first, which imports nothing of JAX (its
+exports are lazy), so the reference loads without JAX (``tests/test_imports.py`` checks
+it in a fresh process).
 """
 
 from jaxmon.reference.monitor import (

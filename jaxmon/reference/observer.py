@@ -23,7 +23,7 @@ class MomentumObserver:
     With f_k = tau_J,k + (D / K) * dtau_J,k + C(q_k, qd_k)^T qd_k - g(q_k), p_k = M(q_k) qd_k,
     dt_k = t_k - t_{k-1}, and at k = 0: I_0 = 0, r_0 = 0, p_0 = M(q_0) qd_0. For k >= 1:
 
-    ``method="trapezoid"`` (default; the discretisation of ``jaxmon.observer``, so that the two
+    ``method="trapezoid"`` (default; the discretisation of ``jaxmon._src.monitor.observer``, so that the two
     implementations agree): the trapezoidal rule on the whole integrand, the implicit r_k solved
     in closed form,
 

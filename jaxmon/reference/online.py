@@ -15,7 +15,7 @@ every sample::
             ...                                   # e.g. switch to a safe reaction
     print(mon.why())
 
-:func:`classify_log` runs it over a whole recorded :class:`jaxmon.logs.RobotLog` (``jaxmon
+:func:`classify_log` runs it over a whole recorded :class:`jaxmon._src.io.logs.RobotLog` (``jaxmon
 monitor``).
 
 Sample fields (any object with these attributes; :class:`Sample` is a ready NamedTuple), joints
@@ -25,7 +25,7 @@ in the robot model's order, each a sequence of n floats (a 1-D float NumPy array
 - ``q`` [rad], ``dq`` [rad/s]: measured link position and velocity;
 - ``tau_J`` [Nm]: measured joint torque;
 - ``dtau_J`` [Nm/s]: its derivative, or None: then the backward difference
-  (tau_J,k - tau_J,k-1) / (t_k - t_k-1) (0 at the first sample), as ``jaxmon.logs`` does for a
+  (tau_J,k - tau_J,k-1) / (t_k - t_k-1) (0 at the first sample), as ``jaxmon._src.io.logs`` does for a
   log without ``dtau_J_*`` columns;
 - ``dq_d`` [rad/s]: the post-impact velocity reference of eq. (14), or None for 0.
 
@@ -348,7 +348,7 @@ class OnlineMonitor:
 
 
 def classify_log(log: Any, tuning: Any, record: bool = False) -> tuple[OnlineMonitor, dict | None]:
-    """Run the online monitor over a :class:`jaxmon.logs.RobotLog`, sample by sample.
+    """Run the online monitor over a :class:`jaxmon._src.io.logs.RobotLog`, sample by sample.
 
     Args:
         log: the validated log.

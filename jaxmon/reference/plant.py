@@ -17,7 +17,7 @@ velocity-product terms),
     C qd + g = sum_i m_i Jc_i^T (a_c,i + (0, g)),      a_c,i = d(Jc_i)/dt qd
              = -sum_{j < i} omega_j^2 Rot(psi_j) l_j - omega_i^2 Rot(psi_i) d_i.
 
-Contact (frictionless Hunt-Crossley, as ``jaxmon.contact`` documents it): penetration
+Contact (frictionless Hunt-Crossley, as ``jaxmon._src.plant.contact`` documents it): penetration
 delta = -(P - S) . n of a corner P below the plane through S with unit normal n, rate
 ddelta = -J_N qd, and F = k_c s^(3/2) max(0, 1 + c_hc ddelta) with the softplus gap
 s = delta0 log(1 + exp(delta / delta0)).

@@ -1,6 +1,6 @@
 """Plain-NumPy rigid-body model of the Franka Panda: an independent second implementation.
 
-This module shares no code with :mod:`jaxmon.robot` (the JAX model); it reads the same URDF
+This module shares no code with :mod:`jaxmon._src.model.robot` (the JAX model); it reads the same URDF
 (example-robot-data's ``panda.urdf``, found through the installed cmeel distribution) and the same
 parameter files in ``jaxmon/models/``, and must give the same numbers.
 

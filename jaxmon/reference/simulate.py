@@ -1,6 +1,6 @@
 """The closed loop of one scenario (Sec. III-A, IV-A) in plain NumPy / Python, sample by sample.
 
-An independent second implementation of ``jaxmon.simulate`` (nothing here imports jaxmon's JAX
+An independent second implementation of ``jaxmon._src.plant.simulate`` (nothing here imports jaxmon's JAX
 code): a robot-style loop of 1 kHz control / monitor steps, each followed by ``substeps`` fine
 plant steps with the motor torque held. At step k, t_k = k dt (k = 0 .. n_steps - 1):
 
@@ -32,7 +32,7 @@ plant steps with the motor torque held. At step k, t_k = k dt (k = 0 .. n_steps 
    where s = (x - x_p)_xz at the step that entered POST (0 before: the post-impact reference is
    re-anchored once on the measured pose);
 
-   (the law of ``jaxmon.control.impedance``: in both contact modes the post-impact reference
+   (the law of ``jaxmon._src.plant.control.impedance``: in both contact modes the post-impact reference
    tangentially to the plate; in INTERIM the ante-impact one along its normal);
 
    tau_cmd = J^T F + M_r J^-1 (a_ref - Jdot qd) + C qd + g with M_r = M + B / (1 + k_T) and
@@ -496,7 +496,7 @@ def _plant_params(robot, sc: Scenario, cfg: SimConfig, surface_dz: float = 0.0) 
 
 
 def _feasible(ch: PlanarChain, pl: Plan, refs, q0: np.ndarray) -> bool:
-    """The references exist and stay inside the joint limits (``jaxmon.simulate``'s test)."""
+    """The references exist and stay inside the joint limits (``jaxmon._src.plant.simulate``'s test)."""
     lo, hi = np.array(ch.lower), np.array(ch.upper)
     finite = all(np.isfinite(x).all() for x in (refs.q_d, refs.qd_d, pl.qd_plus))
     inside = bool(((refs.q_d >= lo) & (refs.q_d <= hi)).all() and ((q0 >= lo) & (q0 <= hi)).all())
@@ -596,7 +596,7 @@ def simulate(
 
 
 class Phase(enum.IntEnum):
-    """Controller mode (reference spreading; the values of ``jaxmon.control.Phase``)."""
+    """Controller mode (reference spreading; the values of ``jaxmon._src.plant.control.Phase``)."""
 
     ANTE = 0
     INTERIM = 1

@@ -1,0 +1,123 @@
+"""Simultaneous inelastic frictionless impact map, eq. (2)-(4), with M_r = M(q) + diag(B).
+
+eq. (4) solves the KKT system
+
+    [ M_r  -J_N^T ] [ qd_plus ]   [ M_r qd_minus ]
+    [ J_N    0    ] [ Lambda  ] = [      0       ]
+
+i.e. M_r (qd_plus - qd_minus) = J_N^T Lambda (eq. 2 without friction) and J_N qd_plus = 0
+(eq. 3 with mu_N = 0). We solve it by the Schur complement
+
+    G = J_N M_r^{-1} J_N^T,   Lambda = -G^{-1} J_N qd_minus,   qd_plus = qd_minus + M_r^{-1} J_N^T Lambda,
+
+which needs G to be invertible, i.e. the rows of J_N to be linearly independent. That holds
+for the paper's planar case (two plate corners). Four coplanar corners of the full 7-DoF model
+constrain only three directions (rank 3), which eq. (4) cannot handle without the
+regularisation the paper's footnote points to: see ``impact_map``'s docstring for what happens.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from jaxmon._src.model.robot import Robot, _check_q, corner_jacobians, corner_positions, mass_matrix
+
+#: Relative tolerance on the smallest eigenvalue of the normalised G for "independent rows".
+RANK_RTOL = 1e-10
+
+
+def _is_concrete(x: jax.Array) -> bool:
+    return not isinstance(x, jax.core.Tracer)
+
+
+def impact_map(
+    robot: Robot, q: jax.Array, qd_minus: jax.Array, J_N: jax.Array, B_theta: jax.Array | None = None
+) -> tuple[jax.Array, jax.Array]:
+    """Post-impact velocity and normal impulses of a simultaneous inelastic impact, eq. (4).
+
+    Args:
+        robot: the robot (M from its links, B its reflected motor inertia).
+        q: [n] configuration at impact (constant during the impact).
+        qd_minus: [n] ante-impact joint velocity.
+        J_N: [n_c, n] contact normal Jacobian rows (normals pointing out of the surface, towards
+            the robot, so that an approaching contact has J_N qd_minus < 0).
+        B_theta: [n] apparent reflected motor inertia in M_r = M + diag(B_theta); default
+            ``robot.B``. Under a joint torque controller with gain k_T the motors appear as
+            B / (1 + k_T) (the closed loop uses that).
+
+    Returns:
+        (qd_plus [n], impulses [n_c]): impulses >= 0 for approaching contacts.
+
+    Dependent rows of J_N (G = J_N M_r^-1 J_N^T singular): called with concrete arrays, a
+    ``ValueError`` is raised; inside jit / vmap the result is NaN (both outputs), so that it can
+    never be used silently.
+    """
+    q = _check_q(robot, q)
+    qd_minus = _check_q(robot, qd_minus, "qd_minus")
+    J_N = jnp.asarray(J_N)
+    if J_N.ndim != 2 or J_N.shape[1] != robot.n:
+        raise ValueError(f"J_N has shape {J_N.shape}; needs [n_c, {robot.n}]")
+    B_theta = robot.B if B_theta is None else jnp.asarray(B_theta)
+    Mr = mass_matrix(robot, q) + jnp.diag(B_theta)
+    MinvJt = jnp.linalg.solve(Mr, J_N.T)  # [n, n_c]
+    G = J_N @ MinvJt
+    # Rank test on the scale-free G: D^-1/2 G D^-1/2 has unit diagonal.
+    d = jnp.sqrt(jnp.clip(jnp.diagonal(G), 1e-300))
+    Gn = G / d[:, None] / d[None, :]
+    lam_min = jnp.linalg.eigvalsh(Gn)[0]
+    dependent = lam_min < RANK_RTOL * J_N.shape[0]
+    if _is_concrete(lam_min) and bool(dependent):
+        raise ValueError(
+            f"impact_map: the {J_N.shape[0]} contact rows of J_N are linearly dependent "
+            f"(smallest eigenvalue of the normalised Delassus matrix {float(lam_min):.2e}); "
+            "eq. (4) needs independent constraints (e.g. 2 corners in the plane)"
+        )
+    impulses = -jnp.linalg.solve(G, J_N @ qd_minus)
+    qd_plus = qd_minus + MinvJt @ impulses
+    nan = jnp.asarray(jnp.nan, qd_plus.dtype)
+    return jnp.where(dependent, nan, qd_plus), jnp.where(dependent, nan, impulses)
+
+
+def surface_normal(beta: jax.Array) -> jax.Array:
+    """Unit normal [3] of a surface of inclination ``beta`` (rad) about the base y axis.
+
+    The surface tangent in the x-z plane is (cos beta, 0, sin beta); its normal, pointing up
+    (out of the surface, towards the robot), is (-sin beta, 0, cos beta).
+    """
+    beta = jnp.asarray(beta)
+    return jnp.stack([-jnp.sin(beta), jnp.zeros_like(beta), jnp.cos(beta)])
+
+
+def contact_normal_jacobian(robot: Robot, q: jax.Array, beta: jax.Array = 0.0) -> jax.Array:
+    """J_N [n_c, n] of all plate corners on a surface of inclination ``beta`` (rad), eq. (2).
+
+    Row i is n^T J_i(q), with J_i the corner's linear Jacobian: all corners in contact, as the
+    reference-spreading planner assumes at the desired impact time.
+    """
+    nrm = surface_normal(beta).astype(jnp.asarray(q).dtype)
+    return jnp.einsum("d,cdn->cn", nrm, corner_jacobians(robot, q))
+
+
+def kinetic_energy(
+    robot: Robot, q: jax.Array, qd: jax.Array, B_theta: jax.Array | None = None
+) -> jax.Array:
+    """Kinetic energy 1/2 qd^T M_r qd of the rigid-joint equivalent (links + motors)."""
+    B_theta = robot.B if B_theta is None else jnp.asarray(B_theta)
+    Mr = mass_matrix(robot, q) + jnp.diag(B_theta)
+    return 0.5 * qd @ Mr @ qd
+
+
+def corner_gaps(robot: Robot, q: jax.Array, point: jax.Array, beta: jax.Array) -> jax.Array:
+    """Signed distances [n_c] of the corners to the plane through ``point`` [3], inclination beta."""
+    nrm = surface_normal(beta).astype(jnp.asarray(q).dtype)
+    return (corner_positions(robot, q) - jnp.asarray(point)) @ nrm
+
+
+__all__ = [
+    "impact_map",
+    "surface_normal",
+    "contact_normal_jacobian",
+    "kinetic_energy",
+    "corner_gaps",
+]

@@ -1,0 +1,177 @@
+"""Impact-aware task-space control with reference spreading, and the joint torque controller.
+
+Three modes (Sec. III-A and the reference-spreading work it builds on, its refs. [20], [21],
+[31]: van Steen et al., "Robot control for simultaneous impact tasks via QP-based reference
+spreading", ACC 2022, and "... through time-invariant reference spreading", 2022/2024):
+
+- ANTE (until the first detected impact): impedance on the ante-impact reference in
+  (x, z, phi) of the plate centre,
+
+      F = K_x (x_a - x) + D_x (v_a - xd).
+
+- INTERIM (from the first detected impact until the plate lies flat, ``lies_flat``, at the
+  earliest ``t_interim_min`` and at the latest ``t_interim`` s after it; the switching is in
+  ``jaxmon._src.plant.simulate``): the impact sequence on a surface that is not where the plan put it is
+  under way. Tangentially to the plate the translation already follows the post-impact
+  reference; along the plate's normal it tracks the ante-impact reference (which goes on at the
+  ante-impact velocity into the surface, so the plate is pushed onto the surface until every
+  corner is down) with the velocity gain ``D_int``. The plate's orientation is compliant (no
+  stiffness, damping ``D_phi_free``) with a feedback ``k_m`` of the contact moment, so that the
+  moment about the first corner turns the plate flat onto the ACTUAL surface:
+
+      F_xz = t (t . [K_x (x_p - x) + D_x (v_p - xd)]_xz)
+             + n (n . [K_x (x_a - x) + D_int (v_a - xd)]_xz),
+      F_phi = k_m m - D_phi_free phid.
+
+- POST: the post-impact reference tangentially to the plate, a constant force ``f_press`` into
+  the surface along the plate's normal (measured orientation, i.e. the surface's once the plate
+  lies flat), damping ``D_x[1]`` of the normal velocity, and the orientation compliant with the
+  moment feedback ``k_m_post``:
+
+      F_xz = t (t . [K_x (x_p + s - x) + D_t_post (v_p - xd)]_xz) + n (-f_press - D_x[1] n . xd_xz),
+      F_phi = k_m_post m - D_phi_free phid,
+
+  where s = (x - x_p)_xz at the step that entered POST: the post-impact reference is RE-ANCHORED
+  once on the measured pose (``jaxmon._src.plant.simulate`` passes x_p + s here). In the interim the plate
+  turns about its first corner and its centre falls centimetres behind x_p; without the
+  re-anchoring the tangential impedance caught that up after the landing, a tangential velocity
+  error of the order of the whole post-impact velocity for ~100 ms, which (17) reads as an
+  unexpected post-impact motion at |beta| of 1-2 deg. The velocity reference v_p, the one the
+  monitor compares with, is unchanged (as in time-invariant reference spreading, the paper's
+  ref. [31], where the post-impact reference is shifted rather than caught up). The tangential
+  velocity gain ``D_t_post`` is the post mode's own: the second corner's landing leaves a
+  tangential velocity error that decays with the arm's apparent mass over this gain.
+
+Here x = (x, z, phi) and xd = J qd at the measured (q, qd), the subscript xz its first two
+components, t = (cos phi, sin phi) and n = (-sin phi, cos phi) the plate's tangent and normal,
+and m the moment about the plate centre of the external wrench F_ext estimated from the
+observer residual r, J^T F_ext = r (``contact_wrench``).
+
+In every mode
+
+      tau_cmd = J^T F + M_r(q) J^-1 (a_ref - Jdot qd) + C(q, qd) qd + g(q),
+      M_r = M + B / (1 + k_T)   (the rigid-equivalent inertia of the impact map eq. (2)-(4)),
+
+with the feedforward acceleration a_ref = a_a (ante-impact reference) in ANTE and a_ref = a_p
+(post-impact reference) in INTERIM and POST.
+
+The joint torque controller is a proportional feedback on the measured spring torque, with a
+derivative term on its rate,
+
+      tau_act = tau_cmd + k_T (tau_cmd - tau_J) - k_S dtau_J,
+
+which makes the motors' reflected inertia appear (1 + k_T) times smaller to the link side.
+"""
+
+from __future__ import annotations
+
+import enum
+
+import jax
+import jax.numpy as jnp
+
+from jaxmon._src.model import planar
+from jaxmon._src.model.planar import ModelTerms
+
+
+class Phase(enum.IntEnum):
+    """Controller mode (reference spreading)."""
+
+    ANTE = 0
+    INTERIM = 1
+    POST = 2
+
+
+def impedance(
+    terms: ModelTerms,
+    phase: jax.Array,
+    ante: tuple,
+    post: tuple,
+    K_x: jax.Array,
+    D_x: jax.Array,
+    f_press: jax.Array,
+    D_phi_free: jax.Array,
+    D_int: jax.Array,
+    m_ext: jax.Array,
+    k_m: jax.Array,
+    k_m_post: jax.Array,
+    B_theta: jax.Array,
+    D_t_post: jax.Array,
+) -> jax.Array:
+    """tau_cmd [n] of the reference-spreading controller in mode ``phase`` (a ``Phase`` int).
+
+    ``terms`` (``jaxmon._src.model.planar.model_terms``) holds the nominal model at the measured (q, qd): the
+    task pose x = (x, z, phi), its rate, J, Jdot qd, M and C qd + g, shared with the momentum
+    observer. ``ante`` / ``post``: (x, v, a) [3] each, the two references at t_k. ``m_ext``:
+    the contact moment about the plate centre estimated from the observer (``contact_wrench``).
+    ``B_theta`` [n]: the apparent motor inertia added to M in the feedforward. ``D_t_post``: the
+    tangential velocity gain of the post mode.
+    """
+    xa, va, aa = ante
+    xp, vp, ap = post
+    x, xd = terms.x, terms.xd
+    phi = x[2]
+    t_hat = jnp.stack([jnp.cos(phi), jnp.sin(phi)])
+    n_hat = jnp.stack([-jnp.sin(phi), jnp.cos(phi)])
+    F_phi_free = -D_phi_free * xd[2]
+    F_phi_int = k_m * m_ext + F_phi_free
+    F_phi_post = k_m_post * m_ext + F_phi_free
+    # ANTE: full impedance
+    F_ante = K_x * (xa - x) + D_x * (va - xd)
+    # tangentially to the plate both contact modes follow the post-impact reference
+    e_xz = K_x[:2] * (xp[:2] - x[:2]) + D_x[:2] * (vp[:2] - xd[:2])
+    F_t = t_hat * (t_hat @ e_xz)
+    # INTERIM: along the plate's normal the ante-impact reference, which goes on into the
+    # surface at the ante-impact velocity; orientation compliant with moment feedback
+    e_int = K_x[:2] * (xa[:2] - x[:2]) + D_int * (va[:2] - xd[:2])
+    F_int = jnp.concatenate([F_t + n_hat * (n_hat @ e_int), F_phi_int[None]])
+    # POST: a constant force into the surface along the plate's normal
+    F_n = -f_press - D_x[1] * (n_hat @ xd[:2])
+    e_post = K_x[:2] * (xp[:2] - x[:2]) + D_t_post * (vp[:2] - xd[:2])
+    F_post_xz = t_hat * (t_hat @ e_post) + n_hat * F_n
+    F_post = jnp.concatenate([F_post_xz, F_phi_post[None]])
+    is_post = phase == Phase.POST
+    is_int = phase == Phase.INTERIM
+    F = jnp.where(is_post, F_post, jnp.where(is_int, F_int, F_ante))
+    a_ref = jnp.where(phase == Phase.ANTE, aa, ap)
+    qdd_ref = planar.solve3(terms.J, a_ref - terms.Jdot_qd)
+    ff = terms.M @ qdd_ref + B_theta * qdd_ref  # M_r = M + diag(B_theta)
+    return terms.J.T @ F + ff + terms.h
+
+
+def contact_wrench(terms: ModelTerms, r: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """(normal force, moment) on the plate estimated from the observer residual r ~ tau_ext.
+
+    The task wrench F with J^T F = r, its force along the plate's normal (positive: the
+    surface pushes the plate away) and its moment about the plate centre.
+    """
+    F = planar.solve3(terms.J.T, r)
+    phi = terms.x[2]
+    f_n = -jnp.sin(phi) * F[0] + jnp.cos(phi) * F[1]
+    return f_n, F[2]
+
+
+def lies_flat(f_n: jax.Array, m: jax.Array, half_length, rho, f_min) -> jax.Array:
+    """Contact state estimate: the plate lies flat on the surface (every corner loaded).
+
+    ``f_n``, ``m``: the estimated normal force and moment (``contact_wrench``).
+
+    True when the estimated normal force exceeds ``f_min`` and its centre of pressure
+    |m| / f_n lies within ``rho`` of the plate's half-length from the centre: a single loaded
+    corner puts it at the half-length (ratio 1), both corners equally loaded at 0.
+    """
+    return (f_n > f_min) & (jnp.abs(m) < rho * half_length * f_n)
+
+
+def torque_control(tau_cmd: jax.Array, tau_J: jax.Array, k_T, dtau_J: jax.Array, k_S) -> jax.Array:
+    """tau_act = tau_cmd + k_T (tau_cmd - tau_J) - k_S dtau_J.
+
+    The torque feedback k_T and the torque-derivative feedback k_S [s] of a torque-controlled
+    flexible joint (Albu-Schaeffer, Ott, Hirzinger, IJRR 2007: the motor-side controller
+    tau_m = ... + K_T (tau_d - tau_J) - D_S dtau_J); k_S damps the joints' elastic modes, which
+    the 1 kHz torque loop otherwise destabilises when the true joint damping is below the model's.
+    """
+    return tau_cmd + k_T * (tau_cmd - tau_J) - k_S * dtau_J
+
+
+__all__ = ["Phase", "contact_wrench", "impedance", "lies_flat", "torque_control"]

@@ -1,0 +1,321 @@
+"""One scenario's closed loop (Sec. III-A, IV-A) as ONE ``lax.scan`` of a pure 1 kHz step.
+
+Each 1 kHz step k (time t_k = k dt):
+
+1. sensors: q, qd, theta, tau_J = K (theta - q) of the true plant (+ seeded Gaussian noise when
+   the scenario asks; dtau_J = K (thd - qd) noise-free);
+2. momentum observer eq. (6)-(7) -> r_k (nominal model), detector eq. (8)-(9);
+3. phase: post-impact from the first detected impact on (reference spreading);
+4. impedance controller on the phase's reference -> tau_cmd; joint torque control -> tau_act;
+5. the RFJ plant with Hunt-Crossley contact, ``substeps`` semi-implicit Euler steps with
+   tau_act held (zero-order hold) from t_k to t_{k+1}.
+
+The log holds the sensor samples at t_k (what a robot would record) and the true contact forces.
+``simulate`` is jit- and vmap-able in the scenario; ``SimConfig`` is static.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from jaxmon._src import perf
+from jaxmon._src.model import planar
+from jaxmon._src.model.params import Params, astype, planar_params, resolve, validate
+from jaxmon._src.model.robot import Robot, load_robot
+from jaxmon._src.model.scenario import DEG, Scenario, SimConfig
+from jaxmon._src.monitor.detector import detector_init, detector_step
+from jaxmon._src.monitor.observer import observer_init, observer_step
+from jaxmon._src.plant import rfj
+from jaxmon._src.plant.contact import surface_normal_xz
+from jaxmon._src.plant.control import Phase, contact_wrench, impedance, lies_flat, torque_control
+from jaxmon._src.plant.trajectory import Plan, plan, planar_chain, planar_ik, references
+
+#: status codes of a simulated scenario
+STATUS_OK, STATUS_DIVERGED, STATUS_INVALID = 0, 1, 2
+STATUS_NAMES = ("ok", "diverged", "invalid")
+#: joint speed above which a run counts as diverged [rad/s]
+DIVERGED_QD = 50.0
+
+
+class Log(NamedTuple):
+    """A simulated scenario at the 1 kHz rate.
+
+    Attributes:
+        t: [T] sample times.
+        q, qd, theta, tau_J, dtau_J: [T, n] sensor samples (noisy when the scenario asks).
+        r: [T, n] momentum observer residual (eq. 6).
+        q_d, qd_d: [T, n] post-impact joint reference (extended before t_d), eq. (14)'s qd_d.
+        contact_force: [T, n_c] true corner normal forces.
+        detected: [T] bool, the in-loop detector fired (eq. 9).
+        post: [T] bool, the controller has left the ante-impact mode (interim or post).
+        phase: [T] int, the controller mode (``jaxmon._src.plant.control.Phase``: ante, interim, post).
+        t_d: () desired impact time; q_d_impact: [n] q_d(t_d); r_b: [n] detection threshold.
+        status: () int: 0 ok, 1 diverged, 2 invalid (see ``STATUS_NAMES``).
+        plan: the reference-spreading plan (impact map result included).
+    """
+
+    t: jax.Array
+    q: jax.Array
+    qd: jax.Array
+    theta: jax.Array
+    tau_J: jax.Array
+    dtau_J: jax.Array
+    r: jax.Array
+    q_d: jax.Array
+    qd_d: jax.Array
+    contact_force: jax.Array
+    detected: jax.Array
+    post: jax.Array
+    phase: jax.Array
+    t_d: jax.Array
+    q_d_impact: jax.Array
+    r_b: jax.Array
+    status: jax.Array
+    plan: Plan
+
+
+_FLOAT_FIELDS = (
+    "alpha_deg", "x_imp", "beta_deg", "noise_q", "noise_qd", "noise_tau", "z_offset", "K_scale",
+    "k_contact_scale",
+)
+
+
+class _Carry(NamedTuple):
+    plant: rfj.PlantState
+    obs: object
+    det: object
+    phase: jax.Array  # control.Phase
+    t_first: jax.Array  # time of the first detected impact (inf before)
+    x_shift: jax.Array  # [2] re-anchoring of the post-impact reference's (x, z), set entering POST
+
+
+def believed_robot(robot: Robot, params: Params, config: SimConfig) -> Robot:
+    """The robot as its software believes it (``params.believed``): planner, controller and
+    observer use this one."""
+    b = params.believed
+    return robot.replace(B=b.B, K=b.K, D=b.D, pp=planar_params(robot.pp, b, config.robot))
+
+
+def plant_params(
+    robot: Robot, scenario: Scenario, config: SimConfig, params: Params | None = None
+) -> rfj.PlantParams:
+    """The TRUE plant of a scenario (``params.world``): the world's B, K (times the scenario's
+    K_scale), D and plate, its contact constants (k_c times k_contact_scale), the surface through
+    the desired impact point with inclination beta, raised by surface_dz + z_offset."""
+    params = resolve(params, config)
+    w = params.world
+    dt = config.jdtype
+    beta = jnp.asarray(scenario.beta_deg, dt) * DEG
+    point = jnp.stack([
+        params.task.x_origin + jnp.asarray(scenario.x_imp, dt),
+        params.task.z_imp + w.surface_dz + jnp.asarray(scenario.z_offset, dt),
+    ])  # fmt: skip
+    return rfj.PlantParams(
+        pp=planar_params(robot.pp, w.robot, config.robot),
+        B=w.robot.B,
+        K=w.robot.K * jnp.asarray(scenario.K_scale, dt),
+        D=w.robot.D,
+        surf_point=point,
+        normal=surface_normal_xz(beta),
+        k_c=w.k_c * jnp.asarray(scenario.k_contact_scale, dt),
+        c_hc=jnp.asarray(w.c_hc, dt),
+        delta0=w.delta0,
+    )
+
+
+def initial_state(robot: Robot, p: rfj.PlantParams, q0: jax.Array) -> rfj.PlantState:
+    """At rest at q0 with the springs pre-loaded by gravity: K (theta - q) = g(q)."""
+    g0 = planar.gravity(p.pp, q0)
+    z = jnp.zeros_like(q0)
+    return rfj.PlantState(q0, z, q0 + g0 / p.K, z)
+
+
+def _robot(config: SimConfig) -> Robot:
+    return load_robot(config.robot).astype(config.jdtype)
+
+
+@functools.partial(jax.jit, static_argnames=("config",))
+def _simulate(scenario: Scenario, config: SimConfig, params: Params | None = None) -> Log:
+    params = resolve(params, config)
+    params = astype(params, config.jdtype)
+    robot0 = _robot(config)
+    robot = believed_robot(robot0, params, config)  # the nominal model: plan, control, observer
+    dtype = config.jdtype
+    chain = planar_chain(robot)
+    n, N = robot.n, config.n_steps
+    t = jnp.arange(N, dtype=dtype) * config.dt
+    pl = plan(robot, scenario, config, params)
+    refs = references(robot, pl, t, params.task)
+    pparams = plant_params(robot0, scenario, config, params)
+    q0 = planar_ik(chain, pl.P0)
+    state0 = initial_state(robot, pparams, q0)
+
+    key = jax.random.PRNGKey(jnp.asarray(scenario.seed, jnp.uint32))
+    stds = jnp.stack(
+        [jnp.asarray(x, dtype) for x in (scenario.noise_q, scenario.noise_qd, scenario.noise_q, scenario.noise_tau)]
+    )
+    if config.sensor_noise:
+        noise = jax.random.normal(key, (N, 4, n), dtype) * stds[None, :, None]
+    else:
+        noise = jnp.zeros((N, 4, n), dtype)
+
+    ctl, mon = params.control, params.monitor
+    K_x = ctl.K_x
+    D_x = ctl.D_x
+    K_O = mon.K_O
+    r_b = jnp.broadcast_to(mon.r_b, (n,))
+    h = config.plant_dt
+    B_theta = robot.B / (1.0 + ctl.k_T)  # the motors as the torque loop shows them
+    cc_static = planar.chain_consts(load_robot(config.robot).pp)
+    cc_model = planar.with_last_body(cc_static, robot.pp)  # believed
+    cc_true = planar.with_last_body(cc_static, pparams.pp)  # world
+    half_length = 0.5 * abs(cc_static.corners[-1][0] - cc_static.corners[0][0])
+
+    def closed_loop_step(c: _Carry, xs):
+        tk, ax, av, aa, px, pv, pa, nz = xs
+        s = c.plant
+        # 1. sensors
+        tau_J_true = pparams.K * (s.theta - s.q)
+        q_m = s.q + nz[0]
+        qd_m = s.qd + nz[1]
+        th_m = s.theta + nz[2]
+        tau_J = tau_J_true + nz[3]
+        dtau_J = pparams.K * (s.theta_d - s.qd)
+        # model terms at the measured state, shared by observer and controller
+        terms = planar.model_terms(cc_model, q_m, qd_m, chain.phi0)
+        # 2. observer and detector (nominal model)
+        obs, r = observer_step(
+            robot, K_O, c.obs, tk, q_m, qd_m, tau_J, dtau_J,
+            model_terms=(terms.M, terms.CTqd_minus_g),
+        )
+        det, dout = detector_step(c.det, tk, r, r_b)
+        # 3. phase: ante -> interim at the first detected impact -> post once the plate lies
+        #    flat (estimated from the observer's wrench, J^T F = r) or t_interim after it
+        f_n, m_ext = contact_wrench(terms, r)
+        first = (c.phase == Phase.ANTE) & dout.impact
+        t_first = jnp.where(first, tk, c.t_first)
+        phase = jnp.where(first, Phase.INTERIM, c.phase)
+        since = tk - t_first
+        flat = lies_flat(f_n, m_ext, half_length, ctl.rho_flat, ctl.f_flat)
+        done = (flat & (since >= ctl.t_interim_min - 1e-9)) | (since >= ctl.t_interim - 1e-9)
+        to_post = (phase == Phase.INTERIM) & done
+        phase = jnp.where(to_post, Phase.POST, phase).astype(jnp.int32)
+        post = phase != Phase.ANTE
+        # re-anchoring (see jaxmon._src.plant.control): entering POST, the post-impact reference's (x, z)
+        # is moved onto the measured pose, so the position error left by the interim (the
+        # plate turning about its first corner) is not caught up by the tangential impedance
+        x_shift = jnp.where(to_post, terms.x[:2] - px[:2], c.x_shift)
+        px = px.at[:2].add(x_shift)
+        # 4. control
+        tau_cmd = impedance(
+            terms, phase, (ax, av, aa), (px, pv, pa), K_x, D_x, ctl.f_press,
+            ctl.D_phi_free, ctl.D_int, m_ext, ctl.k_m, ctl.k_m_post, B_theta, ctl.D_t_post,
+        )
+        tau_act = torque_control(tau_cmd, tau_J, ctl.k_T, dtau_J, ctl.k_S)
+        # 5. plant (and the contact forces at t_k)
+        s_next, F_now = rfj.integrate(cc_true, pparams, s, tau_act, h, config.substeps)
+        out = (q_m, qd_m, th_m, tau_J, dtau_J, r, F_now, dout.impact, post, phase, jnp.max(jnp.abs(s.qd)))
+        return _Carry(s_next, obs, det, phase, t_first, x_shift), out
+
+    def step(c: _Carry, xs):
+        # the physics' fusion barriers (jaxmon._src.perf) take the scan's time t_k: runtime, unbatched
+        with perf.fusion_barriers(xs[0]):
+            return closed_loop_step(c, xs)
+
+    if config.checkpoint:
+        step = jax.checkpoint(step)
+    carry0 = _Carry(
+        state0, observer_init(n, dtype), detector_init(n, dtype), jnp.zeros((), jnp.int32),
+        jnp.asarray(jnp.inf, dtype), jnp.zeros(2, dtype),
+    )
+    xs = (t, refs.ante_x, refs.ante_v, refs.ante_a, refs.post_x, refs.post_v, refs.post_a, noise)
+    _, outs = jax.lax.scan(step, carry0, xs)
+    q, qd, theta, tau_J, dtau_J, r, F, detected, post, phase, qd_max = outs
+
+    alpha = jnp.asarray(scenario.alpha_deg, dtype)
+    in_limits = jnp.all((refs.q_d >= robot.lower) & (refs.q_d <= robot.upper)) & jnp.all(
+        (q0 >= robot.lower) & (q0 <= robot.upper)
+    )
+    fields = [jnp.asarray(getattr(scenario, f), dtype) for f in _FLOAT_FIELDS]
+    beta = jnp.asarray(scenario.beta_deg, dtype)
+    noise_ok = (
+        (jnp.asarray(scenario.noise_q, dtype) >= 0)
+        & (jnp.asarray(scenario.noise_qd, dtype) >= 0)
+        & (jnp.asarray(scenario.noise_tau, dtype) >= 0)
+    )
+    scales_ok = (jnp.asarray(scenario.K_scale, dtype) > 0) & (jnp.asarray(scenario.k_contact_scale, dtype) > 0)
+    params_finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree_util.tree_leaves(params)]))
+    invalid = (
+        ~params_finite
+        | ~jnp.all(jnp.isfinite(jnp.stack(fields)))
+        | ~(jnp.abs(beta) < 60.0)
+        | ~noise_ok
+        | ~scales_ok
+        | ~((alpha > 0) & (alpha < 180))
+        | ~jnp.all(jnp.isfinite(refs.q_d))
+        | ~jnp.all(jnp.isfinite(refs.qd_d))
+        | ~jnp.all(jnp.isfinite(pl.qd_plus))
+        | ~in_limits
+    )
+    diverged = ~jnp.all(jnp.isfinite(q)) | ~jnp.all(jnp.isfinite(r)) | (jnp.max(qd_max) > DIVERGED_QD)
+    status = jnp.where(invalid, STATUS_INVALID, jnp.where(diverged, STATUS_DIVERGED, STATUS_OK))
+    return Log(
+        t=t, q=q, qd=qd, theta=theta, tau_J=tau_J, dtau_J=dtau_J, r=r, q_d=refs.q_d, qd_d=refs.qd_d,
+        contact_force=F, detected=detected, post=post, phase=phase, t_d=jnp.asarray(params.task.t_d, dtype),
+        q_d_impact=pl.q_imp, r_b=r_b, status=status.astype(jnp.int32), plan=pl,
+    )
+
+
+def _is_concrete(tree) -> bool:
+    return not any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(tree))
+
+
+def simulate(scenario: Scenario, config: SimConfig | None = None, params: Params | None = None) -> Log:
+    """Simulate one scenario's closed loop; returns its 1 kHz ``Log``.
+
+    Args:
+        scenario: the ``jm.Scenario`` (traced).
+        config: the static ``jm.SimConfig`` (default ``SimConfig()``).
+        params: the physical numbers, ``jm.Params`` (traced: vmap over it, differentiate with
+            respect to it, change it without a recompile); None: ``jm.default_params(config)``.
+
+    Called with concrete values, bad scenario or params values (alpha outside (0, 180), NaN, an
+    unreachable impact location, a negative stiffness) raise ``ValueError``; under jit / vmap
+    nothing is raised and the log's ``status`` says ``invalid`` (2) instead, so a sweep never
+    classifies such a scenario silently.
+    """
+    config = config or SimConfig()
+    params = resolve(params, config)
+    if _is_concrete(scenario) and _is_concrete(params):
+        scenario.validate(config)
+        validate(params, n=3)
+        noisy = any(float(getattr(scenario, f)) > 0 for f in ("noise_q", "noise_qd", "noise_tau"))
+        config = config.replace(sensor_noise=noisy)
+        log = _simulate(scenario, config, params)
+        if int(log.status) == STATUS_INVALID:
+            raise ValueError(
+                f"scenario alpha_deg={scenario.alpha_deg}, x_imp={scenario.x_imp}, "
+                f"beta_deg={scenario.beta_deg} is not feasible: its reference trajectory leaves "
+                "the planar Panda's workspace or joint limits (x_imp allowed roughly 0.15 .. 0.45 m)"
+            )
+        return log
+    return _simulate(scenario, config, params)
+
+
+def classify(tuning, log: Log, *, max_window: int | None = None):
+    """Algorithm 1 over a simulated log: ``jm.run_monitor`` on its r, q, qd, qd_d (jit/vmap-able).
+
+    Returns the ``MonitorOutput`` (``impact``, ``inst``, ``post``, ``lb``, ``ub``, ``detected``,
+    ``verdict``, ``margin`` ...). A log whose ``status`` is not ok should not be classified: a
+    sweep reports such scenarios as diverged / invalid instead.
+    """
+    from jaxmon._src.monitor.monitor import run_monitor
+
+    return run_monitor(
+        tuning, log.t, log.r, log.q, log.qd, log.qd_d, log.t_d, log.q_d_impact, log.r_b,
+        max_window=max_window,
+    )
