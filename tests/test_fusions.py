@@ -10,8 +10,12 @@ what the speed issue (14) drives down. Counted when this test was written (jax 0
 14): 113 fusions in the step + 45 in the substep body (x 9) + 30 in the monitor + 4 in the
 margin = 552 per step; 11 sin + 11 cos per substep where the planar chain needs 3 + 3 (the
 paper sweep's block of 256 with 3 tunings: 115 + 45 x 9). Since the fusion barrier moved behind
-jaxmon._src.perf's seam (issue 13), the substep body has 44 (543 per step). Lower counts pass (then
-lower the numbers here); more than today's + SLACK fail.
+jaxmon._src.perf's seam (issue 13), the substep body has 44 (543 per step). Since the planar
+chain's cos / sin are a fusion point of their own (issue 14: XLA had duplicated one angle's sin
+and cos into each of the ten fusions of the joint origins and centres of mass), the substep
+computes 3 sin + 3 cos, the minimum, in 48 fusions, and the step has 128: 594 per step, more but
+cheaper passes (the paper sweep computes ~8 % faster). Lower counts pass (then lower the numbers
+here); more than today's + SLACK fail.
 """
 
 from __future__ import annotations
@@ -22,11 +26,11 @@ import subprocess
 import sys
 
 #: today's counts (see the module docstring)
-STEP_FUSIONS = 113
-SUBSTEP_FUSIONS = 44
+STEP_FUSIONS = 128
+SUBSTEP_FUSIONS = 48
 MONITOR_FUSIONS = 30
 MARGIN_FUSIONS = 4
-SUBSTEP_SIN = SUBSTEP_COS = 11
+SUBSTEP_SIN = SUBSTEP_COS = 3
 #: allowed growth per loop: a few fusions of a small model change, not a new chain of kernels
 SLACK = 4
 

@@ -87,11 +87,12 @@ def test_fusion_barrier_survives_compilation(planar):
     """Every fusion barrier of the plant stays in the optimised HLO, and does its job.
 
     As the closed loop calls it: vmapped over a block, inside ``perf.fusion_barriers`` with an
-    unbatched, traced counter. Each substep has two barriers (after the kinematics, before the
-    solve): the first substep's and the fori_loop body's give 4 conditionals. The control is the
-    same function outside ``perf.fusion_barriers`` (``perf.barrier`` an identity): no
-    conditional at all (so the 4 are the barriers), and XLA duplicates sin / cos into the
-    consumer fusions (here 78 against 22 with the barriers, jax 0.10.2); at least twice as many
+    unbatched, traced counter. Each substep has three barriers (the chain's cos / sin, the
+    kinematics, before the solve): the first substep's and the fori_loop body's give 6
+    conditionals. The control is the same function outside ``perf.fusion_barriers``
+    (``perf.barrier`` an identity): no conditional at all (so the 6 are the barriers), and XLA
+    duplicates sin / cos into the consumer fusions (78 without the barriers; with them each
+    substep computes the chain's cos / sin once: 6 in all, jax 0.10.2); at least twice as many
     is required.
     """
     cc = planar_mod.chain_consts(planar.pp)
@@ -111,6 +112,6 @@ def test_fusion_barrier_survives_compilation(planar):
     n_cond, n_trig = counts(True)
     n_cond0, n_trig0 = counts(False)
     assert n_cond0 == 0, n_cond0
-    assert n_cond == 4, n_cond
+    assert n_cond == 6, n_cond
     assert 2 * n_trig <= n_trig0, (n_trig, n_trig0)
     assert not perf._stack()  # the block ended with the trace

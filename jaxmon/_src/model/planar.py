@@ -169,6 +169,7 @@ def chain(c: Any, q: list) -> Chain:
         psi.append(acc)
         cps.append(jnp.cos(acc))
         sps.append(jnp.sin(acc))
+    cps, sps = perf.barrier((cps, sps))
     o = [(c.o0[0] + 0.0 * q[0], c.o0[1] + 0.0 * q[0])]
     com = []
     for i in range(n):
