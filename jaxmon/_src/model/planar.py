@@ -320,7 +320,8 @@ def model_terms(c: Any, q: jax.Array, qd: jax.Array, phi0) -> ModelTerms:
     ql = [q[i] for i in range(n)]
     qdl = [qd[i] for i in range(n)]
     kin = chain(c, ql)
-    cps, sps, o, com = perf.barrier((kin.cps, kin.sps, kin.o, kin.com))
+    o, com = perf.barrier((kin.o, kin.com))  # cos / sin: already a fusion point of chain
+    cps, sps = kin.cps, kin.sps
     M = mass(c, o, com)
     hb = bias(c, o, com, qdl)
     Mdot = mass_rate(c, ql, qdl)

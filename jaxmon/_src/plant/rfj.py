@@ -113,7 +113,8 @@ def _step(c, p: PlantParams, x: tuple, tau: tuple, h) -> tuple:
     n = len(c.mass)
     q, qd, th, thd = x[:n], x[n : 2 * n], x[2 * n : 3 * n], x[3 * n :]
     kin = planar.chain(c, q)
-    cps, sps, o, com = perf.barrier((kin.cps, kin.sps, kin.o, kin.com))
+    o, com = perf.barrier((kin.o, kin.com))  # cos / sin: already a fusion point of chain
+    cps, sps = kin.cps, kin.sps
     M = planar.mass(c, o, com)
     hb = planar.bias(c, o, com, qd)
     forces, tau_ext = _contact(c, p, planar.Chain(kin.psi, cps, sps, o, com), qd)
