@@ -103,7 +103,7 @@ def main(argv: list[str] | None = None) -> int:
     args = _parse(argv)
     import jax
 
-    from jaxmon._src.analysis.sweep import setup_runtime
+    from jaxmon.runtime import setup_runtime
 
     setup_runtime(split_cpu=False)
     import jax.numpy as jnp

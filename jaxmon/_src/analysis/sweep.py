@@ -75,8 +75,6 @@ from jaxmon._src.monitor.tuning import (
 from jaxmon._src.plant.simulate import STATUS_NAMES, STATUS_OK, _simulate, classify
 from jaxmon.runtime import (
     check_sweep_memory,
-    enable_compilation_cache,  # noqa: F401  (jaxmon._src.analysis.sweep.enable_compilation_cache, as before)
-    setup_runtime,  # noqa: F401  (jaxmon._src.analysis.sweep.setup_runtime, as before)
     sweep_devices,
 )
 
