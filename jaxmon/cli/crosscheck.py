@@ -12,11 +12,11 @@ from collections.abc import Sequence
 
 from jaxmon._src.analysis.crosscheck import (
     SCENARIOS,
+    Mjx,
     Row,
-    _label,
-    _Mjx,
     check_scenario,
     plot_impact,
+    scenario_label,
     write_csv,
 )
 from jaxmon.cli import UsageError
@@ -66,14 +66,14 @@ def run(args: argparse.Namespace) -> int:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise UsageError(f"--out {args.out!r}: {exc.strerror}") from None
-    runner = None if args.no_mjx else _Mjx()
+    runner = None if args.no_mjx else Mjx()
     t0 = time.perf_counter()
     rows: list[Row] = []
     for a, x, b in scenarios:
         res = check_scenario(a, x, b, use_mjx=runner is not None, mjx_runner=runner)
         rows += res.rows
         if not args.no_plots:
-            lab = _label(a, x, b)
+            lab = scenario_label(a, x, b)
             plot_impact(lab, res.traces, out / f"impact_alpha{a:g}_beta{b:+g}.png")
     write_csv(rows, out / "crosscheck.csv")
     n_pass = sum(r.passed for r in rows)

@@ -11,10 +11,10 @@ from jaxmon._src.analysis.grids import get_grid
 from jaxmon._src.analysis.sweep import check_out_dir
 from jaxmon._src.analysis.tune import (
     TuneError,
-    _check_request,
-    _gname,
-    _resolve_base,
     check_band,
+    check_request,
+    grid_name,
+    resolve_base,
     tune,
     write_outputs,
 )
@@ -84,7 +84,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         grid = get_grid(args.grid)
         band = check_band(args.band, grid)
-        _, base_t = _resolve_base(args.base)
+        _, base_t = resolve_base(args.base)
     except (ValueError, TuneError) as exc:
         raise UsageError(str(exc)) from None
     if args.seeds < 1:
@@ -101,7 +101,7 @@ def run(args: argparse.Namespace) -> int:
 
     setup_runtime(x64=True, cpu_devices=args.cpu_devices, cache=not args.no_cache)
     try:  # refused before anything is allocated or written (the devices count in the estimate)
-        _check_request(grid, args.seeds, config, base_t, args.a, args.m_max, args.m_c, args.xi,
+        check_request(grid, args.seeds, config, base_t, args.a, args.m_max, args.m_c, args.xi,
                        args.per_joint_e_m)
         check_out_dir(out)
     except ValueError as exc:  # TuneError, SweepInputError
@@ -122,7 +122,7 @@ def run(args: argparse.Namespace) -> int:
         return (f"strip {s['strip_width_deg']:g} deg"
                 + (f", 0 % from beta {fz:g}" if fz is not None else ", never 0 %"))
 
-    print(f"band |beta| <= {band:g} deg on grid {_gname(grid)} ({r['scenarios']} scenarios; "
+    print(f"band |beta| <= {band:g} deg on grid {grid_name(grid)} ({r['scenarios']} scenarios; "
           f"{r['search']['feasible']} of {r['search']['candidates']} candidates feasible): "
           f"always Expected for beta {ae[0]:g} .. {ae[1]:g} deg; negative side: {side(neg)}; "
           f"positive side: {side(pos)}; verified ({r['verify_mismatches']} mismatches)")

@@ -123,7 +123,7 @@ def _finish(row: Row, tol_key: str, abs_err: float | None = None) -> Row:
     return row
 
 
-def _label(alpha: float, x_imp: float, beta: float) -> str:
+def scenario_label(alpha: float, x_imp: float, beta: float) -> str:
     return f"alpha={alpha:g} x_imp={x_imp:g} beta={beta:+g}"
 
 
@@ -293,7 +293,7 @@ def mujoco_run(model, info, data, n: int, ctrl: np.ndarray | None = None, hc=Non
 # --------------------------------------------------------------------------------------------
 
 
-class _Mjx:
+class Mjx:
     """MJX runners with one compilation per (scene, step count)."""
 
     def __init__(self):
@@ -409,7 +409,7 @@ def check_scenario(
     from jaxmon._src.plant.simulate import initial_state
     from jaxmon._src.plant.trajectory import planar_chain, planar_ik, planar_jacobian
 
-    lab = _label(alpha, x_imp, beta)
+    lab = scenario_label(alpha, x_imp, beta)
     robot, config, pl, p, q0 = _setup(alpha, x_imp, beta)
     rows: list[Row] = []
     traces: dict = {}

@@ -119,7 +119,7 @@ def _n_values(values: Any, default: Sequence, extra: Any) -> tuple[int, float]:
     return len(set(f)), top if math.isfinite(top) else 0.0
 
 
-def _check_request(grid: Grid, seeds: Any, config: SimConfig, base_t: Tuning, a: Any,
+def check_request(grid: Grid, seeds: Any, config: SimConfig, base_t: Tuning, a: Any,
                    m_max: Any, m_c: Any, xi: Any, per_joint: bool) -> None:
     """:func:`check_tune_memory` of a whole :func:`tune` run before it simulates (bad seeds are
     left to :func:`simulate_logs`'s message)."""
@@ -183,20 +183,20 @@ def check_band(band: Any, grid: Grid) -> float:
     top = float(np.max(np.abs(betas)))
     if b > top:
         raise TuneError(
-            f"band {b:g} deg cannot be reached on grid {_gname(grid)}: its |beta| goes up to "
+            f"band {b:g} deg cannot be reached on grid {grid_name(grid)}: its |beta| goes up to "
             f"{top:g} deg only (allowed: 0 .. {top:g})"
         )
     if not np.any(np.abs(betas) <= b * (1 + 1e-9)):
-        raise TuneError(f"band {b:g} deg holds no beta of grid {_gname(grid)} "
+        raise TuneError(f"band {b:g} deg holds no beta of grid {grid_name(grid)} "
                         f"(betas {', '.join(f'{x:g}' for x in betas)})")
     return b
 
 
-def _gname(grid: Grid) -> str:
+def grid_name(grid: Grid) -> str:
     return grid.name if grid.name in GRID_NAMES else pathlib.Path(grid.name).name
 
 
-def _resolve_base(base: str | os.PathLike | Tuning) -> tuple[str, Tuning]:
+def resolve_base(base: str | os.PathLike | Tuning) -> tuple[str, Tuning]:
     from jaxmon._src.analysis.sweep import SweepInputError, resolve_tunings
 
     try:
@@ -250,7 +250,7 @@ def tune(
         TuneError: bad band / grid / search values, or no candidate of the search reaches 100 %
             Expected over the band (e.g. an in-band scenario that never reaches a verdict).
     """
-    base_name, base_t = _resolve_base(base)
+    base_name, base_t = resolve_base(base)
     if logs is None:
         config = config or SimConfig()
         try:
@@ -259,7 +259,7 @@ def tune(
             raise TuneError(str(exc)) from None
         band = check_band(band, g)
         # the whole run (logs and thresholds) refused before anything is allocated
-        _check_request(g, seeds, config, base_t, a, m_max, m_c, xi, per_joint_e_m)
+        check_request(g, seeds, config, base_t, a, m_max, m_c, xi, per_joint_e_m)
         logs = simulate_logs(g, seeds, config=config, progress=progress)
     else:
         band = check_band(band, logs.grid)
@@ -333,7 +333,7 @@ def tune(
         worst = min(r["in_band_never_decided"] for r in record)
         raise TuneError(
             f"no tuning of the search reaches 100 % Expected for |beta| <= {band:g} deg on grid "
-            f"{_gname(logs.grid)}: at least {worst} in-band scenario(s) never reach a verdict "
+            f"{grid_name(logs.grid)}: at least {worst} in-band scenario(s) never reach a verdict "
             "(no impact detected, or the log ends less than xi after it)"
         )
     _, cand, thr, exp_pred = best
