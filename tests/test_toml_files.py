@@ -157,3 +157,13 @@ def test_cli_bad_file_exit_2_one_line(tmp_path, capsys, flag, content, match):
     err = capsys.readouterr().err
     assert rc == 2
     assert err.count("\n") == 1 and "Traceback" not in err and path in err and match in err, err
+
+
+def test_load_tuning_names_a_missing_file_and_the_paper_names(tmp_path):
+    """A missing tuning file: FileNotFoundError naming it; a paper name points to jm.tuning."""
+    import jaxmon as jm
+
+    with pytest.raises(FileNotFoundError, match="nope.toml"):
+        jm.load_tuning(tmp_path / "nope.toml")
+    with pytest.raises(FileNotFoundError, match=r"jaxmon\.tuning\('fig7b'\)"):
+        jm.load_tuning("fig7b")

@@ -303,7 +303,9 @@ def load_tuning(path: str | pathlib.Path) -> Tuning:
     try:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
-        raise
+        hint = (f"; {str(path)!r} is one of the paper's tunings: jaxmon.tuning({str(path)!r})"
+                if str(path) in TUNING_NAMES else "")
+        raise FileNotFoundError(f"tuning file {str(path)!r} not found{hint}") from None
     except (OSError, UnicodeDecodeError) as exc:
         why = getattr(exc, "strerror", None) or exc
         raise ValueError(f"{path}: not readable TOML ({why})") from None
