@@ -2,22 +2,28 @@
 
     python experiments/damping_robustness.py [--out DIR] [--scales S,S,...] [--variants NAME,...]
 
-The TRUE joint damping ``world.robot.D`` is scaled by 1.0 .. 0.4 while the robot's model
+The TRUE joint damping ``world.robot.D`` is scaled by 1.5 .. 0.4 while the robot's model
 (``believed``) stays nominal, and the closed loop is run noise-free at two scenarios. Variants,
 each isolating one path:
 
 - ``defaults``: the calibrated loop;
 - ``believed_follows``: the believed damping scaled WITH the world's (no model error, only a
-  less damped joint);
+  differently damped joint);
 - ``k_m_post_0``: the post mode's contact-moment feedback off (``control.k_m_post = 0``);
-- ``k_S_0.01`` / ``k_S_0.02``: the torque loop's derivative term on.
+- ``no_dead_band`` / ``D_phi_post_low`` / ``k_S_0``: one of the third calibration's three
+  robustness devices removed (``rho_post = 0``; the post mode's orientation damping D_phi_post
+  = the interim's D_phi_free; the torque loop's derivative gain k_S = 0);
+- ``without_all_three``: all three removed, the post mode of the second calibration.
 
-Measured (see README, "Known limits"): ``k_m_post_0`` stays stable down to D x 0.4,
-``believed_follows`` down to 0.6 (at 0.4 it oscillates, 3-4 rad/s, without diverging); the
-defaults oscillate at 0.8 and diverge at 0.6. The destabilising path is the MODEL ERROR through the
-observer: its residual r carries (D_believed - D_true) (theta_d - q_d), the contact moment
-estimated from r is fed back with k_m_post after the impact, and the torque loop amplifies the
-commanded torque (1 + k_T) = 12.9 times at the joints' elastic modes.
+Measured (see README, "Known limits"): the defaults stay ok from D x 1.5 down to 0.6 (at 0.4 the
+alpha 60 / beta -4 run diverges and the alpha 90 / beta 0 one oscillates, 5.5 rad/s);
+``without_all_three`` oscillates at 1.5 (4-9 rad/s) and 0.8 (0.4 rad/s) and diverges at 0.6, as
+the second calibration's loop did; ``D_phi_post_low`` diverges at 0.6 too (the post mode's
+orientation damping is the device that matters), ``k_S_0`` and ``no_dead_band`` only at 0.4.
+The destabilising path is the MODEL ERROR through the observer: its residual r carries
+(D_believed - D_true) (theta_d - q_d), the contact moment estimated from r is fed back with
+k_m_post after the impact, and the joint torque loop amplifies the commanded torque (1 + k_T)
+times: the plate rocks on its two corners with a growing amplitude.
 
 Writes DIR/damping_robustness.csv (default out/damping_robustness): variant, scenario, D scale,
 status (0 ok, 1 diverged) and max |qd - qd_d| over the last 0.1 s.
@@ -30,14 +36,18 @@ import csv
 import pathlib
 import sys
 
-SCALES = (1.0, 0.8, 0.6, 0.4)
+SCALES = (1.5, 1.0, 0.8, 0.6, 0.4)
 SCENARIOS = ((90.0, 0.3, 0.0), (60.0, 0.3, -4.0))
+#: {leaf: value}; a string value names the leaf whose value is copied
 VARIANTS = {
     "defaults": {},
     "believed_follows": {"believed_follows": True},
     "k_m_post_0": {"control.k_m_post": 0.0},
-    "k_S_0.01": {"control.k_S": 0.01},
-    "k_S_0.02": {"control.k_S": 0.02},
+    "no_dead_band": {"control.rho_post": 0.0},
+    "D_phi_post_low": {"control.D_phi_post": "control.D_phi_free"},
+    "k_S_0": {"control.k_S": 0.0},
+    "without_all_three": {"control.rho_post": 0.0, "control.D_phi_post": "control.D_phi_free",
+                          "control.k_S": 0.0},
 }
 
 
@@ -87,7 +97,7 @@ def main(argv: list[str] | None = None) -> int:
         p0 = base
         for leaf, v in var.items():
             if leaf != "believed_follows":
-                p0 = set_leaf(p0, leaf, np.asarray(v))
+                p0 = set_leaf(p0, leaf, get_leaf(base, v) if isinstance(v, str) else np.asarray(v))
         for a, x, b in SCENARIOS:
             for s in scales:
                 p = set_leaf(p0, "world.robot.D", get_leaf(p0, "world.robot.D") * s)

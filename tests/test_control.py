@@ -22,7 +22,8 @@ from jaxmon._src.plant.control import contact_wrench, impedance, lies_flat, torq
 RTOL = 1e-12
 K_X = np.array([900.0, 1200.0, 60.0])
 D_X = np.array([60.0, 80.0, 4.0])
-GAINS = dict(f_press=15.0, D_phi_free=3.0, D_int=45.0, k_m=0.7, k_m_post=0.4, D_t_post=25.0)
+GAINS = dict(f_press=15.0, D_phi_free=3.0, D_int=45.0, k_m=0.7, k_m_post=0.4, D_t_post=25.0,
+             D_phi_post=7.0)
 B_THETA = np.array([0.3, 0.23, 0.1])
 
 
@@ -44,12 +45,12 @@ def _np(terms):
     return {k: np.asarray(v) for k, v in terms._asdict().items()}
 
 
-def _tau(terms, phase, ante, post, m_ext=0.0):
+def _tau(terms, phase, ante, post, m_ext=0.0, m_dead=0.0):
     f = jax.jit(impedance)
     return np.asarray(
         f(terms, jnp.asarray(int(phase), jnp.int32), ante, post, jnp.asarray(K_X), jnp.asarray(D_X),
           GAINS["f_press"], GAINS["D_phi_free"], GAINS["D_int"], m_ext, GAINS["k_m"],
-          GAINS["k_m_post"], jnp.asarray(B_THETA), GAINS["D_t_post"])
+          GAINS["k_m_post"], jnp.asarray(B_THETA), GAINS["D_t_post"], m_dead, GAINS["D_phi_post"])
     )  # fmt: skip
 
 
@@ -118,7 +119,7 @@ def test_post_presses_with_constant_force(terms, rng):
     m_ext = -0.8
     th, nh = _frame(t["x"][2])
     F_xz = nh * (-GAINS["f_press"] - D_X[1] * (nh @ t["xd"][:2]))
-    F_phi = GAINS["k_m_post"] * m_ext - GAINS["D_phi_free"] * t["xd"][2]
+    F_phi = GAINS["k_m_post"] * m_ext - GAINS["D_phi_post"] * t["xd"][2]
     F = np.array([*F_xz, F_phi])
     tau = _tau(terms, jm.Phase.POST, ante, post, m_ext)
     np.testing.assert_allclose(tau, t["J"].T @ F + _feedforward(t, ap), rtol=RTOL)
@@ -128,6 +129,23 @@ def test_post_presses_with_constant_force(terms, rng):
     F2 = np.array([*(th * (th @ e) + F_xz), F_phi])
     tau2 = _tau(terms, jm.Phase.POST, ante, post2, m_ext)
     np.testing.assert_allclose(tau2, t["J"].T @ F2 + _feedforward(t, ap), rtol=RTOL)
+
+
+@pytest.mark.parametrize("m_ext, m_dead, fed_back", [
+    (-0.8, 0.5, -0.3), (0.8, 0.5, 0.3), (0.4, 0.5, 0.0), (-0.5, 0.5, 0.0), (0.8, 0.0, 0.8),
+])  # fmt: skip
+def test_post_moment_dead_band(terms, rng, m_ext, m_dead, fed_back):
+    """The post mode feeds back only the moment beyond its dead band (closed form), and the
+    interim mode ignores the band."""
+    t = _np(terms)
+    ante, _ = _refs(rng, t)
+    post = (t["x"], t["xd"], rng.normal(size=3))
+    F_xz = _frame(t["x"][2])[1] * (-GAINS["f_press"] - D_X[1] * (_frame(t["x"][2])[1] @ t["xd"][:2]))
+    F = np.array([*F_xz, GAINS["k_m_post"] * fed_back - GAINS["D_phi_post"] * t["xd"][2]])
+    tau = _tau(terms, jm.Phase.POST, ante, post, m_ext, m_dead)
+    np.testing.assert_allclose(tau, t["J"].T @ F + _feedforward(t, post[2]), rtol=RTOL, atol=1e-12)
+    np.testing.assert_array_equal(_tau(terms, jm.Phase.INTERIM, ante, post, m_ext, m_dead),
+                                  _tau(terms, jm.Phase.INTERIM, ante, post, m_ext, 0.0))
 
 
 @pytest.mark.parametrize("phi", [0.0, 0.12, -0.3])

@@ -1,10 +1,11 @@
-"""experiments/damping_robustness.py: the measured path of the loop's damping-error instability.
+"""experiments/damping_robustness.py: the loop under a joint-damping model error (issue 12).
 
 Independent reference: none (a characterisation of the calibrated defaults, README "Known
-limits"). It pins the diagnosis: at a true joint damping 40 % below the believed one the
-calibrated loop diverges, while the same less damped joint WITHOUT the model error (believed
-damping scaled with it), or with the post mode's moment feedback off, stays ok. When a fix makes
-``defaults`` stable this test is to be updated with the README.
+limits"). It pins the result of the third calibration: at a true joint damping 40 % below the
+believed one the calibrated loop stays ok, as does the same less damped joint WITHOUT the model
+error (believed damping scaled with it) and the loop with the post mode's moment feedback off;
+without the three robustness devices (the post mode's orientation damping D_phi_post, its
+dead band rho_post and the torque loop's k_S) the same model error diverges, as round 2's loop did.
 """
 
 from __future__ import annotations
@@ -26,15 +27,14 @@ def _load():
 
 def test_damping_error_path(tmp_path):
     mod = _load()
-    assert mod.main(["--out", str(tmp_path), "--scales", "1.0,0.6",
-                     "--variants", "defaults,believed_follows,k_m_post_0"]) == 0
+    variants = ("defaults", "believed_follows", "k_m_post_0", "without_all_three")
+    assert mod.main(["--out", str(tmp_path), "--scales", "1.0,0.6", "--variants", ",".join(variants)]) == 0
     rows = list(csv.DictReader(open(tmp_path / "damping_robustness.csv")))
     status = {(r["variant"], r["scenario"], float(r["D_scale"])): int(r["status"]) for r in rows}
-    scen = "alpha 90 x_imp 0.3 beta 0"
-    assert all(status[(v, scen, 1.0)] == 0 for v in ("defaults", "believed_follows", "k_m_post_0"))
-    assert status[("defaults", scen, 0.6)] == 1
-    assert status[("believed_follows", scen, 0.6)] == 0
-    assert status[("k_m_post_0", scen, 0.6)] == 0
+    for scen in ("alpha 90 x_imp 0.3 beta 0", "alpha 60 x_imp 0.3 beta -4"):
+        assert all(status[(v, scen, 1.0)] == 0 for v in variants), scen
+        assert all(status[(v, scen, 0.6)] == 0 for v in ("defaults", "believed_follows", "k_m_post_0")), scen
+        assert status[("without_all_three", scen, 0.6)] == 1, scen
 
 
 def test_bad_arguments(capsys):

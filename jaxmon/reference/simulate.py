@@ -27,7 +27,9 @@ plant steps with the motor torque held. At step k, t_k = k dt (k = 0 .. n_steps 
              F_phi = k_m m - D_phi_free phid;
    POST:     F_xz = t (t . [K_x (x_p + s - x) + D_t_post (v_p - xd)]_xz)
                     + n (-f_press - D_x[1] n . xd_xz),
-             F_phi = k_m_post m - D_phi_free phid,
+             F_phi = k_m_post dz(m, rho_post (L/2) max(f_n, 0)) - D_phi_post phid,
+             dz(m, w) = 0 for |m| <= w, m - w sign(m) beyond (the moment fed back only while a
+             corner unloads),
 
    where s = (x - x_p)_xz at the step that entered POST (0 before: the post-impact reference is
    re-anchored once on the measured pose);
@@ -147,6 +149,8 @@ _MODE_CONSTANTS = (
     "D_int",
     "k_m",
     "k_m_post",
+    "rho_post",
+    "D_phi_post",
     "D_t_post",
     "rho_flat",
     "f_flat",
@@ -210,6 +214,8 @@ class SimConfig:
     D_int: float = _D["D_int"]
     k_m: float = _D["k_m"]
     k_m_post: float = _D["k_m_post"]
+    rho_post: float = _D["rho_post"]
+    D_phi_post: float = _D["D_phi_post"]
     D_t_post: float = _D["D_t_post"]
     rho_flat: float = _D["rho_flat"]
     f_flat: float = _D["f_flat"]
@@ -643,6 +649,7 @@ def _run(robot, ch, sc, cfg, pl, refs, t, q0, z, true_robot=None, surface_dz=0.0
     B_theta = [float(robot.B[i]) / (1.0 + k_T) for i in rn]  # motors as the torque loop shows them
     D_int, D_phi_free, k_m, k_m_post = cfg.D_int, cfg.D_phi_free, cfg.k_m, cfg.k_m_post
     D_t_post = cfg.D_t_post
+    rho_post, D_phi_post = cfg.rho_post, cfg.D_phi_post
     t_int, t_int_min, rho_flat, f_flat = cfg.t_interim, cfg.t_interim_min, cfg.rho_flat, cfg.f_flat
     half_length = plate_half_length(ch)
     ante = [
@@ -727,12 +734,14 @@ def _run(robot, ch, sc, cfg, pl, refs, t, q0, z, true_robot=None, surface_dz=0.0
                     xa, va, _ = ante[k]
                     ax, az = (K_x[i] * (xa[i] - X[i]) + D_int * (va[i] - Xd[i]) for i in range(2))
                     f_nrm = -tz * ax + tx * az
-                    k_phi = k_m
+                    F_phi = k_m * m_c - D_phi_free * Xd[2]
                 else:
                     f_nrm = -f_press - D_x[1] * (-tz * Xd[0] + tx * Xd[1])
-                    k_phi = k_m_post
-                F = [tx * e_t - tz * f_nrm, tz * e_t + tx * f_nrm,
-                     k_phi * m_c - D_phi_free * Xd[2]]  # fmt: skip
+                    # the moment beyond the dead band: a corner unloading
+                    w = rho_post * half_length * max(f_n, 0.0)
+                    m_out = m_c - w if m_c > w else (m_c + w if m_c < -w else 0.0)
+                    F_phi = k_m_post * m_out - D_phi_post * Xd[2]
+                F = [tx * e_t - tz * f_nrm, tz * e_t + tx * f_nrm, F_phi]
             qdd_ref = solve(J, [a_ref[i] - Jdq[i] for i in range(3)])
             tau_cmd = [
                 sum(J[a][j] * F[a] for a in range(3))

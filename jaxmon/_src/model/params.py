@@ -88,8 +88,8 @@ class Control:
     """The impedance controller, its modes and the joint torque loop (jaxmon/_src/plant/control.py).
 
     Attributes: ``K_x`` [3], ``D_x`` [3], ``f_press``, ``k_T``, ``t_interim``, ``t_interim_min``,
-    ``D_int``, ``rho_flat``, ``f_flat``, ``k_m``, ``k_m_post``, ``D_phi_free``, ``D_t_post``,
-    ``k_S``: see jaxmon/models/closed_loop.toml [control].
+    ``D_int``, ``rho_flat``, ``f_flat``, ``k_m``, ``k_m_post``, ``rho_post``, ``D_phi_post``,
+    ``D_phi_free``, ``D_t_post``, ``k_S``: see jaxmon/models/closed_loop.toml [control].
     """
 
     K_x: Any
@@ -103,6 +103,8 @@ class Control:
     f_flat: Any
     k_m: Any
     k_m_post: Any
+    rho_post: Any
+    D_phi_post: Any
     D_phi_free: Any
     D_t_post: Any
     k_S: Any

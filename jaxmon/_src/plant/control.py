@@ -26,10 +26,22 @@ spreading", ACC 2022, and "... through time-invariant reference spreading", 2022
 - POST: the post-impact reference tangentially to the plate, a constant force ``f_press`` into
   the surface along the plate's normal (measured orientation, i.e. the surface's once the plate
   lies flat), damping ``D_x[1]`` of the normal velocity, and the orientation compliant with the
-  moment feedback ``k_m_post``:
+  moment feedback ``k_m_post`` outside a dead band:
 
       F_xz = t (t . [K_x (x_p + s - x) + D_t_post (v_p - xd)]_xz) + n (-f_press - D_x[1] n . xd_xz),
-      F_phi = k_m_post m - D_phi_free phid,
+      F_phi = k_m_post dz(m, rho_post (L/2) max(f_n, 0)) - D_phi_post phid,
+      dz(m, w) = m - clip(m, -w, w),
+
+  so the moment is fed back only while the centre of pressure |m| / f_n lies outside the
+  central ``rho_post`` of the plate's half-length L/2, i.e. while a corner unloads. In steady
+  two-corner contact the estimated moment is small and mostly the observer's model error (a
+  joint damping that is not the believed one puts (D_believed - D) (theta_d - q_d) into r);
+  fed back there, the torque loop amplified it (1 + k_T) times at the joints' elastic modes
+  and the loop went unstable for a true damping 20 % off the believed one (README, "Known
+  limits"). The dead band removes that small-signal path; the righting of an unloading corner
+  stays. The orientation damping ``D_phi_post`` is the post mode's own (the interim's
+  ``D_phi_free`` limits how fast the plate turns onto the surface, so it is low): it damps
+  the plate's rocking on its two corners, the mode that grew when the loop went unstable.
 
   where s = (x - x_p)_xz at the step that entered POST: the post-impact reference is RE-ANCHORED
   once on the measured pose (``jaxmon._src.plant.simulate`` passes x_p + s here). In the interim the plate
@@ -44,8 +56,8 @@ spreading", ACC 2022, and "... through time-invariant reference spreading", 2022
 
 Here x = (x, z, phi) and xd = J qd at the measured (q, qd), the subscript xz its first two
 components, t = (cos phi, sin phi) and n = (-sin phi, cos phi) the plate's tangent and normal,
-and m the moment about the plate centre of the external wrench F_ext estimated from the
-observer residual r, J^T F_ext = r (``contact_wrench``).
+and f_n, m the normal force and the moment about the plate centre of the external wrench F_ext
+estimated from the observer residual r, J^T F_ext = r (``contact_wrench``).
 
 In every mode
 
@@ -97,6 +109,8 @@ def impedance(
     k_m_post: jax.Array,
     B_theta: jax.Array,
     D_t_post: jax.Array,
+    m_dead: jax.Array,
+    D_phi_post: jax.Array,
 ) -> jax.Array:
     """tau_cmd [n] of the reference-spreading controller in mode ``phase`` (a ``Phase`` int).
 
@@ -105,7 +119,9 @@ def impedance(
     observer. ``ante`` / ``post``: (x, v, a) [3] each, the two references at t_k. ``m_ext``:
     the contact moment about the plate centre estimated from the observer (``contact_wrench``).
     ``B_theta`` [n]: the apparent motor inertia added to M in the feedforward. ``D_t_post``: the
-    tangential velocity gain of the post mode.
+    tangential velocity gain of the post mode. ``m_dead``: the half-width of the post mode's
+    dead band on ``m_ext``, rho_post (L/2) max(f_n, 0). ``D_phi_post``: the orientation damping
+    of the post mode.
     """
     xa, va, aa = ante
     xp, vp, ap = post
@@ -115,7 +131,7 @@ def impedance(
     n_hat = jnp.stack([-jnp.sin(phi), jnp.cos(phi)])
     F_phi_free = -D_phi_free * xd[2]
     F_phi_int = k_m * m_ext + F_phi_free
-    F_phi_post = k_m_post * m_ext + F_phi_free
+    F_phi_post = k_m_post * dead_zone(m_ext, m_dead) - D_phi_post * xd[2]
     # ANTE: full impedance
     F_ante = K_x * (xa - x) + D_x * (va - xd)
     # tangentially to the plate both contact modes follow the post-impact reference
@@ -137,6 +153,11 @@ def impedance(
     qdd_ref = planar.solve3(terms.J, a_ref - terms.Jdot_qd)
     ff = terms.M @ qdd_ref + B_theta * qdd_ref  # M_r = M + diag(B_theta)
     return terms.J.T @ F + ff + terms.h
+
+
+def dead_zone(m: jax.Array, w: jax.Array) -> jax.Array:
+    """dz(m, w) = m - clip(m, -w, w): 0 for |m| <= w, m -+ w beyond (w >= 0)."""
+    return m - jnp.clip(m, -w, w)
 
 
 def contact_wrench(terms: ModelTerms, r: jax.Array) -> tuple[jax.Array, jax.Array]:
@@ -174,4 +195,4 @@ def torque_control(tau_cmd: jax.Array, tau_J: jax.Array, k_T, dtau_J: jax.Array,
     return tau_cmd + k_T * (tau_cmd - tau_J) - k_S * dtau_J
 
 
-__all__ = ["Phase", "contact_wrench", "impedance", "lies_flat", "torque_control"]
+__all__ = ["Phase", "contact_wrench", "dead_zone", "impedance", "lies_flat", "torque_control"]
