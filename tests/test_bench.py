@@ -71,5 +71,7 @@ def test_bench_quick_smoke(tmp_path):
     # the walk reproduces XLA's once-per-loop count up to the ops it does not model
     assert abs(cold["flops_once"] / cold["flops_xla"] - 1) < 0.05
     assert cold["flops_total"] > cold["flops_xla"]
+    # the analysed program is the one the sweep ran: one seed, so no sensor-noise draws
+    assert not any("_normal" in k for k in cold["loops"]), list(cold["loops"])
     assert res["mujoco"]["final_state_finite"] and res["mjx"]["finite"]
     assert set(res["ratios"]) == {"mujoco", "reference_1core", "reference_all_cores", "mjx"}

@@ -126,8 +126,10 @@ def _worker(spec: dict) -> dict:
         tun = jax.device_put(sw._stacked(named, config), dev)
         par = jax.device_put(jm.default_params(config), dev)
         max_window = max(int(tu.m_max) for _, tu in named)
-        compiled = sw._sweep_block.lower(blocks, tun, par, config=config, max_window=max_window
-                                         ).compile()
+        # the program the sweep ran: with one seed jm.sweep draws no sensor noise
+        run_config = config.replace(sensor_noise=False)
+        compiled = sw._sweep_block.lower(blocks, tun, par, config=run_config,
+                                         max_window=max_window).compile()
         cost = compiled.cost_analysis()
         cost = cost[0] if isinstance(cost, (list, tuple)) else cost
         text = compiled.as_text()
