@@ -16,7 +16,8 @@ calibration), ``lax.map`` over the scenarios of a grid.
    and classified with Tab. 1's fig7b. Score: the percentage points by which the fig7b curve
    misses the paper's (100 % Expected for |beta| <= 2, 0 % for |beta| >= 5; 3 and 4 free).
 2. Check: the ``--top`` best re-run on a finer grid (alpha 60..120 step 6, x_imp 0.20..0.40 step
-   0.04, beta -10..10 step 1), scored the same way; the best of those is the result.
+   0.04, beta -10..10 step 1; or with ``--check-grid paper`` the paper grid itself), scored the
+   same way; the best of those is the result.
 
 Fidelity first: a candidate is ADMISSIBLE only if it keeps issue 12's physics requirements
 (``tests/test_fidelity.py`` and ``tests/test_closed_loop.py`` check the same on their grids), here
@@ -353,6 +354,9 @@ def main(argv: list[str] | None = None) -> int:
                         "the torque loop's derivative gain control.k_S")
     p.add_argument("--only", default=None, metavar="LEAF,LEAF",
                    help="draw only these names of RANGES (the others stay at the centre)")
+    p.add_argument("--check-grid", default="fine", choices=("fine", "paper"),
+                   help="grid of the check (step 2): 'fine' (default, 1386 scenarios) or the "
+                        "paper grid (7161, ~5x the time per checked candidate)")
     p.add_argument("--candidates", default=None,
                    help="JSON list of {leaf: value} objects instead of random candidates")
     args = p.parse_args(argv)
@@ -364,6 +368,8 @@ def main(argv: list[str] | None = None) -> int:
 
     jax.config.update("jax_enable_x64", True)
     import jaxmon as jm
+
+    from jaxmon._src.analysis.grids import get_grid
 
     assert int(jm.Mode.Expected) == EXPECTED
     config = jm.SimConfig(sensor_noise=False)
@@ -407,8 +413,8 @@ def main(argv: list[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
 
     coarse = jm.Grid(np.arange(60, 121, 15.0), (0.24, 0.32, 0.40), np.arange(-6, 6.5, 1.0))
-    fine = jm.Grid(np.arange(60, 121, 6.0), np.round(np.arange(0.2, 0.401, 0.04), 2),
-                   np.arange(-10, 10.5, 1.0))
+    fine = (jm.Grid(np.arange(60, 121, 6.0), np.round(np.arange(0.2, 0.401, 0.04), 2),
+                    np.arange(-10, 10.5, 1.0)) if args.check_grid == "fine" else get_grid("paper"))
     t0 = time.perf_counter()
     run, B = make_runner(coarse, config)
     frun = make_fidelity_runner(config)
