@@ -368,7 +368,6 @@ def main(argv: list[str] | None = None) -> int:
 
     jax.config.update("jax_enable_x64", True)
     import jaxmon as jm
-
     from jaxmon._src.analysis.grids import get_grid
 
     assert int(jm.Mode.Expected) == EXPECTED
