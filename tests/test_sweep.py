@@ -291,9 +291,10 @@ def test_uncertainty_rows_reproduce_from_their_columns(tmp_path):
                                              beta_deg=r["beta_deg"], seed=int(r["seed"])), CONFIG)
         return jm.simulate(sc, CONFIG, p)
 
-    # every row with a model draw: its status is the rebuilt run's (a draw that makes the loop
-    # diverge -- the calibrated loop tolerates ~20 % less joint damping, README "Known limits"
-    # -- is flagged diverged by both); an ok row gives its verdict and margin
+    # every row with a model draw: its status is the rebuilt run's (a draw that made the loop
+    # diverge -- the calibrated loop tolerates a true joint damping down to ~0.6 of the believed
+    # one, README "Known limits" -- would be flagged diverged by both); an ok row gives its
+    # verdict and margin
     n_ok = 0
     for r in t_csv.rows():
         if r["seed"] == 0 or r["beta_deg"] != 3.0:
