@@ -140,7 +140,8 @@ def test_post_moment_dead_band(terms, rng, m_ext, m_dead, fed_back):
     t = _np(terms)
     ante, _ = _refs(rng, t)
     post = (t["x"], t["xd"], rng.normal(size=3))
-    F_xz = _frame(t["x"][2])[1] * (-GAINS["f_press"] - D_X[1] * (_frame(t["x"][2])[1] @ t["xd"][:2]))
+    nh = _frame(t["x"][2])[1]
+    F_xz = nh * (-GAINS["f_press"] - D_X[1] * (nh @ t["xd"][:2]))
     F = np.array([*F_xz, GAINS["k_m_post"] * fed_back - GAINS["D_phi_post"] * t["xd"][2]])
     tau = _tau(terms, jm.Phase.POST, ante, post, m_ext, m_dead)
     np.testing.assert_allclose(tau, t["J"].T @ F + _feedforward(t, post[2]), rtol=RTOL, atol=1e-12)

@@ -126,9 +126,8 @@ def _worker(spec: dict) -> dict:
         tun = jax.device_put(sw._stacked(named, config), dev)
         par = jax.device_put(jm.default_params(config), dev)
         max_window = max(int(tu.m_max) for _, tu in named)
-        # the program the sweep ran: with one seed jm.sweep draws no sensor noise
-        run_config = config.replace(sensor_noise=False)
-        compiled = sw._sweep_block.lower(blocks, tun, par, config=run_config,
+        # the program the sweep ran (one seed: no sensor-noise draws)
+        compiled = sw._sweep_block.lower(blocks, tun, par, config=sw.run_config(config, 1),
                                          max_window=max_window).compile()
         cost = compiled.cost_analysis()
         cost = cost[0] if isinstance(cost, (list, tuple)) else cost

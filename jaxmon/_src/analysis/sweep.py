@@ -246,6 +246,13 @@ def resolve_tunings(
     return out
 
 
+def run_config(config: SimConfig, seeds: Any, sensor_noise: bool = True) -> SimConfig:
+    """The config a sweep of ``seeds`` seeds compiles: seed 0 alone (or ``sensor_noise``
+    False) is noise-free, so the (zero-scaled) noise draws are skipped, ~10 % of the sweep."""
+    one_seed = isinstance(seeds, (int, np.integer)) and not isinstance(seeds, bool) and seeds == 1
+    return config.replace(sensor_noise=False) if one_seed or not sensor_noise else config
+
+
 def _check_dtype(config: SimConfig) -> None:
     if config.dtype not in ("float64", "float32"):
         raise SweepInputError(f"dtype {config.dtype!r}; allowed: float64, float32")
@@ -471,10 +478,7 @@ def sweep(
     config = config or SimConfig()
     _check_dtype(config)
     sensor_noise = bool(sensor_noise)
-    if (isinstance(seeds, (int, np.integer)) and not isinstance(seeds, bool) and seeds == 1) \
-            or not sensor_noise:
-        # seed 0 alone is noise-free: skip the (zero-scaled) noise draws, ~10 % of the sweep
-        config = config.replace(sensor_noise=False)
+    config = run_config(config, seeds, sensor_noise)
     params = astype(resolve(params, config), config.jdtype)
     try:
         validate(params, n=3)
