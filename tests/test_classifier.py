@@ -11,7 +11,7 @@ Independent references:
 - closed forms of the same logs: which verdict each must give, the step where Post turns
   Unexpected by (17) for a step in e_vel (the envelope's lag, 1 - (1 - a dt)^j, as in
   ``tests/test_envelope.py``), and the step of the final verdict (the first t_k - t_j > xi);
-- beyond the paper (module docstring): a non-finite sample and a tuning the ring buffer cannot
+- beyond the paper (module docstring): a non-finite sample and a tuning the shift register cannot
   hold force Unexpected.
 """
 
@@ -175,6 +175,6 @@ def test_nan_sample_and_unholdable_tuning_force_unexpected():
     assert bool(cs.nan_seen)
     assert np.all(impact[150:] == UNEXP) and np.all(post[150:] == UNEXP)
     assert np.all(impact[:150] == YET)  # nothing forced before the NaN
-    # m_max = 30 does not fit the ring buffer of classifier_init(3, 20): invalid from step 0
+    # m_max = 30 does not fit the shift register of classifier_init(3, 20): invalid from step 0
     cs, (impact, *_rest) = _jax(jm.Tuning(**dict(TUNING, m_max=30)), t, r, q, qd, qd_d)
     assert bool(cs.invalid) and np.all(np.asarray(impact) == UNEXP)

@@ -104,7 +104,7 @@ def test_spike_held_for_window_then_decays():
 
 def test_step_reset_and_traced_window_clipped():
     """envelope_step: ``reset`` restarts at lb = ub = x_k; a window above max_window acts as
-    max_window (the ring buffer's capacity), exactly as the fixed-window envelope of that size."""
+    max_window (the shift register's capacity), exactly as the fixed-window envelope of that size."""
     x = np.array([[0.0], [5.0], [1.0], [2.0], [-3.0], [0.5], [0.25]])
     step = jax.jit(jm.envelope_step)
     s = jm.envelope_init(1, 2)

@@ -17,8 +17,8 @@ What is not one formulation, and why:
 
 - The window min / max of eq. (15) is one function, :func:`window_bounds`, over a window axis;
   the windows it is given come in three shapes. Online, only the last ``max_window + 1``
-  samples exist (a ring buffer, :func:`jaxmon._src.monitor.envelope.envelope_window_minmax`); over a whole log
-  the margin gathers every step's window (:func:`window_bounds_log`, [T, W, n], read exactly or
+  samples exist (a shift register, :func:`jaxmon._src.monitor.envelope.envelope_window_minmax`); over a whole log
+  the margin takes every step's window from the log (:func:`window_bounds_log`, [T, W, n], read exactly or
   smoothly); the tuner needs the windows of MANY m_max at once and takes them from the running
   min / max over ages 0 .. L for every L (:func:`window_bounds_by_age`, computed once and indexed
   per m_max: O(W T n) instead of O(C_m W T n) memory; exact only, which is all the tuner needs).
@@ -312,8 +312,23 @@ def window_bounds_log(
     x: jax.Array, oldest: jax.Array, W: int, reading: Reading = EXACT
 ) -> tuple[jax.Array, jax.Array]:
     """Eq. (15) at every step of x [T, n]: the window of step k is ages 0 .. ``oldest[k]``
-    (< W, from :func:`oldest_age`); the windows are gathered, [T, W, n]."""
+    (< W, from :func:`oldest_age`; ``oldest[k] <= k``).
+
+    Exact: a running element-wise min / max over the W static shifts x[k - a] of the log,
+    each taken where a <= oldest[k] (min and max are exact, so this is bit for bit the masked
+    reduction of :func:`window_bounds` over the gathered windows, at a fraction of its cost on
+    XLA CPU: the gather and the reduction took 0.15 of the 0.18 s of the exact margin of a
+    256-scenario x 3-tuning paper block). Smooth: the windows gathered, [T, W, n], and read
+    with :func:`window_bounds`."""
     nT = x.shape[0]
+    if reading.exact:
+        lo = hi = x
+        for a in range(1, min(W, nT)):
+            xa = jnp.concatenate([jnp.broadcast_to(x[:1], (a,) + x.shape[1:]), x[:nT - a]])
+            take = (a <= oldest)[:, None]
+            lo = jnp.where(take, jnp.minimum(lo, xa), lo)
+            hi = jnp.where(take, jnp.maximum(hi, xa), hi)
+        return lo, hi
     age = jnp.arange(W)
     idx = jnp.arange(nT)[:, None] - age[None, :]  # [T, W]
     win = x[jnp.clip(idx, 0, nT - 1)]  # [T, W, n]

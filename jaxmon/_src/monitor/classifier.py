@@ -30,7 +30,7 @@ Beyond the paper (documented behaviour inside jit):
   (or, in the monitor, r) holds a NaN or inf; from that step on Impact, Inst and Post are forced to
   Unexpected, so a NaN sample never yields Expected.
 - Run-time checks of a traced tuning / time grid: ``invalid`` becomes (and stays) True if
-  t_k <= t_{k-1}, a dt >= 1, m_max < 1, m_c < 0 or m_max > max_window (the ring buffer's
+  t_k <= t_{k-1}, a dt >= 1, m_max < 1, m_c < 0 or m_max > max_window (the shift register's
   capacity); it forces Unexpected the same way.
 - ``margin``: the hard margin of (17), the minimum over the steps where Post was YetUnknown at
   step 2 and (18) held, of min over joints of min(ub_k + e_m, e_m - lb_k); +inf if (17) was never
@@ -78,7 +78,7 @@ class ClassifierState(NamedTuple):
     """Algorithm 1's memory.
 
     Attributes:
-        env: envelope filter state (ring buffer of e_vel, lb_{k-1}, ub_{k-1}).
+        env: envelope filter state (shift register of e_vel, lb_{k-1}, ub_{k-1}).
         m: () int32, window length to use at the next step.
         impact, inst, post: () int32 :class:`Mode` codes after the previous step.
         t_j: () time of the last detected impact (0 before any).

@@ -9,12 +9,12 @@ For a signal x_k in R^n, window m and decay rate a (issue 3's reading):
   ub_k = max(x_max,k, (1 - a dt) ub_{k-1} + a dt x_max,k), dt = t_k - t_{k-1}.
 
 The window length m may be traced (it changes every step in Algorithm 1 and may come from a
-vmapped tuning), so the last samples live in a ring buffer of STATIC capacity
-``max_window + 1`` and the window is a mask over it; m must not exceed ``max_window``
+vmapped tuning), so the last samples live in a shift register of STATIC capacity
+``max_window + 1`` (newest first) and the window is a mask over it; m must not exceed ``max_window``
 (:func:`envelope_step` clips it, and :func:`jaxmon.run_monitor` reports that as ``invalid``).
 
 The equations themselves live in :mod:`jaxmon._src.monitor.algorithm1` (shared with the margin and the
-tuner); this module is their online stage: the ring buffer and the init / step pair.
+tuner); this module is their online stage: the shift register and the init / step pair.
 """
 
 from __future__ import annotations
@@ -33,7 +33,8 @@ class EnvelopeState(NamedTuple):
     """State of the envelope filter.
 
     Attributes:
-        buf: [W, n] ring buffer of the last W = max_window + 1 samples (slot k mod W).
+        buf: [W, n] the last W = max_window + 1 samples, newest first (slot a holds sample
+            k - 1 - a; slots before sample 0 hold zeros and are never read).
         k: () int, index of the next sample.
         lb, ub: [n] lower / upper envelope at the previous sample.
     """
@@ -59,11 +60,13 @@ def envelope_init(n: int, max_window: int, dtype: jnp.dtype | None = None) -> En
 
 
 def envelope_window_minmax(state: EnvelopeState, x: jax.Array, m: jax.Array):
-    """Push x_k into the ring buffer; return (buffer state, x_min,k, x_max,k) of eq. (15)."""
+    """Push x_k into the shift register; return (buffer state, x_min,k, x_max,k) of eq. (15)."""
     W = state.buf.shape[0]
     k = state.k
-    buf = state.buf.at[k % W].set(x)
-    age = (k - jnp.arange(W)) % W  # slot s holds sample k - age_s
+    # shift register: slot a holds sample k - a (a static shift, no index: under vmap a
+    # dynamic slot k mod W becomes a scatter, ~2x the cost of the whole monitor step on CPU)
+    buf = jnp.concatenate([x[None], state.buf[:-1]])
+    age = jnp.arange(W)
     mask = (age <= oldest_age(m, k, W))[:, None]  # samples max(0, k - m) .. k
     x_min, x_max = window_bounds(buf, mask, 0)  # eq. (15)
     return state._replace(buf=buf, k=k + 1), x_min, x_max

@@ -189,7 +189,7 @@ def run_monitor(
             desired (post-impact reference) joint velocity; e_vel = qd - qd_d (eq. 14).
         t_d: () desired impact time; q_d: [n] desired impact configuration.
         r_b: () or [n] detection threshold on |dr/dt| (eq. 9).
-        max_window: static capacity of the envelope's ring buffer (>= m_max). Default: the
+        max_window: static capacity of the envelope's shift register (>= m_max). Default: the
             concrete ``tuning.m_max``; required when m_max is traced (inside ``jit`` / ``vmap``).
 
     Returns:
@@ -237,7 +237,7 @@ def run_monitor(
         if m_max is None:
             raise ValueError(
                 "run_monitor: tuning.m_max is traced (inside jit / vmap), so the envelope's "
-                "ring buffer size cannot be derived from it; pass max_window=<int >= every m_max>"
+                "shift register's size cannot be derived from it; pass max_window=<int >= every m_max>"
             )
         max_window = int(m_max)
     elif m_max is not None and int(m_max) > int(max_window):

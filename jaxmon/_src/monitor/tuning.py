@@ -3,7 +3,7 @@
 A :class:`Tuning` is a frozen pytree whose EIGHT fields are all leaves, the integers ``m_max`` and
 ``m_c`` included: a batch of tunings (leading axis on every field, see :func:`stack_tunings`) can
 be ``jax.vmap``-ed, e.g. to classify one simulation with many tunings or to grid-search
-``m_max`` / ``m_c``. Because ``m_max`` may be traced, the envelope's ring buffer capacity is a
+``m_max`` / ``m_c``. Because ``m_max`` may be traced, the envelope's shift register capacity is a
 separate static argument (``max_window`` of :func:`jaxmon.run_monitor`).
 
 Per-joint e_m (issue 15): ``e_m`` is one number for every joint, or ``[n]``, one per joint
