@@ -308,27 +308,43 @@ def last_decided(t: jax.Array, d: Detection, xi: jax.Array) -> Decision:
     return Decision(decided, j_star, imp, win)
 
 
+def window_bounds_by_shift(
+    sample: Callable[[int], jax.Array], oldest: jax.Array, W: int
+) -> tuple[jax.Array, jax.Array]:
+    """(x_min,k, x_max,k) of eq. (15), exact, as a running element-wise min / max over ages:
+    ``sample(a)`` is x_{k-a} (a = 0 .. W - 1, any leading shape), taken where a <= ``oldest``
+    (broadcast against it from the left, e.g. [T] against [T, n]).
+
+    Min and max are exact, so this is bit for bit the masked reduction of
+    :func:`window_bounds` over the same samples (``tests/test_classifier_core.py``). Over a
+    whole log XLA CPU fuses the chain of static shifts into one loop, where the windows of
+    :func:`window_bounds` need a gather and a reduce: over a paper block's logs (256 scenarios
+    x 3 tunings, one core) those took 0.15 of the exact margin's 0.18 s, this chain 0.01 s.
+    Online (one step, slots of the shift register) the masked reduce is the faster one: this
+    chain made the monitor's scan ~2x slower there, so the online stage keeps
+    :func:`window_bounds`."""
+    lo = hi = sample(0)
+    for a in range(1, W):
+        xa = sample(a)
+        take = jnp.reshape(a <= oldest, jnp.shape(oldest) + (1,) * (xa.ndim - jnp.ndim(oldest)))
+        lo = jnp.where(take, jnp.minimum(lo, xa), lo)
+        hi = jnp.where(take, jnp.maximum(hi, xa), hi)
+    return lo, hi
+
+
 def window_bounds_log(
     x: jax.Array, oldest: jax.Array, W: int, reading: Reading = EXACT
 ) -> tuple[jax.Array, jax.Array]:
     """Eq. (15) at every step of x [T, n]: the window of step k is ages 0 .. ``oldest[k]``
     (< W, from :func:`oldest_age`; ``oldest[k] <= k``).
 
-    Exact: a running element-wise min / max over the W static shifts x[k - a] of the log,
-    each taken where a <= oldest[k] (min and max are exact, so this is bit for bit the masked
-    reduction of :func:`window_bounds` over the gathered windows, at a fraction of its cost on
-    XLA CPU: the gather and the reduction took 0.15 of the 0.18 s of the exact margin of a
-    256-scenario x 3-tuning paper block). Smooth: the windows gathered, [T, W, n], and read
-    with :func:`window_bounds`."""
+    Exact: :func:`window_bounds_by_shift` over W static shifts of the log. Smooth: the
+    windows gathered, [T, W, n], and read with :func:`window_bounds`."""
     nT = x.shape[0]
     if reading.exact:
-        lo = hi = x
-        for a in range(1, min(W, nT)):
-            xa = jnp.concatenate([jnp.broadcast_to(x[:1], (a,) + x.shape[1:]), x[:nT - a]])
-            take = (a <= oldest)[:, None]
-            lo = jnp.where(take, jnp.minimum(lo, xa), lo)
-            hi = jnp.where(take, jnp.maximum(hi, xa), hi)
-        return lo, hi
+        p = W - 1
+        xp = jnp.concatenate([jnp.broadcast_to(x[:1], (p,) + x.shape[1:]), x])  # x[max(k, 0)], k >= -p
+        return window_bounds_by_shift(lambda a: xp[p - a:p - a + nT], oldest, W)  # x[max(k - a, 0)]
     age = jnp.arange(W)
     idx = jnp.arange(nT)[:, None] - age[None, :]  # [T, W]
     win = x[jnp.clip(idx, 0, nT - 1)]  # [T, W, n]
@@ -386,5 +402,5 @@ __all__ = [
     "EXACT", "Decision", "Detection", "Reading", "bad_step", "bad_tuning", "decay_weights",
     "detect_log", "dev10", "dev11", "dev12", "envelope_log", "envelope_update", "holds17",
     "holds18", "instant_needs", "last_decided", "need17", "oldest_age", "sides17", "timed_out",
-    "window_bounds", "window_bounds_by_age", "window_bounds_log", "window_length",
+    "window_bounds", "window_bounds_by_age", "window_bounds_by_shift", "window_bounds_log", "window_length",
 ]
