@@ -8,7 +8,8 @@ experiments), never on import: importing jaxmon changes no global state, and the
 - the XLA CPU flags of :data:`XLA_CPU_FLAGS`, appended to the user's ``XLA_FLAGS`` before the
   backend starts (a flag the user set keeps the user's value);
 - on a CPU-only machine, one XLA device per core (``jax_num_cpu_devices``);
-- the persistent compilation cache;
+- the persistent compilation cache, and with it the traced programs of the sweep blocks
+  (:func:`lower_cached`: a later process skips tracing and lowering);
 - how many of its devices a sweep compiles for (:func:`sweep_devices`) and whether a batched
   request fits in memory (:func:`check_memory`, with the estimates :func:`sweep_memory`,
   :func:`sensitivity_memory` and :func:`tune_memory`);
@@ -17,11 +18,13 @@ experiments), never on import: importing jaxmon changes no global state, and the
 
 from __future__ import annotations
 
+import functools
+import hashlib
 import math
 import os
 import pathlib
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 #: Default persistent compilation cache of the command line (``$JAXMON_CACHE_DIR`` overrides).
 DEFAULT_CACHE_DIR = "~/.cache/jaxmon/jax"
@@ -138,6 +141,81 @@ def enable_compilation_cache(path: str | os.PathLike = DEFAULT_CACHE_DIR) -> pat
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
     return p
+
+
+#: Folder, inside the persistent compilation cache, of the traced (exported) block programs.
+EXPORT_DIR = "jaxmon-exported"
+
+
+@functools.lru_cache(maxsize=1)
+def source_digest() -> str:
+    """sha256 of jaxmon's Python sources (every ``*.py`` of the package, path and bytes) and
+    model files: any change of the code or the models gives other traced programs."""
+    root = pathlib.Path(__file__).resolve().parent
+    h = hashlib.sha256()
+    for f in sorted(p for p in root.rglob("*") if p.suffix in (".py", ".toml", ".xml", ".urdf")
+                    and "__pycache__" not in p.parts):
+        h.update(str(f.relative_to(root)).encode() + b"\0" + f.read_bytes() + b"\0")
+    return h.hexdigest()
+
+
+def lower_cached(fn: Callable, args: tuple, what: str):
+    """``fn(*args)`` traced and lowered for XLA, the traced program kept between processes.
+
+    ``args`` are pytrees of arrays (committed to the device to compile for); ``fn`` takes them
+    positionally and closes over everything else, which ``what`` must describe completely
+    (its static arguments, e.g. a config's repr). Returns ``(lowered, hit)``: ``lowered``
+    (a ``jax.stages.Lowered``) takes the FLAT leaves of ``args`` and returns the flat leaves of
+    ``fn``'s output as a tuple; ``hit`` says the program came from the cache.
+
+    With JAX's persistent compilation cache on (:func:`enable_compilation_cache`), the traced
+    program is exported (``jax.export``) into its folder :data:`EXPORT_DIR`, keyed by ``what``,
+    the args' structure, shapes and dtypes, x64, the jax / jaxlib versions and
+    :func:`source_digest`; a later process with the same key deserialises it instead of
+    tracing (the paper sweep's block program: 1.7 s of tracing and lowering, 0.25 s this way),
+    and compiles it from the compilation cache. The program is the same either way: the paper
+    sweep's results are byte-identical with and without (``tests/test_sweep.py``). Without the
+    cache, or without ``flatbuffers`` (which ``jax.export`` serialises with), or where the file
+    cannot be read or written, it is traced as usual.
+    """
+    import jax
+
+    leaves, tree = jax.tree_util.tree_flatten(args)
+
+    def flat(*lv):
+        return tuple(jax.tree_util.tree_leaves(fn(*jax.tree_util.tree_unflatten(tree, lv))))
+
+    cache = jax.config.jax_compilation_cache_dir
+    if not cache:
+        return jax.jit(flat).lower(*leaves), False
+    import jaxlib
+
+    key = hashlib.sha256("\0".join([
+        what, str(tree), repr([(tuple(x.shape), str(x.dtype)) for x in leaves]),
+        str(bool(jax.config.jax_enable_x64)), jax.__version__, jaxlib.__version__,
+        jax.default_backend(), source_digest(),
+    ]).encode()).hexdigest()[:32]
+    path = pathlib.Path(cache) / EXPORT_DIR / f"{key}.jaxexport"
+    exp = None
+    try:
+        exp = jax.export.deserialize(bytearray(path.read_bytes()))
+    except FileNotFoundError:
+        pass
+    except Exception as exc:  # noqa: BLE001 - a damaged or foreign file: trace again
+        print(f"jaxmon: warning: traced program {path} unreadable ({type(exc).__name__}); tracing",
+              file=sys.stderr)
+    hit = exp is not None
+    if exp is None:
+        exp = jax.export.export(jax.jit(flat))(*leaves)
+        try:
+            data = exp.serialize()
+            from jaxmon._src.io.results import write_atomic
+
+            path.parent.mkdir(parents=True, exist_ok=True)
+            write_atomic(path, bytes(data))
+        except (ImportError, OSError):  # no flatbuffers, or an unwritable cache: not kept
+            pass
+    return jax.jit(exp.call).lower(*leaves), hit
 
 
 def sweep_devices(devices: Sequence, n_blocks: int) -> list:

@@ -170,3 +170,33 @@ def test_bad_uncertainty_files(tmp_path, capsys):
         assert main(["sweep", "--uncertainty", str(f)]) == 2, name
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and "Traceback" not in err and match in err, (name, err)
+
+
+def test_traced_program_cache(files):
+    """With the compilation cache on, the traced block program is kept (jax.export) and a
+    second run takes it from there; the results are byte-identical to a run without any cache,
+    and a damaged file is reported on one line and traced again."""
+    grid, cache = files / "grid.toml", files / "tcache"
+    args = ["--tuning", "fig7b", "--block", "8", "--duration", "0.3", "--cpu-devices", "1"]
+
+    def run(out, *extra):
+        cmd = [sys.executable, "-m", "jaxmon.cli", "sweep", "--grid", str(grid), *args,
+               "--out", str(files / out), "--no-progress", *extra]
+        p = subprocess.run(cmd, env=_env(), capture_output=True, text=True, timeout=300, check=False)
+        assert p.returncode == 0, p.stderr[-2000:]
+        info = json.loads((files / out / "run.json").read_text())
+        return (files / out / "results.csv").read_bytes(), info["programs"], p.stderr
+
+    first, prog1, _ = run("t1", "--cache-dir", str(cache))
+    assert prog1 == {"traced": 1, "from_cache": 0}
+    (kept,) = (cache / "jaxmon-exported").glob("*.jaxexport")
+    second, prog2, _ = run("t2", "--cache-dir", str(cache))
+    assert prog2 == {"traced": 0, "from_cache": 1}
+    plain, prog3, _ = run("t3", "--no-cache")
+    assert prog3 == {"traced": 1, "from_cache": 0}
+    assert first == second == plain
+    kept.write_bytes(b"not a program")
+    again, prog4, err = run("t4", "--cache-dir", str(cache))
+    assert prog4 == {"traced": 1, "from_cache": 0} and again == plain
+    assert err.count("unreadable") == 1 and "Traceback" not in err
+    assert kept.read_bytes() != b"not a program"  # written again

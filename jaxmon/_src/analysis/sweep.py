@@ -75,6 +75,7 @@ from jaxmon._src.monitor.tuning import (
 from jaxmon._src.plant.simulate import STATUS_NAMES, STATUS_OK, _simulate, classify
 from jaxmon.runtime import (
     check_sweep_memory,
+    lower_cached,
     sweep_devices,
 )
 
@@ -557,16 +558,37 @@ def sweep(
         """The scenarios of global row indices ``idx`` on the host."""
         return Scenario(**_scenario_arrays(points, seeds, idx, config, params, sensor_noise))
 
+    programs = {"traced": 0, "from_cache": 0}  # block programs traced here / from the cache
+
     def program(dev: jax.Device, example: np.ndarray):
         """The block program on ``dev`` (traced once per device, compiled there)."""
         tun = jax.device_put(tun_host, dev)
         par = None if fold_params else jax.device_put(params, dev)
-        exe = _sweep_block.lower(jax.device_put(host_block(example), dev), tun, par,
-                                 config=config, max_window=max_window, uncertainty=uncertainty,
-                                 folded=folded).compile()
+        example_block = jax.device_put(host_block(example), dev)
+        if fold_params:
+            exe = _sweep_block.lower(example_block, tun, par, config=config,
+                                     max_window=max_window, uncertainty=uncertainty,
+                                     folded=folded).compile()
+
+            def call(block):
+                return exe(block, tun, par)
+        else:
+            # the traced program from an earlier process where the compilation cache is on
+            what = repr(("jaxmon.sweep._sweep_block", config, max_window,
+                         uncertainty.as_dict() if uncertainty is not None else None))
+            lowered, hit = lower_cached(
+                lambda b, t, p: _sweep_block(b, t, p, config=config, max_window=max_window,
+                                             uncertainty=uncertainty),
+                (example_block, tun, par), what)
+            programs["from_cache" if hit else "traced"] += 1
+            exe = lowered.compile()
+            rest = jax.tree_util.tree_leaves((tun, par))
+
+            def call(block):
+                return exe(*jax.tree_util.tree_leaves(block), *rest)
 
         def run_block(idx: np.ndarray) -> dict[str, np.ndarray]:
-            out = exe(jax.device_put(host_block(idx), dev), tun, par)
+            out = call(jax.device_put(host_block(idx), dev))
             return {f: np.asarray(x) for f, x in zip(Summary._fields, jax.device_get(out),
                                                      strict=True)}
 
@@ -606,6 +628,7 @@ def sweep(
         "chunks_other_processes": n_chunks - done.resumed - done.computed,
         "wall_s": None,
         "compile_s": compile_s,
+        "programs": dict(programs),
         "scenarios_per_s": None,
         "jaxmon_version": _version(),
         "git_commit": _git_commit(),
