@@ -174,7 +174,7 @@ def lower_cached(fn: Callable, args: tuple, what: str):
     :func:`source_digest`; a later process with the same key deserialises it instead of
     tracing (the paper sweep's block program: 1.7 s of tracing and lowering, 0.25 s this way),
     and compiles it from the compilation cache. The program is the same either way: the paper
-    sweep's results are byte-identical with and without (``tests/test_sweep.py``). Without the
+    sweep's results are byte-identical with and without (``tests/test_cli_sweep.py``). Without the
     cache, or without ``flatbuffers`` (which ``jax.export`` serialises with), or where the file
     cannot be read or written, it is traced as usual.
     """
@@ -230,11 +230,12 @@ def sweep_devices(devices: Sequence, n_blocks: int) -> list:
 # memory: a sweep's size, refused before anything is allocated
 
 #: XLA's temporaries of one block program per scenario and 1 kHz step [bytes], float64, rounded
-#: up from ``compiled.memory_analysis()`` (issue 14: 915 B with 1 tuning, 2950 B with 3, for
-#: blocks of 8 .. 256 and 600 or 1200 steps; the paper sweep's block of 256: 431 MB): a part
-#: for the closed loop and one per tuning (its monitor); float32 about half.
-TEMP_BYTES_PER_STEP = 200.0
-TEMP_BYTES_PER_STEP_PER_TUNING = 1000.0
+#: up from ``compiled.memory_analysis()`` (373 B with 1 tuning, 513 B with 3, for blocks of
+#: 8 .. 256 and 600 or 1200 steps; the paper sweep's block of 256: 75 MB, 431 MB before the
+#: margin stopped gathering its envelope windows): a part for the closed loop and one per
+#: tuning (its monitor); float32 about half.
+TEMP_BYTES_PER_STEP = 300.0
+TEMP_BYTES_PER_STEP_PER_TUNING = 80.0
 #: host memory per result row (scenario x tuning): the summary, the table's columns, the CSV
 HOST_BYTES_PER_ROW = 600.0
 #: the process without any block: Python, jax, XLA, a compile (the README's first sweep peaks at

@@ -31,11 +31,13 @@ SUBSTEP_FUSIONS = 48
 MONITOR_FUSIONS = 30
 MARGIN_FUSIONS = 4
 SUBSTEP_SIN = SUBSTEP_COS = 3
+#: gathers in the margin ([T] lookups of t at the impacts and at the deciding step)
+MARGIN_GATHERS = 4
 #: allowed growth per loop: a few fusions of a small model change, not a new chain of kernels
 SLACK = 4
 
 CODE = """\
-import importlib, json
+import importlib, json, re
 from jaxmon import runtime
 runtime.apply_xla_flags()
 import jax
@@ -59,7 +61,10 @@ print(json.dumps(dict(
     sub=loops[pre + "vmap(jit(_simulate))/while/body/closed_call/while"],
     monitor=loops[pre + "vmap(vmap(jit(_run_monitor_jit)))/while"],
     margin=loops[pre + "vmap(vmap(jit(_parts_impl)))/while"],
-    substeps=cfg.substeps, steps=cfg.n_steps)))
+    substeps=cfg.substeps, steps=cfg.n_steps,
+    ops={f"{stage}/{op}": sum(1 for line in text.splitlines()
+                              if re.search(rf"\\s{op}\\(", line) and stage in line)
+         for stage in ("_parts_impl", "_run_monitor_jit") for op in ("gather", "scatter")})))
 """
 
 
@@ -81,3 +86,10 @@ def test_fusions_per_closed_loop_step_do_not_grow():
         assert got["fusions"] <= was + SLACK, msg
     assert per_step <= today + 2 * SLACK, msg
     assert sub["sine"] <= SUBSTEP_SIN and sub["cosine"] <= SUBSTEP_COS, sub
+    # the margin's window min / max is a chain of static slices, not a gather of every step's
+    # window ([T, W, n]: 0.15 of the exact margin's 0.18 s), and the online envelope a shift
+    # register, not a ring buffer written at a traced slot (a scatter under vmap); what the
+    # margin still gathers is [T] (t at the impacts and the deciding step)
+    ops = r["ops"]
+    assert ops["_parts_impl/gather"] <= MARGIN_GATHERS and ops["_parts_impl/scatter"] == 0, ops
+    assert ops["_run_monitor_jit/gather"] == 0 and ops["_run_monitor_jit/scatter"] == 0, ops

@@ -64,7 +64,7 @@ def test_memory_estimate_and_refusal():
     assert runtime.BASE_BYTES < base < 2 * runtime.BASE_BYTES  # the README's first sweep
     # linear in scenarios x tunings, in block x devices
     assert runtime.sweep_memory(10**8, 3, 256, 1024, 2, 601) > 100 * 2**30
-    assert runtime.sweep_memory(99, 1, 10**6, 10**6, 1, 601) > 2**39
+    assert runtime.sweep_memory(99, 1, 10**6, 10**6, 1, 601) > 2**37  # a block of 10^6: > 128 GiB
     runtime.check_sweep_memory(99, 1, 1, 32, 128, 1, 601, available=64 * 2**30)
     with pytest.raises(ValueError, match=r"needs about .* \(7161 grid points x 100000 seed\(s\) "
                                          r"= 716100000 scenarios x 3 tuning\(s\)"):
