@@ -106,7 +106,11 @@ def test_table_columns_and_order(result):
 
 
 def test_one_compile_for_all_chunks(result):
-    assert result.info["_traces"] == 1  # 3 chunks, the last one padded: one program
+    # 3 chunks, the last one padded: one program per device used, the block function traced at
+    # most once (none if an earlier test of this process switched the compilation cache on and
+    # the traced program is in it: jaxmon.runtime.lower_cached)
+    assert result.info["_traces"] <= 1
+    assert sum(result.info["programs"].values()) == result.info["devices"]["used"]
     before = sweep_mod._TRACES["chunk"]
     again = jm.sweep(TUNINGS, GRID, seeds=2, **KW)
     assert sweep_mod._TRACES["chunk"] == before  # same shapes: no retrace

@@ -4,8 +4,8 @@ small`` through the wheel's own entry point from another folder, where nothing o
 tree can be found. It needs the model files as package data (importlib.resources).
 
 Cost: the wheel build (pip, build isolation: setuptools from the package index) ~5 s, the
-install ~1 s, the sweep ~5 s with a warm compilation cache (the default ~/.cache/jaxmon/jax, as
-a user's), ~40-55 s with a cold one (2 cores).
+install ~1 s, the sweep ~5 s with a warm compilation cache (the test session's own, see
+tests/conftest.py), ~40-55 s with a cold one (2 cores).
 """
 
 import csv
