@@ -149,22 +149,29 @@ EXPORT_DIR = "jaxmon-exported"
 
 @functools.lru_cache(maxsize=1)
 def source_digest() -> str:
-    """sha256 of jaxmon's Python sources (every ``*.py`` of the package, path and bytes) and
-    model files: any change of the code or the models gives other traced programs."""
+    """sha256 of what a traced program is built from besides its arguments: jaxmon's Python
+    sources and model files (every ``*.py``, ``*.toml``, ``*.xml``, ``*.urdf`` of the package,
+    path and bytes) and the Panda URDF of the installed example-robot-data, whose geometry and
+    inertias the closed loop folds in as constants. Any change of these gives other programs."""
+    from jaxmon._src.model.robot import panda_urdf_path
+
     root = pathlib.Path(__file__).resolve().parent
+    files = sorted(p for p in root.rglob("*") if p.suffix in (".py", ".toml", ".xml", ".urdf")
+                   and "__pycache__" not in p.parts)
     h = hashlib.sha256()
-    for f in sorted(p for p in root.rglob("*") if p.suffix in (".py", ".toml", ".xml", ".urdf")
-                    and "__pycache__" not in p.parts):
+    for f in files:
         h.update(str(f.relative_to(root)).encode() + b"\0" + f.read_bytes() + b"\0")
+    h.update(b"panda.urdf\0" + panda_urdf_path().read_bytes())
     return h.hexdigest()
 
 
-def lower_cached(fn: Callable, args: tuple, what: str):
+def lower_cached(fn: Callable, args: tuple, what: str | None):
     """``fn(*args)`` traced and lowered for XLA, the traced program kept between processes.
 
     ``args`` are pytrees of arrays (committed to the device to compile for); ``fn`` takes them
     positionally and closes over everything else, which ``what`` must describe completely
-    (its static arguments, e.g. a config's repr). Returns ``(lowered, hit)``: ``lowered``
+    (its static arguments, e.g. a config's repr; None: something it closes over cannot be
+    described, e.g. arrays folded in as constants, and the program is never kept). Returns ``(lowered, hit)``: ``lowered``
     (a ``jax.stages.Lowered``) takes the FLAT leaves of ``args`` and returns the flat leaves of
     ``fn``'s output as a tuple; ``hit`` says the program came from the cache.
 
@@ -186,7 +193,7 @@ def lower_cached(fn: Callable, args: tuple, what: str):
         return tuple(jax.tree_util.tree_leaves(fn(*jax.tree_util.tree_unflatten(tree, lv))))
 
     cache = jax.config.jax_compilation_cache_dir
-    if not cache:
+    if not cache or what is None:
         return jax.jit(flat).lower(*leaves), False
     import jaxlib
 

@@ -565,30 +565,21 @@ def sweep(
         tun = jax.device_put(tun_host, dev)
         par = None if fold_params else jax.device_put(params, dev)
         example_block = jax.device_put(host_block(example), dev)
-        if fold_params:
-            exe = _sweep_block.lower(example_block, tun, par, config=config,
-                                     max_window=max_window, uncertainty=uncertainty,
-                                     folded=folded).compile()
-
-            def call(block):
-                return exe(block, tun, par)
-        else:
-            # the traced program from an earlier process where the compilation cache is on
-            what = repr(("jaxmon.sweep._sweep_block", config, max_window,
-                         uncertainty.as_dict() if uncertainty is not None else None))
-            lowered, hit = lower_cached(
-                lambda b, t, p: _sweep_block(b, t, p, config=config, max_window=max_window,
-                                             uncertainty=uncertainty),
-                (example_block, tun, par), what)
-            programs["from_cache" if hit else "traced"] += 1
-            exe = lowered.compile()
-            rest = jax.tree_util.tree_leaves((tun, par))
-
-            def call(block):
-                return exe(*jax.tree_util.tree_leaves(block), *rest)
+        # the traced program from an earlier process where the compilation cache is on (not
+        # with the params folded in as constants: the key would not describe them)
+        what = None if fold_params else repr((
+            "jaxmon.sweep._sweep_block", config, max_window,
+            uncertainty.as_dict() if uncertainty is not None else None))
+        lowered, hit = lower_cached(
+            lambda b, t, p: _sweep_block(b, t, p, config=config, max_window=max_window,
+                                         uncertainty=uncertainty, folded=folded),
+            (example_block, tun, par), what)
+        programs["from_cache" if hit else "traced"] += 1
+        exe = lowered.compile()
+        rest = jax.tree_util.tree_leaves((tun, par))
 
         def run_block(idx: np.ndarray) -> dict[str, np.ndarray]:
-            out = call(jax.device_put(host_block(idx), dev))
+            out = exe(*jax.tree_util.tree_leaves(jax.device_put(host_block(idx), dev)), *rest)
             return {f: np.asarray(x) for f, x in zip(Summary._fields, jax.device_get(out),
                                                      strict=True)}
 
