@@ -17,14 +17,16 @@ calibration), ``lax.map`` over the scenarios of a grid.
    misses the paper's (100 % Expected for |beta| <= 2, 0 % for |beta| >= 5; 3 and 4 free).
 2. Check: the ``--top`` best re-run on a finer grid (alpha 60..120 step 6, x_imp 0.20..0.40 step
    0.04, beta -10..10 step 1; or with ``--check-grid paper`` the paper grid itself), scored the
-   same way; the best of those is the result.
+   same way; the best of those is the result (equal scores: the larger worst fig7b margin,
+   the smallest mu inside the band or -mu from 5 deg).
 
 Fidelity first: a candidate is ADMISSIBLE only if it keeps issue 12's physics requirements
 (``tests/test_fidelity.py`` and ``tests/test_closed_loop.py`` check the same on their grids), here
 on alpha 60 / 90 / 120 x x_imp 0.2 / 0.3 x beta -10 .. 10, plus beta +-3 and x_imp 0.4 at
 |beta| 10, with the plant's true corner forces: every run ok; full contact (both corners >= 5 N
 to the end, lift-offs <= 2 ms) within 100 ms of the first detection for |beta| <= 4 and 250 ms
-for any |beta| <= 10 (item 1); at beta 0 one detection (no rebound), the plate never leaves the
+for any |beta| <= 10 (item 1); at beta 0 one detection (no rebound, and on :data:`FLAT_PAIRS`,
+the paper's whole alpha x x_imp range, no second detection either), the plate never leaves the
 surface, and the mean post-impact velocity over t_d + 0.1 .. 0.3 s is within 5 % of eq. (4)'s
 (carried on by the post-impact reference). With ``--robust`` also ROBUST: under two model
 errors of 1-2 sigma of jaxmon/models/uncertainty.toml in the destabilising directions (true joint damping x 0.6 with the
@@ -151,15 +153,21 @@ def apply(params, cand: dict):
 def evaluate(runner, params, cand: dict, betas: np.ndarray, B: np.ndarray) -> dict:
     import jax
 
-    v, st = jax.tree_util.tree_map(np.asarray, runner(apply(params, cand)))
+    v, st, mu = jax.tree_util.tree_map(np.asarray, runner(apply(params, cand)))
     ok = st == 0
     pct = {}
     for j, name in enumerate(TUNINGS):
         e = v[:, j] == EXPECTED
         pct[name] = np.array([100.0 * e[(B == b) & ok].mean() if ((B == b) & ok).any() else np.nan
                               for b in betas])
+    inside, outside = ok & (np.abs(B) <= 2), ok & (np.abs(B) >= 5)
+    # the tie-break of equal scores: fig7b's worst margin on the side the paper wants, the
+    # smallest mu inside the band or the smallest -mu from 5 deg (larger: verdicts that hold
+    # under more noise and model error); fig7b only, like the score
+    worst = min(mu[inside].min() if inside.any() else np.inf,
+                (-mu[outside]).min() if outside.any() else np.inf)
     return {"cand": cand, "score": score_fig7b(betas, pct["fig7b"]), "pct": pct,
-            "not_ok": int((~ok).sum())}
+            "not_ok": int((~ok).sum()), "worst_margin": float(worst)}
 
 
 FIDELITY_PAIRS = [(a, x, b) for a in (60.0, 90.0, 120.0) for x in (0.2, 0.3)
@@ -207,6 +215,56 @@ def make_fidelity_runner(config):
         return jax.lax.map(one, sc, batch_size=n)
 
     return run
+
+
+#: beta 0 over the paper's whole (alpha, x_imp) range (step 4 deg x 0.04 m): one detected impact
+#: (at most two consecutive samples of its rising edge) and the plate never leaving the surface.
+#: FIDELITY_PAIRS alone missed a band of second detections 10 ms after the impact (alpha 66-88,
+#: x_imp 0.34-0.40: |dr/dt| over r_b again while the impact force unloads) in round 4's first
+#: winner, so this row is checked on its own.
+FLAT_PAIRS = [(a, x, 0.0) for a in np.arange(60.0, 120.5, 4.0).tolist()
+              for x in (0.2, 0.24, 0.28, 0.32, 0.36, 0.4)]
+
+
+def make_flat_runner(config):
+    """jit(params -> (status [N], detected [N, T], any-contact [N, T])) over FLAT_PAIRS."""
+    import jax
+    import jax.numpy as jnp
+
+    from jaxmon._src.plant.simulate import _simulate
+
+    sc = _batch(FLAT_PAIRS)
+
+    @jax.jit
+    def run(p):
+        def one(s):
+            lg = _simulate(s, config, p)
+            return lg.status, lg.detected, jnp.max(lg.contact_force, axis=1) > 0.5
+
+        return jax.lax.map(one, sc, batch_size=48)
+
+    return run
+
+
+def flat_violations(lrun, params, cand: dict) -> list[str]:
+    """beta 0 on FLAT_PAIRS: a second detection or the plate leaving the surface."""
+    import jax
+
+    status, det, touching = jax.tree_util.tree_map(np.asarray, lrun(apply(params, cand)))
+    t = np.arange(det.shape[1]) * 1e-3
+    bad = []
+    for i, (a, x, _) in enumerate(FLAT_PAIRS):
+        where = f"alpha {a:g} x_imp {x:g} beta 0"
+        if status[i] != 0:
+            bad.append(f"{where}: status {int(status[i])}")
+            continue
+        dt = t[det[i]]
+        if dt.size and dt.max() - dt.min() > 2e-3 + 1e-9:
+            bad.append(f"{where}: second detection at {dt.tolist()}")
+        k1 = int(np.argmax(touching[i]))
+        if not touching[i][k1 + 1:].all():
+            bad.append(f"{where}: the plate left the surface")
+    return bad
 
 
 #: robustness: the closed loop must stay stable under model errors of 1-2 sigma of
@@ -302,6 +360,18 @@ def fidelity_violations(frun, params, cand: dict) -> list[str]:
     return bad
 
 
+def edge_grid():
+    """With ``--edge``, a second search grid: the paper grid's corner of shallow, far-reaching
+    impacts (alpha 60..72, x_imp 0.32..0.40) at beta -2..2, where after the third round the
+    last fig7b misses of the paper grid were (alpha 60 / x_imp 0.38 and alpha 62 / x_imp 0.40
+    at beta -2), a corner the coarse grid does not sample. Scored like the coarse grid (its
+    betas are all inside the band: percentage points below 100)."""
+    import jaxmon as jm
+
+    return jm.Grid(np.arange(60, 72.5, 2.0), np.round(np.arange(0.32, 0.401, 0.02), 2),
+                   np.arange(-2, 2.5, 1.0))
+
+
 def make_runner(grid, config):
     import jax
     import jax.numpy as jnp
@@ -317,7 +387,8 @@ def make_runner(grid, config):
     def run(p):
         def one(s):
             lg = _simulate(s, config, p)
-            return jnp.stack([jm.classify(t, lg).verdict for t in tus]), lg.status
+            mu = jm.margin_parts(tus[0], lg).mu  # fig7b's exact margin (>= 0 iff Expected)
+            return jnp.stack([jm.classify(t, lg).verdict for t in tus]), lg.status, mu
 
         return jax.lax.map(one, sc, batch_size=64)
 
@@ -327,12 +398,13 @@ def make_runner(grid, config):
 def _write(path: pathlib.Path, rows: list[dict], betas: np.ndarray) -> None:
     with open(path, "w", newline="") as f:
         w = csv.writer(f)
-        w.writerow(["candidate", "overrides", "tuning", "score_fig7b", "n_not_ok",
-                    "fidelity_violations"] + [f"beta_{int(b)}" for b in betas])
+        w.writerow(["candidate", "overrides", "tuning", "score_fig7b", "worst_margin_fig7b",
+                    "n_not_ok", "fidelity_violations"] + [f"beta_{int(b)}" for b in betas])
         for i, r in enumerate(rows):
             for name in TUNINGS:
                 w.writerow([i, json.dumps(r["cand"]), name,
-                            r["score"] if name == "fig7b" else "", r["not_ok"],
+                            r["score"] if name == "fig7b" else "",
+                            r["worst_margin"] if name == "fig7b" else "", r["not_ok"],
                             "; ".join(r.get("violations", []))]
                            + np.round(r["pct"][name], 1).tolist())
 
@@ -357,6 +429,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--check-grid", default="fine", choices=("fine", "paper"),
                    help="grid of the check (step 2): 'fine' (default, 1386 scenarios) or the "
                         "paper grid (7161, ~5x the time per checked candidate)")
+    p.add_argument("--edge", action="store_true",
+                   help="also score every candidate on edge_grid(), the paper grid's corner of "
+                        "shallow, far-reaching impacts where the last fig7b misses were "
+                        "(alpha 60..72 step 2 x x_imp 0.32..0.40 step 0.02 x beta -2..2)")
     p.add_argument("--candidates", default=None,
                    help="JSON list of {leaf: value} objects instead of random candidates")
     args = p.parse_args(argv)
@@ -416,17 +492,25 @@ def main(argv: list[str] | None = None) -> int:
                     np.arange(-10, 10.5, 1.0)) if args.check_grid == "fine" else get_grid("paper"))
     t0 = time.perf_counter()
     run, B = make_runner(coarse, config)
+    edge = edge_grid()
+    erun, eB = make_runner(edge, config) if args.edge else (None, None)
     frun = make_fidelity_runner(config)
+    lrun = make_flat_runner(config)
     rrun = make_robust_runner(config) if args.robust else None
     betas = np.asarray(coarse.beta_deg)
     rows = []
     for i, c in enumerate(cands):
         r = evaluate(run, params, c, betas, B)
-        fid = fidelity_violations(frun, params, c)
+        if erun is not None:
+            e = evaluate(erun, params, c, np.asarray(edge.beta_deg), eB)
+            r["edge_score"] = e["score"]
+            r["score"] += e["score"]
+        fid = fidelity_violations(frun, params, c) + flat_violations(lrun, params, c)
         rob = robust_violations(rrun, params, c) if rrun is not None else []
         r["violations"] = fid + rob
         rows.append(r)
-        print(f"search {i}: score {r['score']:.0f}  fig7b "
+        print(f"search {i}: score {r['score']:.1f}"
+              + (f" (edge {r['edge_score']:.1f})" if erun is not None else "") + "  fig7b "
               + " ".join(f"{q:.0f}" for q in r["pct"]["fig7b"])
               + (f"  INADMISSIBLE (fidelity {len(fid)}, robust {len(rob)}: {r['violations'][0]})"
                  if r["violations"] else ""), flush=True)
@@ -447,15 +531,18 @@ def main(argv: list[str] | None = None) -> int:
     for r in check:
         r["violations"] = []
     _write(out / "check.csv", check, betas)
-    win = min(check, key=lambda r: r["score"])
+    win = min(check, key=lambda r: (r["score"], -r["worst_margin"]))
     result = {"overrides": win["cand"], "score_fig7b": win["score"],
+              "worst_margin_fig7b": win["worst_margin"],
               "betas": betas.tolist(),
               "percent": {k: np.round(v, 1).tolist() for k, v in win["pct"].items()},
               "held_out": ["fig7a", "fig7c"], "grid": fine.as_dict(),
-              "defaults_score_fig7b": next((r["score"] for r, i in zip(check, best) if i == 0),
-                                           None),
+              # candidate 0 is today's defaults only when the candidates are drawn
+              "defaults_score_fig7b": next((r["score"] for r, i in zip(check, best)
+                                            if i == 0 and not args.candidates), None),
               "defaults_percent": next(({k: np.round(v, 1).tolist() for k, v in r["pct"].items()}
-                                        for r, i in zip(check, best) if i == 0), None),
+                                        for r, i in zip(check, best)
+                                        if i == 0 and not args.candidates), None),
               "admissible": f"{len(admissible)} of {len(rows)}", "seed": args.seed,
               "samples": len(rows)}
     (out / "best.json").write_text(json.dumps(result, indent=1) + "\n")

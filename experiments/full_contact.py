@@ -6,7 +6,9 @@ beta, and the post-impact velocity error against eq. (4) at beta = 0.
 
 Writes into DIR (default ``out/full_contact``): ``full_contact.csv`` (alpha, x_imp, beta, time
 of the first detection, time to full contact, number of detections), ``velocity_error.csv``
-(beta = 0: |mean qd - mean qd_d| / |mean qd_d| over t_d + 0.1 .. 0.3 s) and
+(beta = 0, over t_d + 0.1 .. 0.3 s: rel_error = |mean qd - mean qd_d| / |mean qd_d|, abs_error =
+|mean qd - mean qd_d| [rad/s], ref_norm = |mean qd_d|, rel_to_approach = abs_error / |qd^-|, the
+joint velocity of the approach that eq. (4) maps) and
 ``full_contact.png``.
 """
 
@@ -56,11 +58,15 @@ def main(argv: list[str] | None = None) -> int:
     win = (t >= t_d + 0.1 - 1e-9) & (t < t_d + 0.3 - 1e-9)
     with open(out / "velocity_error.csv", "w", newline="") as f:
         w = csv.writer(f)
-        w.writerow(["alpha_deg", "x_imp", "rel_error"])
+        w.writerow(["alpha_deg", "x_imp", "rel_error", "abs_error", "ref_norm", "rel_to_approach"])
         for i in np.nonzero(B == 0.0)[0]:
             m = np.asarray(logs.qd[i])[win].mean(0)
             r = np.asarray(logs.qd_d[i])[win].mean(0)
-            w.writerow([A[i], X[i], float(np.linalg.norm(m - r) / np.linalg.norm(r))])
+            e = float(np.linalg.norm(m - r))
+            # against the joint velocity of the approach, qd^- of eq. (4): the jump's scale
+            approach = float(np.linalg.norm(np.asarray(logs.plan.qd_minus[i])))
+            w.writerow([A[i], X[i], e / float(np.linalg.norm(r)), e, float(np.linalg.norm(r)),
+                        e / approach])
     d = np.array([c.delay for c in comps]) * 1e3
     fig, ax = plt.subplots(figsize=(6, 3.5))
     for a in alphas:

@@ -94,6 +94,27 @@ def test_no_rebound_detection_at_beta_0(spread):
         assert (F[k1 + 1 :].max(axis=1) > 0.5).all(), f"alpha {a} x_imp {x}: the plate left"
 
 
+#: beta 0 over the paper's alpha x x_imp range, with its far-reaching edge (x_imp 0.36 / 0.4 at
+#: alpha 70-90, where a calibration candidate once detected the force unloading after the impact
+#: as a second impact, 10 ms after the first)
+FLAT_CASES = [(a, x, 0.0) for a in (60.0, 70.0, 76.0, 80.0, 86.0, 90.0, 100.0, 110.0, 120.0)
+              for x in (0.2, 0.3, 0.36, 0.4)]
+
+
+def test_one_detection_at_beta_0_over_the_paper_range():
+    """Flat surface, anywhere in the paper's alpha x x_imp range: ONE detected impact (at most
+    two consecutive samples of its rising edge), and the plate never leaves the surface."""
+    logs = jax.vmap(lambda s: _simulate(s, CFG))(_batch(FLAT_CASES))
+    t = np.asarray(logs.t)[0]
+    for i, (a, x, _) in enumerate(FLAT_CASES):
+        assert int(logs.status[i]) == 0, (a, x)
+        det_t = t[np.asarray(logs.detected[i])]
+        assert det_t.size and det_t.max() - det_t.min() <= 2e-3 + 1e-9, (a, x, det_t)
+        F = np.asarray(logs.contact_force[i])
+        k1 = int(np.argmax(F.max(axis=1) > 1.0))
+        assert (F[k1 + 1 :].max(axis=1) > 0.5).all(), f"alpha {a} x_imp {x}: the plate left"
+
+
 def test_controller_modes_in_order(spread):
     logs, _ = spread
     ph = np.asarray(logs.phase)
