@@ -258,12 +258,19 @@ def flat_violations(lrun, params, cand: dict) -> list[str]:
         if status[i] != 0:
             bad.append(f"{where}: status {int(status[i])}")
             continue
-        dt = t[det[i]]
-        if dt.size and dt.max() - dt.min() > 2e-3 + 1e-9:
-            bad.append(f"{where}: second detection at {dt.tolist()}")
-        k1 = int(np.argmax(touching[i]))
-        if not touching[i][k1 + 1:].all():
-            bad.append(f"{where}: the plate left the surface")
+        bad += _flat_violations(where, t[det[i]], touching[i])
+    return bad
+
+
+def _flat_violations(where: str, det_t: np.ndarray, touching: np.ndarray) -> list[str]:
+    """beta 0: detections beyond two consecutive samples of the impact's rising edge (a second
+    detection, e.g. a rebound) and the plate leaving the surface after its first contact."""
+    bad = []
+    if det_t.size and det_t.max() - det_t.min() > 2e-3 + 1e-9:
+        bad.append(f"{where}: second detection at {det_t.tolist()}")
+    k1 = int(np.argmax(touching))
+    if not touching[k1 + 1:].all():
+        bad.append(f"{where}: the plate left the surface")
     return bad
 
 
@@ -349,12 +356,7 @@ def fidelity_violations(frun, params, cand: dict) -> list[str]:
         if not (np.isfinite(c.delay) and c.delay <= limit + 1e-9 and c.longest_gap <= 2):
             bad.append(f"{where}: full contact after {c.delay:.3f} s (limit {limit:g})")
         if b == 0.0:
-            dt = t[det[i]]
-            k1 = int(np.argmax(touching[i]))
-            if dt.size and dt.max() - dt.min() > 2e-3 + 1e-9:
-                bad.append(f"{where}: rebound detection at {dt.tolist()}")
-            if not touching[i][k1 + 1:].all():
-                bad.append(f"{where}: the plate left the surface")
+            bad += _flat_violations(where, t[det[i]], touching[i])
             if a == 90.0 and not rel[i] <= 0.05:
                 bad.append(f"{where}: post-impact velocity {100 * rel[i]:.1f} % off eq. (4)")
     return bad

@@ -82,16 +82,22 @@ def test_full_contact_for_all_tilts(spread):
 def test_no_rebound_detection_at_beta_0(spread):
     """Flat surface: both corners land together, the contact does not bounce and the detector
     fires for this one impact only (at most on two consecutive samples of its rising edge)."""
-    logs, comps = spread
-    t = np.asarray(logs.t)[0]
-    for i, ((a, x, b), c) in enumerate(zip(CASES, comps)):
-        if b != 0.0:
-            continue
-        det_t = t[np.asarray(logs.detected[i])]
-        assert det_t.max() - det_t.min() <= 2e-3 + 1e-9, (a, x, det_t)
-        F = np.asarray(logs.contact_force[i])
-        k1 = int(np.argmax(F.max(axis=1) > 1.0))
-        assert (F[k1 + 1 :].max(axis=1) > 0.5).all(), f"alpha {a} x_imp {x}: the plate left"
+    logs, _ = spread
+    for i, (a, x, b) in enumerate(CASES):
+        if b == 0.0:
+            _assert_one_detection_plate_stays(logs, i, a, x)
+
+
+def _assert_one_detection_plate_stays(logs, i, a, x):
+    """Scenario i of ``logs`` (beta 0): its detections lie within two consecutive samples (the
+    impact's rising edge) and the plate keeps touching (a corner > 0.5 N) after its first
+    contact."""
+    t = np.asarray(logs.t)[i]
+    det_t = t[np.asarray(logs.detected[i])]
+    assert det_t.size and det_t.max() - det_t.min() <= 2e-3 + 1e-9, (a, x, det_t)
+    F = np.asarray(logs.contact_force[i])
+    k1 = int(np.argmax(F.max(axis=1) > 1.0))
+    assert (F[k1 + 1 :].max(axis=1) > 0.5).all(), f"alpha {a} x_imp {x}: the plate left"
 
 
 #: beta 0 over the paper's alpha x x_imp range, with its far-reaching edge (x_imp 0.36 / 0.4 at
@@ -105,14 +111,9 @@ def test_one_detection_at_beta_0_over_the_paper_range():
     """Flat surface, anywhere in the paper's alpha x x_imp range: ONE detected impact (at most
     two consecutive samples of its rising edge), and the plate never leaves the surface."""
     logs = jax.vmap(lambda s: _simulate(s, CFG))(_batch(FLAT_CASES))
-    t = np.asarray(logs.t)[0]
     for i, (a, x, _) in enumerate(FLAT_CASES):
         assert int(logs.status[i]) == 0, (a, x)
-        det_t = t[np.asarray(logs.detected[i])]
-        assert det_t.size and det_t.max() - det_t.min() <= 2e-3 + 1e-9, (a, x, det_t)
-        F = np.asarray(logs.contact_force[i])
-        k1 = int(np.argmax(F.max(axis=1) > 1.0))
-        assert (F[k1 + 1 :].max(axis=1) > 0.5).all(), f"alpha {a} x_imp {x}: the plate left"
+        _assert_one_detection_plate_stays(logs, i, a, x)
 
 
 def test_controller_modes_in_order(spread):

@@ -14,8 +14,13 @@ jaxmon._src.perf's seam (issue 13), the substep body has 44 (543 per step). Sinc
 chain's cos / sin are a fusion point of their own (issue 14: XLA had duplicated one angle's sin
 and cos into each of the ten fusions of the joint origins and centres of mass), the substep
 computes 3 sin + 3 cos, the minimum, in 48 fusions, and the step has 128: 594 per step, more but
-cheaper passes (the paper sweep computes ~8 % faster). Lower counts pass (then lower the numbers
-here); more than today's + SLACK fail.
+cheaper passes (the paper sweep computes ~8 % faster). Since the chain's sin / cos are
+``numerics.sin_cos`` (one range reduction and two polynomials, vectorised; XLA lowers float64
+``sine`` / ``cosine`` to one scalar C-library call per element), the substep has no ``sine`` /
+``cosine`` instruction and 6 range reductions (``round-nearest-even``): the 3 angles, each in
+the fusion of its sin and in that of its cos (both need both polynomials for the quadrant's
+select), and no more copies in the consumers (the barrier after the chain's cos / sin). Lower
+counts pass (then lower the numbers here); more than today's + SLACK fail.
 """
 
 from __future__ import annotations
@@ -30,7 +35,9 @@ STEP_FUSIONS = 128
 SUBSTEP_FUSIONS = 48
 MONITOR_FUSIONS = 30
 MARGIN_FUSIONS = 4
-SUBSTEP_SIN = SUBSTEP_COS = 3
+#: range reductions of numerics.sin_cos per substep: the chain's 3 angles x (its sin fusion,
+#: its cos fusion); no sine / cosine instruction
+SUBSTEP_ROUND = 6
 #: gathers in the margin ([T] lookups of t at the impacts and at the deciding step)
 MARGIN_GATHERS = 4
 #: allowed growth per loop: a few fusions of a small model change, not a new chain of kernels
@@ -85,7 +92,7 @@ def test_fusions_per_closed_loop_step_do_not_grow():
                      (mar, MARGIN_FUSIONS)):
         assert got["fusions"] <= was + SLACK, msg
     assert per_step <= today + 2 * SLACK, msg
-    assert sub["sine"] <= SUBSTEP_SIN and sub["cosine"] <= SUBSTEP_COS, sub
+    assert sub["sine"] == 0 and sub["cosine"] == 0 and sub["round"] <= SUBSTEP_ROUND, sub
     # the margin's window min / max is a chain of static slices, not a gather of every step's
     # window ([T, W, n]: 0.15 of the exact margin's 0.18 s), and the online envelope a shift
     # register, not a ring buffer written at a traced slot (a scatter under vmap); what the

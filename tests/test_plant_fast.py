@@ -91,9 +91,10 @@ def test_fusion_barrier_survives_compilation(planar):
     kinematics, before the solve): the first substep's and the fori_loop body's give 6
     conditionals. The control is the same function outside ``perf.fusion_barriers``
     (``perf.barrier`` an identity): no conditional at all (so the 6 are the barriers), and XLA
-    duplicates sin / cos into the consumer fusions (78 without the barriers; with them each
-    substep computes the chain's cos / sin once: 6 in all, jax 0.10.2); at least twice as many
-    is required.
+    duplicates the chain's sin / cos (``numerics.sin_cos``, counted by its range reductions,
+    ``round-nearest-even``) into the consumer fusions; with the barriers each substep reduces
+    the chain's 3 angles once: 6 in all. At least twice as many without them is required
+    (measured with ``sine`` / ``cosine`` before sin_cos, jax 0.10.2: 78 against 6).
     """
     cc = planar_mod.chain_consts(planar.pp)
     p, s = _setup(planar, 0.0)
@@ -107,11 +108,11 @@ def test_fusion_barrier_survives_compilation(planar):
 
         f = jax.jit(jax.vmap(one, in_axes=(0, None)))
         hlo = f.lower(jnp.zeros((8, 3)), jnp.int32(0)).compile().as_text()
-        return hlo.count("conditional("), len(re.findall(r"\b(?:sine|cosine)\(", hlo))
+        return hlo.count("conditional("), len(re.findall(r"\bround-nearest-even\(", hlo))
 
     n_cond, n_trig = counts(True)
     n_cond0, n_trig0 = counts(False)
     assert n_cond0 == 0, n_cond0
     assert n_cond == 6, n_cond
-    assert 2 * n_trig <= n_trig0, (n_trig, n_trig0)
+    assert n_trig == 6 and 2 * n_trig <= n_trig0, (n_trig, n_trig0)
     assert not perf._stack()  # the block ended with the trace

@@ -150,7 +150,8 @@ def report(r: dict) -> str:
             lines.append(
                 f"  fusions per 1 kHz step: {step['fusions']} in the step + {sub['fusions']} x "
                 f"{sub['trips']} substeps = {step['fusions'] + sub['trips'] * sub['fusions']}; "
-                f"sin / cos per substep: {sub['sine']} / {sub['cosine']}; XLA_FLAGS: "
+                f"sin / cos per substep: {sub['sine']} / {sub['cosine']} (range reductions of "
+                f"numerics.sin_cos: {sub.get('round', 0)}); XLA_FLAGS: "
                 f"{j.get('xla_flags') or '(none)'}")
     if f32 and "disagreement" in r:
         for k, d in r["disagreement"].items():

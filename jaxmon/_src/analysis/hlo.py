@@ -12,8 +12,9 @@ computations (name -> instructions: name, shape, opcode, the rest of the line); 
   while without one counts once and is reported (``unknown_trips``). With all trip counts set to
   1 it reproduces XLA's own number up to the ops it does not model (``jaxmon bench`` checks it
   on every run: ``flops_xla`` vs ``flops_once``).
-- :func:`loop_fusions`: the fusions (each one kernel, one pass over its operands in memory) and
-  the sine / cosine instructions in the body of each while loop, nested loops apart, by the
+- :func:`loop_fusions`: the fusions (each one kernel, one pass over its operands in memory), the
+  sine / cosine instructions and the range reductions of ``numerics.sin_cos`` (round-nearest-even)
+  in the body of each while loop, nested loops apart, by the
   loop's ``op_name`` (what tests/test_fusions.py holds the sweep program to).
 
 Caveats: the parser reads the text format of the XLA that jax ships (instruction lines
@@ -192,7 +193,9 @@ def loop_fusions(text: str) -> dict[str, dict[str, int]]:
 
     Returns ``{op_name of the loop: {"fusions": fusion instructions in its body, nested loops
     apart, "trips": known trip count (0 if unknown), "sine" / "cosine": transcendentals in the
-    body's fusions}}``; loops sharing an op_name are told apart by a `` #k`` suffix.
+    body's fusions, "round": its round-nearest-even instructions (one per angle that
+    :func:`jaxmon._src.numerics.sin_cos` reduces)}}``; loops sharing an op_name are told apart by a
+    `` #k`` suffix.
     """
     comps, entry = _parse_hlo(text)
     out: dict[str, dict[str, int]] = {}
@@ -224,7 +227,8 @@ def loop_fusions(text: str) -> dict[str, dict[str, int]]:
                     label = f"{base} #{k}"
                 c = ops(body)
                 out[label] = dict(fusions=c.get("fusion", 0), trips=int(m.group(1)) if m else 0,
-                                  sine=c.get("sine", 0), cosine=c.get("cosine", 0))
+                                  sine=c.get("sine", 0), cosine=c.get("cosine", 0),
+                                  round=c.get("round-nearest-even", 0))
                 if body not in seen:
                     walk(body, seen | {body})
             elif ins["op"] in ("call", "conditional", "fusion"):

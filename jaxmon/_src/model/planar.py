@@ -37,6 +37,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxmon._src import perf
+from jaxmon._src.numerics import sin_cos
 
 GRAVITY = 9.81
 
@@ -167,8 +168,9 @@ def chain(c: Any, q: list) -> Chain:
     for i in range(n):
         acc = acc + c.s[i] * q[i]
         psi.append(acc)
-        cps.append(jnp.cos(acc))
-        sps.append(jnp.sin(acc))
+        sin, cos = sin_cos(jnp.asarray(acc))
+        cps.append(cos)
+        sps.append(sin)
     cps, sps = perf.barrier((cps, sps))
     o = [(c.o0[0] + 0.0 * q[0], c.o0[1] + 0.0 * q[0])]
     com = []
