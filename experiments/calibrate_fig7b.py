@@ -153,19 +153,22 @@ def apply(params, cand: dict):
 def evaluate(runner, params, cand: dict, betas: np.ndarray, B: np.ndarray) -> dict:
     import jax
 
-    v, st, mu = jax.tree_util.tree_map(np.asarray, runner(apply(params, cand)))
+    v, st, *mu = jax.tree_util.tree_map(np.asarray, runner(apply(params, cand)))
     ok = st == 0
     pct = {}
     for j, name in enumerate(TUNINGS):
         e = v[:, j] == EXPECTED
         pct[name] = np.array([100.0 * e[(B == b) & ok].mean() if ((B == b) & ok).any() else np.nan
                               for b in betas])
-    inside, outside = ok & (np.abs(B) <= 2), ok & (np.abs(B) >= 5)
-    # the tie-break of equal scores: fig7b's worst margin on the side the paper wants, the
-    # smallest mu inside the band or the smallest -mu from 5 deg (larger: verdicts that hold
-    # under more noise and model error); fig7b only, like the score
-    worst = min(mu[inside].min() if inside.any() else np.inf,
-                (-mu[outside]).min() if outside.any() else np.inf)
+    worst = np.nan  # a runner without margins (the search's): no tie-break needed there
+    if mu:
+        mu, = mu
+        inside, outside = ok & (np.abs(B) <= 2), ok & (np.abs(B) >= 5)
+        # the tie-break of equal scores: fig7b's worst margin on the side the paper wants, the
+        # smallest mu inside the band or the smallest -mu from 5 deg (larger: verdicts that
+        # hold under more noise and model error); fig7b only, like the score
+        worst = min(mu[inside].min() if inside.any() else np.inf,
+                    (-mu[outside]).min() if outside.any() else np.inf)
     return {"cand": cand, "score": score_fig7b(betas, pct["fig7b"]), "pct": pct,
             "not_ok": int((~ok).sum()), "worst_margin": float(worst)}
 
@@ -374,7 +377,9 @@ def edge_grid():
                    np.arange(-2, 2.5, 1.0))
 
 
-def make_runner(grid, config):
+def make_runner(grid, config, margins: bool = False):
+    """jit(params -> (verdicts [N, tunings], status [N][, fig7b's exact margin mu [N]])) over
+    ``grid``; the margins (``margins=True``) only where the check stage breaks ties."""
     import jax
     import jax.numpy as jnp
 
@@ -389,8 +394,10 @@ def make_runner(grid, config):
     def run(p):
         def one(s):
             lg = _simulate(s, config, p)
-            mu = jm.margin_parts(tus[0], lg).mu  # fig7b's exact margin (>= 0 iff Expected)
-            return jnp.stack([jm.classify(t, lg).verdict for t in tus]), lg.status, mu
+            out = (jnp.stack([jm.classify(t, lg).verdict for t in tus]), lg.status)
+            if margins:  # fig7b's exact margin (>= 0 iff Expected)
+                out += (jm.margin_parts(tus[0], lg).mu,)
+            return out
 
         return jax.lax.map(one, sc, batch_size=64)
 
@@ -494,7 +501,7 @@ def main(argv: list[str] | None = None) -> int:
                     np.arange(-10, 10.5, 1.0)) if args.check_grid == "fine" else get_grid("paper"))
     t0 = time.perf_counter()
     run, B = make_runner(coarse, config)
-    edge = edge_grid()
+    edge = edge_grid() if args.edge else None
     erun, eB = make_runner(edge, config) if args.edge else (None, None)
     frun = make_fidelity_runner(config)
     lrun = make_flat_runner(config)
@@ -527,7 +534,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"search: {len(rows)} candidates on {len(coarse)} scenarios in "
           f"{time.perf_counter() - t0:.0f} s; re-running the best {len(best)} on {len(fine)}",
           flush=True)
-    run, B = make_runner(fine, config)
+    run, B = make_runner(fine, config, margins=True)
     betas = np.asarray(fine.beta_deg)
     check = [evaluate(run, params, rows[i]["cand"], betas, B) for i in best]
     for r in check:
