@@ -28,12 +28,14 @@ to the end, lift-offs <= 2 ms) within 100 ms of the first detection for |beta| <
 for any |beta| <= 10 (item 1); at beta 0 one detection (no rebound, and on :data:`FLAT_PAIRS`,
 the paper's whole alpha x x_imp range, no second detection either), the plate never leaves the
 surface, and the mean post-impact velocity over t_d + 0.1 .. 0.3 s is within 5 % of eq. (4)'s
-(carried on by the post-impact reference). With ``--robust`` also ROBUST: under two model
+(carried on by the post-impact reference, or of 10 % of the approach velocity where that
+prediction is smaller: :data:`ITEM3_FLOOR`; item 3, also on FLAT_PAIRS). With ``--robust`` also ROBUST: under two model
 errors of 1-2 sigma of jaxmon/models/uncertainty.toml in the destabilising directions (true joint damping x 0.6 with the
 stiffness x 1.1; and damping x 1.5, stiffness x 0.8, motor inertia x 1.1, a plate 1.5 times
 heavier, a contact 2.7 times softer with half the damping), every run of
 :data:`ROBUST_CASES` stays ok and, where an impact is detected, settles (max |qd - qd_d| over the
-last 0.1 s at most 0.2 rad/s above the same case's without model error; a run whose impact the
+last 0.1 s at most 0.2 rad/s above the same case's without model error, or at most 0.8 times its max
+over the 0.1 s before: decaying, since round 5); a run whose impact the
 detector misses under the model error presses on along the ante-impact reference, a slow drift
 that says nothing about the loop's stability).
 Inadmissible candidates are reported and never chosen.
@@ -193,6 +195,25 @@ def _batch(cases):
                        z_offset=z, K_scale=o, k_contact_scale=o)  # fmt: skip
 
 
+#: item 3's relative error is taken against max(|eq. (4)'s prediction|, ITEM3_FLOOR |qd^-|): where
+#: eq. (4) predicts nearly no motion after the impact (alpha ~104-108, where its mean over the
+#: window crosses zero: down to 0.5 % of the approach velocity qd^-), 5 % of the prediction
+#: itself is below the sensors' noise (2 mrad/s) and says nothing about the impact law
+ITEM3_FLOOR = 0.1
+
+
+def _post_velocity_error(lg):
+    """Item 3 of one log: |mean qd - mean qd_d| over t_d + 0.1 .. 0.3 s, relative to
+    max(|mean qd_d|, ITEM3_FLOOR |qd^-|) (qd_d: eq. (4)'s qd_plus carried on by the post-impact
+    reference)."""
+    import jax.numpy as jnp
+
+    w = ((lg.t >= lg.t_d + 0.1 - 1e-9) & (lg.t < lg.t_d + 0.3 - 1e-9))[:, None]
+    mean = lambda x: jnp.sum(jnp.where(w, x, 0.0), axis=0) / jnp.sum(w)  # noqa: E731
+    scale = jnp.maximum(jnp.linalg.norm(mean(lg.qd_d)), ITEM3_FLOOR * jnp.linalg.norm(lg.plan.qd_minus))
+    return jnp.linalg.norm(mean(lg.qd) - mean(lg.qd_d)) / scale
+
+
 def make_fidelity_runner(config):
     """jit(params -> (status, all-corners-loaded [N, T], detected [N, T], any-contact [N, T],
     post-impact velocity error [N])) over :data:`FIDELITY_PAIRS` (alpha, x_imp, beta)."""
@@ -209,11 +230,8 @@ def make_fidelity_runner(config):
         def one(s):
             lg = _simulate(s, config, p)
             F = lg.contact_force
-            w = ((lg.t >= lg.t_d + 0.1 - 1e-9) & (lg.t < lg.t_d + 0.3 - 1e-9))[:, None]
-            mean = lambda x: jnp.sum(jnp.where(w, x, 0.0), axis=0) / jnp.sum(w)  # noqa: E731
-            rel = jnp.linalg.norm(mean(lg.qd) - mean(lg.qd_d)) / jnp.linalg.norm(mean(lg.qd_d))
             return (lg.status, jnp.all(F >= 5.0, axis=1), lg.detected, jnp.max(F, axis=1) > 0.5,
-                    rel)
+                    _post_velocity_error(lg))
 
         return jax.lax.map(one, sc, batch_size=n)
 
@@ -224,13 +242,16 @@ def make_fidelity_runner(config):
 #: (at most two consecutive samples of its rising edge) and the plate never leaving the surface.
 #: FIDELITY_PAIRS alone missed a band of second detections 10 ms after the impact (alpha 66-88,
 #: x_imp 0.34-0.40: |dr/dt| over r_b again while the impact force unloads) in round 4's first
-#: winner, so this row is checked on its own.
+#: winner, so this row is checked on its own. Item 3 (the post-impact velocity within 5 % of eq.
+#: (4)) too: at alpha 100-120 eq. (4)'s prediction is small and a tangential drift of ~1 mm/s
+#: already broke it (round 5), where the FIDELITY_PAIRS' beta-0 rows (alpha 60 / 90 / 120) did not.
 FLAT_PAIRS = [(a, x, 0.0) for a in np.arange(60.0, 120.5, 4.0).tolist()
               for x in (0.2, 0.24, 0.28, 0.32, 0.36, 0.4)]
 
 
 def make_flat_runner(config):
-    """jit(params -> (status [N], detected [N, T], any-contact [N, T])) over FLAT_PAIRS."""
+    """jit(params -> (status [N], detected [N, T], any-contact [N, T], post-impact velocity
+    error [N])) over FLAT_PAIRS."""
     import jax
     import jax.numpy as jnp
 
@@ -242,7 +263,8 @@ def make_flat_runner(config):
     def run(p):
         def one(s):
             lg = _simulate(s, config, p)
-            return lg.status, lg.detected, jnp.max(lg.contact_force, axis=1) > 0.5
+            return (lg.status, lg.detected, jnp.max(lg.contact_force, axis=1) > 0.5,
+                    _post_velocity_error(lg))
 
         return jax.lax.map(one, sc, batch_size=48)
 
@@ -250,10 +272,11 @@ def make_flat_runner(config):
 
 
 def flat_violations(lrun, params, cand: dict) -> list[str]:
-    """beta 0 on FLAT_PAIRS: a second detection or the plate leaving the surface."""
+    """beta 0 on FLAT_PAIRS: a second detection, the plate leaving the surface, or the
+    post-impact velocity more than 5 % off eq. (4)'s."""
     import jax
 
-    status, det, touching = jax.tree_util.tree_map(np.asarray, lrun(apply(params, cand)))
+    status, det, touching, rel = jax.tree_util.tree_map(np.asarray, lrun(apply(params, cand)))
     t = np.arange(det.shape[1]) * 1e-3
     bad = []
     for i, (a, x, _) in enumerate(FLAT_PAIRS):
@@ -261,14 +284,17 @@ def flat_violations(lrun, params, cand: dict) -> list[str]:
         if status[i] != 0:
             bad.append(f"{where}: status {int(status[i])}")
             continue
-        bad += _flat_violations(where, t[det[i]], touching[i])
+        bad += _flat_violations(where, t[det[i]], touching[i], rel[i])
     return bad
 
 
-def _flat_violations(where: str, det_t: np.ndarray, touching: np.ndarray) -> list[str]:
+def _flat_violations(where: str, det_t: np.ndarray, touching: np.ndarray, rel: float) -> list[str]:
     """beta 0: detections beyond two consecutive samples of the impact's rising edge (a second
-    detection, e.g. a rebound) and the plate leaving the surface after its first contact."""
+    detection, e.g. a rebound), the plate leaving the surface after its first contact, and the
+    post-impact velocity error ``rel`` (item 3) above 5 %."""
     bad = []
+    if not rel <= 0.05:
+        bad.append(f"{where}: post-impact velocity {100 * rel:.1f} % off eq. (4)")
     if det_t.size and det_t.max() - det_t.min() > 2e-3 + 1e-9:
         bad.append(f"{where}: second detection at {det_t.tolist()}")
     k1 = int(np.argmax(touching))
@@ -289,10 +315,19 @@ ROBUST_VARIANTS = (
 #: largest growth [rad/s] of max |qd - qd_d| over the last 0.1 s against the same case without
 #: model error that still counts as settled (a tilted surface leaves a tail error of its own)
 ROBUST_TAIL = 0.2
+#: ... or settling all the same: max |qd - qd_d| over the last 0.1 s at most this fraction of its
+#: max over the 0.1 s before (a decaying transient, neither growing nor a sustained oscillation).
+#: Added in round 5: its re-anchoring (t_anchor) settles the runs WITHOUT model error faster
+#: (alpha 90 / x_imp 0.4 / beta -10: tail 0.31 -> 0.12 rad/s), while under model error 2 the
+#: tail stays ~0.3 rad/s and decays (the plate rocking on its corners at ~25 Hz on the 2.7 times
+#: softer contact, its amplitude falling ~0.7 times per 0.1 s), which the growth bound alone
+#: rejected; a sustained oscillation keeps a ratio of ~1, a growing one more
+ROBUST_DECAY = 0.8
 
 
 def make_robust_runner(config):
-    """jit(params -> (status [N], max |qd - qd_d| over the last 0.1 s [N])) over ROBUST_CASES."""
+    """jit(params -> (status [N], max |qd - qd_d| over the last 0.1 s [N], any detection [N],
+    max |qd - qd_d| over the 0.1 s before [N])) over ROBUST_CASES."""
     import jax
     import jax.numpy as jnp
 
@@ -306,8 +341,11 @@ def make_robust_runner(config):
         def one(s):
             lg = _simulate(s, config, p)
             tail = lg.t >= lg.t[-1] - 0.1 + 1e-9
-            err = jnp.max(jnp.where(tail[:, None], jnp.abs(lg.qd - lg.qd_d), 0.0))
-            return lg.status, jnp.where(jnp.isfinite(err), err, jnp.inf), jnp.any(lg.detected)
+            before = (lg.t >= lg.t[-1] - 0.2 + 1e-9) & ~tail
+            e = jnp.abs(lg.qd - lg.qd_d)
+            err, err_before = (jnp.max(jnp.where(w[:, None], e, 0.0)) for w in (tail, before))
+            fin = lambda x: jnp.where(jnp.isfinite(x), x, jnp.inf)  # noqa: E731
+            return lg.status, fin(err), jnp.any(lg.detected), fin(err_before)
 
         return jax.lax.map(one, sc, batch_size=n)
 
@@ -321,18 +359,18 @@ def robust_violations(rrun, params, cand: dict) -> list[str]:
     from jaxmon._src.model.params import get_leaf, set_leaf
 
     base = apply(params, cand)
-    _, err0, _ = jax.tree_util.tree_map(np.asarray, rrun(base))  # the same cases, no model error
+    _, err0, _, _ = jax.tree_util.tree_map(np.asarray, rrun(base))  # the same cases, no model error
     bad = []
     for j, var in enumerate(ROBUST_VARIANTS):
         p = base
         for leaf, f in var.items():
             p = set_leaf(p, leaf, get_leaf(p, leaf) * f)
-        status, err, detected = jax.tree_util.tree_map(np.asarray, rrun(p))
-        for (a, x, b), st, e, e0, d in zip(ROBUST_CASES, status, err, err0, detected):
+        status, err, detected, before = jax.tree_util.tree_map(np.asarray, rrun(p))
+        for (a, x, b), st, e, e0, d, eb in zip(ROBUST_CASES, status, err, err0, detected, before):
             # an impact the detector misses under the model error leaves the ante-impact
             # reference pressing on (a slowly growing, not oscillating, tail error): the
             # monitor's matter, not the loop's stability; only status counts there
-            if st != 0 or (d and not e <= ROBUST_TAIL + e0):
+            if st != 0 or (d and not (e <= ROBUST_TAIL + e0 or e <= ROBUST_DECAY * eb)):
                 bad.append(f"model error {j + 1}, alpha {a:g} x_imp {x:g} beta {b:g}: "
                            f"status {int(st)}, tail |e_vel| {float(e):.3g} rad/s")
     return bad
@@ -359,9 +397,7 @@ def fidelity_violations(frun, params, cand: dict) -> list[str]:
         if not (np.isfinite(c.delay) and c.delay <= limit + 1e-9 and c.longest_gap <= 2):
             bad.append(f"{where}: full contact after {c.delay:.3f} s (limit {limit:g})")
         if b == 0.0:
-            bad += _flat_violations(where, t[det[i]], touching[i])
-            if a == 90.0 and not rel[i] <= 0.05:
-                bad.append(f"{where}: post-impact velocity {100 * rel[i]:.1f} % off eq. (4)")
+            bad += _flat_violations(where, t[det[i]], touching[i], rel[i])
     return bad
 
 

@@ -107,13 +107,39 @@ FLAT_CASES = [(a, x, 0.0) for a in (60.0, 70.0, 76.0, 80.0, 86.0, 90.0, 100.0, 1
               for x in (0.2, 0.3, 0.36, 0.4)]
 
 
-def test_one_detection_at_beta_0_over_the_paper_range():
+@pytest.fixture(scope="module")
+def flat():
+    return jax.vmap(lambda s: _simulate(s, CFG))(_batch(FLAT_CASES))
+
+
+def test_one_detection_at_beta_0_over_the_paper_range(flat):
     """Flat surface, anywhere in the paper's alpha x x_imp range: ONE detected impact (at most
     two consecutive samples of its rising edge), and the plate never leaves the surface."""
-    logs = jax.vmap(lambda s: _simulate(s, CFG))(_batch(FLAT_CASES))
     for i, (a, x, _) in enumerate(FLAT_CASES):
-        assert int(logs.status[i]) == 0, (a, x)
-        _assert_one_detection_plate_stays(logs, i, a, x)
+        assert int(flat.status[i]) == 0, (a, x)
+        _assert_one_detection_plate_stays(flat, i, a, x)
+
+
+def test_post_impact_velocity_within_5_percent_over_the_paper_range(flat):
+    """Item 3 on the whole alpha x x_imp range at beta 0: the mean link velocity over t_d + 0.1
+    .. 0.3 s within 5 % of eq. (4)'s prediction (qd_plus at t_d, carried on by the post-impact
+    reference qd_d), also at alpha 100-120 where that prediction is small.
+
+    Where eq. (4) predicts nearly no motion (its window mean crosses zero near alpha 104-108:
+    down to 0.5 % of the approach velocity |qd^-|), the error is taken against 10 % of |qd^-|
+    instead (5 % of the prediction itself is below the 2 mrad/s sensor noise there); the same
+    criterion as experiments/calibrate_fig7b.py's. Measured with t_anchor 0.06 s (16 x 6 alpha x
+    x_imp): at most 1.3 % where the prediction is above that floor, 0.18 % of |qd^-| anywhere.
+    Re-anchored only once (t_anchor 0, rounds 1-4), the catch-up of the landing's position error
+    made it 61 % at alpha 110 / x_imp 0.2 (a drift of 1.4 mm/s towards the base)."""
+    t = np.asarray(flat.t)[0]
+    t_d = float(jm.default_params(CFG).task.t_d)
+    w = (t >= t_d + 0.1 - 1e-9) & (t < t_d + 0.3 - 1e-9)
+    for i, (a, x, _) in enumerate(FLAT_CASES):
+        m, r = np.asarray(flat.qd[i])[w].mean(0), np.asarray(flat.qd_d[i])[w].mean(0)
+        floor = 0.1 * np.linalg.norm(np.asarray(flat.plan.qd_minus[i]))
+        rel = np.linalg.norm(m - r) / max(np.linalg.norm(r), floor)
+        assert rel <= 0.05, (a, x, rel, m, r)
 
 
 def test_controller_modes_in_order(spread):

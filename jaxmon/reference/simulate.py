@@ -31,8 +31,9 @@ plant steps with the motor torque held. At step k, t_k = k dt (k = 0 .. n_steps 
              dz(m, w) = 0 for |m| <= w, m - w sign(m) beyond (the moment fed back only while a
              corner unloads),
 
-   where s = (x - x_p)_xz at the step that entered POST (0 before: the post-impact reference is
-   re-anchored once on the measured pose);
+   where s = (x - x_p)_xz at the step that entered POST and at every step of the mode's first
+   t_anchor s, then held (0 before: the post-impact reference is re-anchored on the measured
+   pose during the landing's transient);
 
    (the law of ``jaxmon._src.plant.control.impedance``: in both contact modes the post-impact reference
    tangentially to the plate; in INTERIM the ante-impact one along its normal);
@@ -152,6 +153,7 @@ _MODE_CONSTANTS = (
     "rho_post",
     "D_phi_post",
     "D_t_post",
+    "t_anchor",
     "rho_flat",
     "f_flat",
 )
@@ -217,6 +219,7 @@ class SimConfig:
     rho_post: float = _D["rho_post"]
     D_phi_post: float = _D["D_phi_post"]
     D_t_post: float = _D["D_t_post"]
+    t_anchor: float = _D["t_anchor"]
     rho_flat: float = _D["rho_flat"]
     f_flat: float = _D["f_flat"]
     k_T: float = _D["k_T"]
@@ -648,7 +651,7 @@ def _run(robot, ch, sc, cfg, pl, refs, t, q0, z, true_robot=None, surface_dz=0.0
     k_S = cfg.k_S
     B_theta = [float(robot.B[i]) / (1.0 + k_T) for i in rn]  # motors as the torque loop shows them
     D_int, D_phi_free, k_m, k_m_post = cfg.D_int, cfg.D_phi_free, cfg.k_m, cfg.k_m_post
-    D_t_post = cfg.D_t_post
+    D_t_post, t_anchor = cfg.D_t_post, cfg.t_anchor
     rho_post, D_phi_post = cfg.rho_post, cfg.D_phi_post
     t_int, t_int_min, rho_flat, f_flat = cfg.t_interim, cfg.t_interim_min, cfg.rho_flat, cfg.f_flat
     half_length = plate_half_length(ch)
@@ -669,6 +672,7 @@ def _run(robot, ch, sc, cfg, pl, refs, t, q0, z, true_robot=None, surface_dz=0.0
     phase_log = np.zeros(N, np.int32)
     phase = Phase.ANTE
     t_first = math.inf  # time of the first detected impact
+    t_post = math.inf  # time the controller entered POST
     shift = [0.0, 0.0]  # re-anchoring of the post-impact reference's (x, z), set entering POST
     r_prev = [0.0] * n
     dr_prev = [0.0] * n
@@ -711,9 +715,11 @@ def _run(robot, ch, sc, cfg, pl, refs, t, q0, z, true_robot=None, surface_dz=0.0
                 since = tk - t_first
                 flat = f_n > f_flat and abs(m_c) < rho_flat * half_length * f_n
                 if (flat and since >= t_int_min - 1e-9) or since >= t_int - 1e-9:
-                    phase = Phase.POST
-                    # the post-impact reference moves onto the measured (x, z) for good
-                    shift = [X[0] - post_r[k][0][0], X[1] - post_r[k][0][1]]
+                    phase, t_post = Phase.POST, tk
+            if phase == Phase.POST and (tk == t_post or tk - t_post < t_anchor - 1e-9):
+                # the post-impact reference moves onto the measured (x, z) entering POST, and
+                # again at every step of its first t_anchor; then it is held there
+                shift = [X[0] - post_r[k][0][0], X[1] - post_r[k][0][1]]
             # 4. control at the measured state
             M, hb = planar_dynamics(ch, q_m, qd_m)
             phi = X[2]

@@ -43,12 +43,17 @@ spreading", ACC 2022, and "... through time-invariant reference spreading", 2022
   ``D_phi_free`` limits how fast the plate turns onto the surface, so it is low): it damps
   the plate's rocking on its two corners, the mode that grew when the loop went unstable.
 
-  where s = (x - x_p)_xz at the step that entered POST: the post-impact reference is RE-ANCHORED
-  once on the measured pose (``jaxmon._src.plant.simulate`` passes x_p + s here). In the interim the plate
-  turns about its first corner and its centre falls centimetres behind x_p; without the
-  re-anchoring the tangential impedance caught that up after the landing, a tangential velocity
-  error of the order of the whole post-impact velocity for ~100 ms, which (17) reads as an
-  unexpected post-impact motion at |beta| of 1-2 deg. The velocity reference v_p, the one the
+  where s = (x - x_p)_xz at the step that entered POST and at every step of the mode's first
+  ``t_anchor`` s, then held: the post-impact reference is RE-ANCHORED on the measured pose
+  (``jaxmon._src.plant.simulate`` passes x_p + s here). In the interim the plate turns about its
+  first corner and its centre falls centimetres behind x_p; without the re-anchoring the
+  tangential impedance caught that up after the landing, a tangential velocity error of the
+  order of the whole post-impact velocity for ~100 ms, which (17) reads as an unexpected
+  post-impact motion at |beta| of 1-2 deg. Re-anchored only once (until calibration round 4),
+  the position error of the landing's own transient (the plate moving on for ~20-50 ms after
+  it lies flat) was caught up in the same way, at (K_x / D_t_post) x error: a tangential drift
+  of ~1.5 mm/s, which is most of eq. (4)'s small post-impact velocity at alpha 100-120 (issue
+  12, item 3); during the first ``t_anchor`` the tangential control is on the velocity alone. The velocity reference v_p, the one the
   monitor compares with, is unchanged (as in time-invariant reference spreading, the paper's
   ref. [31], where the post-impact reference is shifted rather than caught up). The tangential
   velocity gain ``D_t_post`` is the post mode's own: the second corner's landing leaves a

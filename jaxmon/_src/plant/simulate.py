@@ -90,7 +90,8 @@ class _Carry(NamedTuple):
     det: object
     phase: jax.Array  # control.Phase
     t_first: jax.Array  # time of the first detected impact (inf before)
-    x_shift: jax.Array  # [2] re-anchoring of the post-impact reference's (x, z), set entering POST
+    x_shift: jax.Array  # [2] re-anchoring of the post-impact reference's (x, z), set in POST's first t_anchor
+    t_post: jax.Array  # time the controller entered POST (inf before)
 
 
 def believed_robot(robot: Robot, params: Params, config: SimConfig) -> Robot:
@@ -205,10 +206,13 @@ def _simulate(scenario: Scenario, config: SimConfig, params: Params | None = Non
         to_post = (phase == Phase.INTERIM) & done
         phase = jnp.where(to_post, Phase.POST, phase).astype(jnp.int32)
         post = phase != Phase.ANTE
-        # re-anchoring (see jaxmon._src.plant.control): entering POST, the post-impact reference's (x, z)
-        # is moved onto the measured pose, so the position error left by the interim (the
-        # plate turning about its first corner) is not caught up by the tangential impedance
-        x_shift = jnp.where(to_post, terms.x[:2] - px[:2], c.x_shift)
+        # re-anchoring (see jaxmon._src.plant.control): entering POST and during its first t_anchor,
+        # the post-impact reference's (x, z) is moved onto the measured pose, so the position
+        # error left by the interim (the plate turning about its first corner) and by the
+        # landing's transient is not caught up by the tangential impedance
+        t_post = jnp.where(to_post, tk, c.t_post)
+        anchoring = to_post | ((phase == Phase.POST) & (tk - t_post < ctl.t_anchor - 1e-9))
+        x_shift = jnp.where(anchoring, terms.x[:2] - px[:2], c.x_shift)
         px = px.at[:2].add(x_shift)
         # 4. control
         tau_cmd = impedance(
@@ -220,7 +224,7 @@ def _simulate(scenario: Scenario, config: SimConfig, params: Params | None = Non
         # 5. plant (and the contact forces at t_k)
         s_next, F_now = rfj.integrate(cc_true, pparams, s, tau_act, h, config.substeps)
         out = (q_m, qd_m, th_m, tau_J, dtau_J, r, F_now, dout.impact, post, phase, jnp.max(jnp.abs(s.qd)))
-        return _Carry(s_next, obs, det, phase, t_first, x_shift), out
+        return _Carry(s_next, obs, det, phase, t_first, x_shift, t_post), out
 
     def step(c: _Carry, xs):
         # the physics' fusion barriers (jaxmon._src.perf) take the scan's time t_k: runtime, unbatched
@@ -231,7 +235,7 @@ def _simulate(scenario: Scenario, config: SimConfig, params: Params | None = Non
         step = jax.checkpoint(step)
     carry0 = _Carry(
         state0, observer_init(n, dtype), detector_init(n, dtype), jnp.zeros((), jnp.int32),
-        jnp.asarray(jnp.inf, dtype), jnp.zeros(2, dtype),
+        jnp.asarray(jnp.inf, dtype), jnp.zeros(2, dtype), jnp.asarray(jnp.inf, dtype),
     )
     xs = (t, refs.ante_x, refs.ante_v, refs.ante_a, refs.post_x, refs.post_v, refs.post_a, noise)
     _, outs = jax.lax.scan(step, carry0, xs)
