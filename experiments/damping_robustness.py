@@ -15,12 +15,12 @@ each isolating one path:
   = the interim's D_phi_free; the torque loop's derivative gain k_S = 0);
 - ``without_all_three``: all three removed, the post mode of the second calibration.
 
-Measured (see README, "Known limits"; fourth calibration): the defaults stay ok from D x 1.5
-down to 0.6 (at 0.4 the alpha 60 / beta -4 run diverges and the alpha 90 / beta 0 one
-oscillates, 0.68 rad/s); ``without_all_three`` oscillates at 1.5 (4-11 rad/s) and diverges at
-0.6, as the second calibration's loop did; ``D_phi_post_low`` diverges at 0.6 too (the post
-mode's orientation damping is the device that matters), ``k_S_0`` and ``no_dead_band`` only at
-0.4.
+Measured (see README, "Known limits"; fifth calibration, whose rho_post is 0, so
+``no_dead_band`` is the defaults): the defaults stay ok from D x 1.5 down to 0.4 (tails 0.11 /
+0.21 rad/s there; with the fourth calibration's constants the alpha 60 / beta -4 run diverged at
+0.4); ``without_all_three`` oscillates at 1.5 (~2 rad/s) and diverges at 0.6, as the second
+calibration's loop did; ``D_phi_post_low`` oscillates at 0.6 (4-6 rad/s) and diverges at 0.4
+(the post mode's orientation damping is the device that matters), ``k_S_0`` diverges at 0.4.
 The destabilising path is the MODEL ERROR through the observer: its residual r carries
 (D_believed - D_true) (theta_d - q_d), the contact moment estimated from r is fed back with
 k_m_post after the impact, and the joint torque loop amplifies the commanded torque (1 + k_T)

@@ -235,8 +235,9 @@ def test_post_impact_velocity_vs_impact_map(nominal):
     The prediction is qd_d: qd_plus of eq. (4) at t_d, carried on by the post-impact reference.
     The velocity still oscillates a little, so it is compared in its mean over the 200 ms after
     the oscillations, t_d + 0.1 .. t_d + 0.3 s. The measured velocity points where eq. (4) says
-    (the per-joint ratios are equal to ~2 %); its magnitude lags the decelerating post-impact
-    reference (measured: ratio 1.12 over t_d + 0.1 .. 0.2 s, 1.07 over 0.15 .. 0.25 s).
+    and has its magnitude (measured since calibration round 5: ratio 0.996 over t_d + 0.1 ..
+    0.2 s, 1.001 over 0.15 .. 0.25 s; until round 4 1.12 / 1.07, the catch-up drift of the
+    landing's position error, README "Measured fidelity").
     """
     log, _ = nominal
     t, qd, qd_d = np.asarray(log.t), np.asarray(log.qd), np.asarray(log.qd_d)
@@ -245,7 +246,8 @@ def test_post_impact_velocity_vs_impact_map(nominal):
     mean_qd, mean_ref = qd[w].mean(0), qd_d[w].mean(0)
     rel = np.linalg.norm(mean_qd - mean_ref) / np.linalg.norm(mean_ref)
     cos = mean_qd @ mean_ref / np.linalg.norm(mean_qd) / np.linalg.norm(mean_ref)
-    # measured: rel 0.033 (issue 12 asks for 5 %; it was 0.075 before the interim mode)
+    # measured: rel 0.0004 (issue 12 asks for 5 %; it was 0.075 before the interim mode and
+    # 0.013-0.033 in calibration rounds 2-4)
     assert rel <= 0.05, (rel, mean_qd, mean_ref)
     assert cos >= 0.999, cos
 
