@@ -53,9 +53,10 @@ spreading", ACC 2022, and "... through time-invariant reference spreading", 2022
   the position error of the landing's own transient (the plate moving on for ~20-50 ms after
   it lies flat) was caught up in the same way, at (K_x / D_t_post) x error: a tangential drift
   of ~1.5 mm/s, which is most of eq. (4)'s small post-impact velocity at alpha 100-120 (issue
-  12, item 3); during the first ``t_anchor`` the tangential control is on the velocity alone. The velocity reference v_p, the one the
-  monitor compares with, is unchanged (as in time-invariant reference spreading, the paper's
-  ref. [31], where the post-impact reference is shifted rather than caught up). The tangential
+  12, item 3); during the first ``t_anchor`` the tangential control is on the velocity alone.
+  The velocity reference v_p, the one the monitor compares with, is unchanged (as in
+  time-invariant reference spreading, the paper's ref. [31], where the post-impact reference is
+  shifted rather than caught up). The tangential
   velocity gain ``D_t_post`` is the post mode's own: the second corner's landing leaves a
   tangential velocity error that decays with the arm's apparent mass over this gain.
 
