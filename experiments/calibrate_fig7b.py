@@ -325,6 +325,14 @@ ROBUST_TAIL = 0.2
 ROBUST_DECAY = 0.8
 
 
+def settles(err: float, err0: float, err_before: float) -> bool:
+    """A model-error run's tail counts as settled: max |qd - qd_d| over the last 0.1 s ``err``
+    at most ROBUST_TAIL above the same case's without model error ``err0``, or at most
+    ROBUST_DECAY times its own max over the 0.1 s before, ``err_before`` (decaying); never for a
+    non-finite tail."""
+    return bool(math.isfinite(err) and (err <= ROBUST_TAIL + err0 or err <= ROBUST_DECAY * err_before))
+
+
 def make_robust_runner(config):
     """jit(params -> (status [N], max |qd - qd_d| over the last 0.1 s [N], any detection [N],
     max |qd - qd_d| over the 0.1 s before [N])) over ROBUST_CASES."""
@@ -370,7 +378,7 @@ def robust_violations(rrun, params, cand: dict) -> list[str]:
             # an impact the detector misses under the model error leaves the ante-impact
             # reference pressing on (a slowly growing, not oscillating, tail error): the
             # monitor's matter, not the loop's stability; only status counts there
-            if st != 0 or (d and not (e <= ROBUST_TAIL + e0 or e <= ROBUST_DECAY * eb)):
+            if st != 0 or (d and not settles(e, e0, eb)):
                 bad.append(f"model error {j + 1}, alpha {a:g} x_imp {x:g} beta {b:g}: "
                            f"status {int(st)}, tail |e_vel| {float(e):.3g} rad/s")
     return bad
