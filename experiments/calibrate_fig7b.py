@@ -279,13 +279,20 @@ def flat_violations(lrun, params, cand: dict) -> list[str]:
     status, det, touching, rel = jax.tree_util.tree_map(np.asarray, lrun(apply(params, cand)))
     t = np.arange(det.shape[1]) * 1e-3
     bad = []
-    for i, (a, x, _) in enumerate(FLAT_PAIRS):
-        where = f"alpha {a:g} x_imp {x:g} beta 0"
+    for i, _, where in _ok_cases(FLAT_PAIRS, status, bad):
+        bad += _flat_violations(where, t[det[i]], touching[i], rel[i])
+    return bad
+
+
+def _ok_cases(cases, status, bad: list):
+    """(index, beta, "alpha .. x_imp .. beta .." label) of every case whose run is ok; a run that
+    is not ok is reported into ``bad`` (its other checks then say nothing) and skipped."""
+    for i, (a, x, b) in enumerate(cases):
+        where = f"alpha {a:g} x_imp {x:g} beta {b:g}"
         if status[i] != 0:
             bad.append(f"{where}: status {int(status[i])}")
             continue
-        bad += _flat_violations(where, t[det[i]], touching[i], rel[i])
-    return bad
+        yield i, b, where
 
 
 def _flat_violations(where: str, det_t: np.ndarray, touching: np.ndarray, rel: float) -> list[str]:
@@ -394,11 +401,7 @@ def fidelity_violations(frun, params, cand: dict) -> list[str]:
                                                                 frun(apply(params, cand)))
     t = np.arange(loaded.shape[1]) * 1e-3
     bad = []
-    for i, (a, x, b) in enumerate(FIDELITY_PAIRS):
-        where = f"alpha {a:g} x_imp {x:g} beta {b:g}"
-        if status[i] != 0:
-            bad.append(f"{where}: status {int(status[i])}")
-            continue
+    for i, b, where in _ok_cases(FIDELITY_PAIRS, status, bad):
         F = np.where(loaded[i][:, None], 10.0, 0.0).repeat(2, axis=1)  # loaded <=> both >= 5 N
         c = contact_completion(t, F, det[i])
         limit = 0.100 if abs(b) <= 4 else 0.250  # issue 12, item 1

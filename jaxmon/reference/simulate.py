@@ -673,7 +673,7 @@ def _run(robot, ch, sc, cfg, pl, refs, t, q0, z, true_robot=None, surface_dz=0.0
     phase = Phase.ANTE
     t_first = math.inf  # time of the first detected impact
     t_post = math.inf  # time the controller entered POST
-    shift = [0.0, 0.0]  # re-anchoring of the post-impact reference's (x, z), set entering POST
+    shift = [0.0, 0.0]  # re-anchoring of the post-impact reference's (x, z), set in POST's first t_anchor
     r_prev = [0.0] * n
     dr_prev = [0.0] * n
     t_prev = 0.0
