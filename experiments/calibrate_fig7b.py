@@ -59,7 +59,10 @@ import time
 import numpy as np
 
 #: the searched leaves: (leaf or group, kind, low, high); "K_xz" / "D_xz" set K_x / D_x's x and
-#: z entries together, "D_joint" scales the joint damping D of world AND believed (no model error)
+#: z entries together, "D_joint" scales the joint damping D of world AND believed (no model error).
+#: Not searched since round 6: the interim's control.k_m and control.D_phi_free (searched in
+#: rounds 1-5 in lin 0..8 and log 0.5..30), 0 by design like control.interim_tangential (the
+#: interim leaves the tangential motion and the orientation free; models/closed_loop.toml)
 RANGES = (
     ("K_xz", "log", 1500.0, 15000.0),
     ("D_xz", "log", 60.0, 600.0),
@@ -67,10 +70,8 @@ RANGES = (
     ("control.D_x[2]", "log", 5.0, 40.0),
     ("control.f_press", "log", 10.0, 120.0),
     ("control.D_int", "log", 30.0, 400.0),
-    ("control.k_m", "lin", 0.0, 8.0),
     ("control.k_m_post", "lin", 0.0, 8.0),
     ("control.rho_post", "lin", 0.0, 0.9),
-    ("control.D_phi_free", "log", 0.5, 30.0),
     ("control.D_phi_post", "log", 0.5, 60.0),
     ("control.t_interim_min", "log", 0.005, 0.04),
     ("control.rho_flat", "lin", 0.2, 0.8),

@@ -12,15 +12,16 @@ each isolating one path:
 - ``k_m_post_0``: the post mode's contact-moment feedback off (``control.k_m_post = 0``);
 - ``no_dead_band`` / ``D_phi_post_low`` / ``k_S_0``: one of the third calibration's three
   robustness devices removed (``rho_post = 0``; the post mode's orientation damping D_phi_post
-  = the interim's D_phi_free; the torque loop's derivative gain k_S = 0);
+  = 2.088 Nms/rad, the interim's D_phi_free until round 6, which made the interim's orientation
+  free; the torque loop's derivative gain k_S = 0);
 - ``without_all_three``: all three removed, the post mode of the second calibration.
 
-Measured (see README, "Known limits"; fifth calibration, whose rho_post is 0, so
-``no_dead_band`` is the defaults): the defaults stay ok from D x 1.5 down to 0.4 (tails 0.11 /
-0.21 rad/s there; with the fourth calibration's constants the alpha 60 / beta -4 run diverged at
-0.4); ``without_all_three`` oscillates at 1.5 (~2 rad/s) and diverges at 0.6, as the second
-calibration's loop did; ``D_phi_post_low`` oscillates at 0.6 (4-6 rad/s) and diverges at 0.4
-(the post mode's orientation damping is the device that matters), ``k_S_0`` diverges at 0.4.
+Measured (see README, "Known limits"; sixth calibration): the defaults stay ok from D x 1.5
+down to 0.4 (tails 0.001 / 0.06 rad/s there; with the fifth calibration's constants 0.11 / 0.21,
+with the fourth's the alpha 60 / beta -4 run diverged at 0.4); ``without_all_three`` oscillates
+at 1.5 (~1.6 rad/s) and diverges at 0.6, as the second calibration's loop did;
+``D_phi_post_low`` oscillates at 0.6 (4.2 rad/s) and diverges at 0.4 (the post mode's
+orientation damping is the device that matters), ``k_S_0`` diverges at 0.4.
 The destabilising path is the MODEL ERROR through the observer: its residual r carries
 (D_believed - D_true) (theta_d - q_d), the contact moment estimated from r is fed back with
 k_m_post after the impact, and the joint torque loop amplifies the commanded torque (1 + k_T)
@@ -45,9 +46,9 @@ VARIANTS = {
     "believed_follows": {"believed_follows": True},
     "k_m_post_0": {"control.k_m_post": 0.0},
     "no_dead_band": {"control.rho_post": 0.0},
-    "D_phi_post_low": {"control.D_phi_post": "control.D_phi_free"},
+    "D_phi_post_low": {"control.D_phi_post": 2.088},
     "k_S_0": {"control.k_S": 0.0},
-    "without_all_three": {"control.rho_post": 0.0, "control.D_phi_post": "control.D_phi_free",
+    "without_all_three": {"control.rho_post": 0.0, "control.D_phi_post": 2.088,
                           "control.k_S": 0.0},
 }
 

@@ -13,7 +13,7 @@ from jaxmon._src.plant.simulate import _simulate
 from jaxmon.cli import main
 
 H = 1e-3  # deg, finite-difference step
-B0 = 0.5  # deg: at beta 0 the active slack is a discrete one (d mu / d beta = 0 there)
+B0 = 1.0  # deg: at beta 0 and 0.5 the active slack is a discrete one (d mu / d beta = 0 there)
 # one (alpha, x_imp), beta = B0 - H, B0, B0 + H: the CSV's own mu at +-H gives the central difference
 GRID_TOML = f"alpha_deg = 90.0\nx_imp = 0.3\nbeta_deg = [{B0 - H}, {B0}, {B0 + H}]\n"
 DURATION = "0.5"

@@ -23,7 +23,7 @@ RTOL = 1e-12
 K_X = np.array([900.0, 1200.0, 60.0])
 D_X = np.array([60.0, 80.0, 4.0])
 GAINS = dict(f_press=15.0, D_phi_free=3.0, D_int=45.0, k_m=0.7, k_m_post=0.4, D_t_post=25.0,
-             D_phi_post=7.0)
+             D_phi_post=7.0, interim_tangential=1.0)
 B_THETA = np.array([0.3, 0.23, 0.1])
 
 
@@ -45,12 +45,12 @@ def _np(terms):
     return {k: np.asarray(v) for k, v in terms._asdict().items()}
 
 
-def _tau(terms, phase, ante, post, m_ext=0.0, m_dead=0.0):
+def _tau(terms, phase, ante, post, m_ext=0.0, m_dead=0.0, g=GAINS["interim_tangential"]):
     f = jax.jit(impedance)
     return np.asarray(
         f(terms, jnp.asarray(int(phase), jnp.int32), ante, post, jnp.asarray(K_X), jnp.asarray(D_X),
           GAINS["f_press"], GAINS["D_phi_free"], GAINS["D_int"], m_ext, GAINS["k_m"],
-          GAINS["k_m_post"], jnp.asarray(B_THETA), GAINS["D_t_post"], m_dead, GAINS["D_phi_post"])
+          GAINS["k_m_post"], jnp.asarray(B_THETA), GAINS["D_t_post"], m_dead, GAINS["D_phi_post"], g)
     )  # fmt: skip
 
 
@@ -107,6 +107,25 @@ def test_interim_splits_tangent_and_normal(terms, rng):
     F = np.array([*F_xz, F_phi])
     tau = _tau(terms, jm.Phase.INTERIM, ante, post, m_ext)
     np.testing.assert_allclose(tau, t["J"].T @ F + _feedforward(t, post[2]), rtol=RTOL)
+
+
+@pytest.mark.parametrize("g", [0.0, 0.4])
+def test_interim_tangential_scale(terms, rng, g):
+    """interim_tangential = g scales the interim's tangential impedance (0: the tangential
+    motion free); the normal, the orientation and the feedforward a_p as with g = 1, and ANTE
+    and POST do not see g."""
+    t = _np(terms)
+    ante, post = _refs(rng, t)
+    m_ext = -0.6
+    th, nh = _frame(t["x"][2])
+    e_p = K_X[:2] * (post[0][:2] - t["x"][:2]) + D_X[:2] * (post[1][:2] - t["xd"][:2])
+    e_a = K_X[:2] * (ante[0][:2] - t["x"][:2]) + GAINS["D_int"] * (ante[1][:2] - t["xd"][:2])
+    F_phi = GAINS["k_m"] * m_ext - GAINS["D_phi_free"] * t["xd"][2]
+    F = np.array([*(g * th * (th @ e_p) + nh * (nh @ e_a)), F_phi])
+    tau = _tau(terms, jm.Phase.INTERIM, ante, post, m_ext, g=g)
+    np.testing.assert_allclose(tau, t["J"].T @ F + _feedforward(t, post[2]), rtol=RTOL)
+    for phase in (jm.Phase.ANTE, jm.Phase.POST):
+        np.testing.assert_array_equal(_tau(terms, phase, ante, post, m_ext, g=g), _tau(terms, phase, ante, post, m_ext))
 
 
 def test_post_presses_with_constant_force(terms, rng):

@@ -119,9 +119,12 @@ def test_same_verdict_as_jaxmon_log(sims, tmp_path, name, want):
     rep = _report(fr)  # auto-detected
     assert rep["verdict"] == ref["verdict"] == want
     # 6 significant digits and dtau_J by backward differences (libfranka logs none) can add a
-    # detection while the contact settles (measured: one at +11 ms at beta 0), not lose one
+    # detection while the contact settles (measured: one at +11 ms at beta 0) or move a later one
+    # by a sample (measured: 0.278 -> 0.277 s at beta 8), not lose one
     assert rep["impact_times"][0] == pytest.approx(ref["impact_times"][0], abs=1e-12)
-    assert set(np.round(ref["impact_times"], 6)) <= set(np.round(rep["impact_times"], 6))
+    got = np.asarray(rep["impact_times"])
+    for t_j in ref["impact_times"]:
+        assert np.min(np.abs(got - t_j)) <= 1e-3 + 1e-9, (t_j, got)
     if len(rep["impact_times"]) == len(ref["impact_times"]):
         assert rep["margin"] == pytest.approx(ref["margin"], abs=1e-5)  # 6 digits in the CSV
     assert any("Panda joints 2, 4, 6" in s for s in rep["notes"])

@@ -138,6 +138,9 @@ def _model_error_params(cfg):
         "control.K_x[0]": 2500.0,
         "control.k_S": 0.02,
         "control.D_t_post": 200.0,
+        "control.interim_tangential": 0.7,
+        "control.k_m": 1.5,
+        "control.D_phi_free": 1.2,
         "monitor.K_O": 80.0,
         "task.speed": 0.25,
     }

@@ -22,8 +22,8 @@ plant steps with the motor torque held. At step k, t_k = k dt (k = 0 .. n_steps 
    ante-impact and (x_p, v_p, a_p) post-impact at t_k:
 
    ANTE:     F = K_x (x_a - x) + D_x (v_a - xd);
-   INTERIM:  F_xz = t (t . [K_x (x_p - x) + D_x (v_p - xd)]_xz)
-                    + n (n . [K_x (x_a - x) + D_int (v_a - xd)]_xz),
+   INTERIM:  F_xz = g t (t . [K_x (x_p - x) + D_x (v_p - xd)]_xz)
+                    + n (n . [K_x (x_a - x) + D_int (v_a - xd)]_xz),  g = interim_tangential,
              F_phi = k_m m - D_phi_free phid;
    POST:     F_xz = t (t . [K_x (x_p + s - x) + D_t_post (v_p - xd)]_xz)
                     + n (-f_press - D_x[1] n . xd_xz),
@@ -36,7 +36,8 @@ plant steps with the motor torque held. At step k, t_k = k dt (k = 0 .. n_steps 
    pose during the landing's transient);
 
    (the law of ``jaxmon._src.plant.control.impedance``: in both contact modes the post-impact reference
-   tangentially to the plate; in INTERIM the ante-impact one along its normal);
+   tangentially to the plate, in INTERIM scaled by g (0 by default: free); in INTERIM the
+   ante-impact one along its normal);
 
    tau_cmd = J^T F + M_r J^-1 (a_ref - Jdot qd) + C qd + g with M_r = M + B / (1 + k_T) and
    a_ref = a_a in ANTE, a_p otherwise (INTERIM and POST); joint torque control
@@ -154,6 +155,7 @@ _MODE_CONSTANTS = (
     "D_phi_post",
     "D_t_post",
     "t_anchor",
+    "interim_tangential",
     "rho_flat",
     "f_flat",
 )
@@ -220,6 +222,7 @@ class SimConfig:
     D_phi_post: float = _D["D_phi_post"]
     D_t_post: float = _D["D_t_post"]
     t_anchor: float = _D["t_anchor"]
+    interim_tangential: float = _D["interim_tangential"]
     rho_flat: float = _D["rho_flat"]
     f_flat: float = _D["f_flat"]
     k_T: float = _D["k_T"]
@@ -651,7 +654,7 @@ def _run(robot, ch, sc, cfg, pl, refs, t, q0, z, true_robot=None, surface_dz=0.0
     k_S = cfg.k_S
     B_theta = [float(robot.B[i]) / (1.0 + k_T) for i in rn]  # motors as the torque loop shows them
     D_int, D_phi_free, k_m, k_m_post = cfg.D_int, cfg.D_phi_free, cfg.k_m, cfg.k_m_post
-    D_t_post, t_anchor = cfg.D_t_post, cfg.t_anchor
+    D_t_post, t_anchor, g_int = cfg.D_t_post, cfg.t_anchor, cfg.interim_tangential
     rho_post, D_phi_post = cfg.rho_post, cfg.D_phi_post
     t_int, t_int_min, rho_flat, f_flat = cfg.t_interim, cfg.t_interim_min, cfg.rho_flat, cfg.f_flat
     half_length = plate_half_length(ch)
@@ -736,6 +739,7 @@ def _run(robot, ch, sc, cfg, pl, refs, t, q0, z, true_robot=None, surface_dz=0.0
                 ex, ez = (K_x[i] * (xp[i] - X[i]) + D_t[i] * (vp[i] - Xd[i]) for i in range(2))
                 e_t = tx * ex + tz * ez
                 if phase == Phase.INTERIM:
+                    e_t = g_int * e_t  # the tangential impedance scaled (0: free)
                     # along the normal the ante-impact reference, velocity gain D_int
                     xa, va, _ = ante[k]
                     ax, az = (K_x[i] * (xa[i] - X[i]) + D_int * (va[i] - Xd[i]) for i in range(2))

@@ -89,7 +89,7 @@ class Control:
 
     Attributes: ``K_x`` [3], ``D_x`` [3], ``f_press``, ``k_T``, ``t_interim``, ``t_interim_min``,
     ``D_int``, ``rho_flat``, ``f_flat``, ``k_m``, ``k_m_post``, ``rho_post``, ``D_phi_post``,
-    ``D_phi_free``, ``D_t_post``, ``t_anchor``, ``k_S``: see jaxmon/models/closed_loop.toml [control].
+    ``D_phi_free``, ``D_t_post``, ``t_anchor``, ``interim_tangential``, ``k_S``: see jaxmon/models/closed_loop.toml [control].
     """
 
     K_x: Any
@@ -108,6 +108,7 @@ class Control:
     D_phi_free: Any
     D_t_post: Any
     t_anchor: Any
+    interim_tangential: Any
     k_S: Any
 
 

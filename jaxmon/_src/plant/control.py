@@ -12,16 +12,35 @@ spreading", ACC 2022, and "... through time-invariant reference spreading", 2022
 - INTERIM (from the first detected impact until the plate lies flat, ``lies_flat``, at the
   earliest ``t_interim_min`` and at the latest ``t_interim`` s after it; the switching is in
   ``jaxmon._src.plant.simulate``): the impact sequence on a surface that is not where the plan put it is
-  under way. Tangentially to the plate the translation already follows the post-impact
-  reference; along the plate's normal it tracks the ante-impact reference (which goes on at the
-  ante-impact velocity into the surface, so the plate is pushed onto the surface until every
-  corner is down) with the velocity gain ``D_int``. The plate's orientation is compliant (no
-  stiffness, damping ``D_phi_free``) with a feedback ``k_m`` of the contact moment, so that the
-  moment about the first corner turns the plate flat onto the ACTUAL surface:
+  under way. Along the plate's normal the translation tracks the ante-impact reference (which
+  goes on at the ante-impact velocity into the surface, so the plate is pushed onto the surface
+  until every corner is down) with the velocity gain ``D_int``. Tangentially to the plate and
+  in orientation the interim leaves the motion FREE by default: g = ``interim_tangential`` = 0
+  (the impedance on the post-impact reference, scaled by g, rounds 1-5's g = 1) and k_m =
+  D_phi_free = 0 (a feedback ``k_m`` of the estimated contact moment and a damping
+  ``D_phi_free``; rounds 1-5: 3.9 and 2.1):
 
-      F_xz = t (t . [K_x (x_p - x) + D_x (v_p - xd)]_xz)
+      F_xz = g t (t . [K_x (x_p - x) + D_x (v_p - xd)]_xz)
              + n (n . [K_x (x_a - x) + D_int (v_a - xd)]_xz),
       F_phi = k_m m - D_phi_free phid.
+
+  Why free (calibration round 6): the impact map eq. (4) maps the ANTE-impact velocity onto the
+  post-impact one, and the monitor's reference is eq. (4)'s. For a rigid, frictionless,
+  inelastic sequence of impacts with nothing acting in between, the first corner's impact is
+  the M_r-orthogonal projection of the velocity onto the one-contact subspace and the last
+  one's the projection onto the full-contact subspace; the subspaces are nested, so the two
+  projections in a row are the full-contact projection alone: the sequence ends with eq. (4)'s
+  velocity, as if both corners had landed at once. What the interim does in between in the
+  free directions (tangentially and in orientation) is not undone by the last impact: in rounds
+  1-5 it tracked the post-impact tangential velocity and amplified the contact moment to turn
+  the plate flat, and where the rear corner lands first (beta < 0: the rear corner's effective
+  mass along the normal is 1.6 kg against the front one's 4.7) the plate reached the front
+  corner's landing already at v_p's tangential velocity and spinning at ~1.1 rad/s about its
+  rear corner; the last impact turned the spin into tangential sliding (alpha 90, x_imp 0.38,
+  beta -4: eq. (4) from the state before the landing 0.275 m/s, 0.039 m/s with the spin
+  removed; the reference 0.09), which (17) read as an unexpected post-impact motion at beta
+  -3 / -4. The normal push is what completes the contact; the post mode takes over the
+  tangential motion and the orientation once the plate lies flat.
 
 - POST: the post-impact reference tangentially to the plate, a constant force ``f_press`` into
   the surface along the plate's normal (measured orientation, i.e. the surface's once the plate
@@ -117,6 +136,7 @@ def impedance(
     D_t_post: jax.Array,
     m_dead: jax.Array,
     D_phi_post: jax.Array,
+    interim_tangential: jax.Array,
 ) -> jax.Array:
     """tau_cmd [n] of the reference-spreading controller in mode ``phase`` (a ``Phase`` int).
 
@@ -127,7 +147,8 @@ def impedance(
     ``B_theta`` [n]: the apparent motor inertia added to M in the feedforward. ``D_t_post``: the
     tangential velocity gain of the post mode. ``m_dead``: the half-width of the post mode's
     dead band on ``m_ext``, rho_post (L/2) max(f_n, 0). ``D_phi_post``: the orientation damping
-    of the post mode.
+    of the post mode. ``interim_tangential``: the scale g of the interim mode's tangential
+    impedance (0: the tangential motion free, 1: on the post-impact reference).
     """
     xa, va, aa = ante
     xp, vp, ap = post
@@ -144,9 +165,10 @@ def impedance(
     e_xz = K_x[:2] * (xp[:2] - x[:2]) + D_x[:2] * (vp[:2] - xd[:2])
     F_t = t_hat * (t_hat @ e_xz)
     # INTERIM: along the plate's normal the ante-impact reference, which goes on into the
-    # surface at the ante-impact velocity; orientation compliant with moment feedback
+    # surface at the ante-impact velocity; tangentially F_t scaled by interim_tangential (0:
+    # free); orientation compliant with moment feedback (k_m, D_phi_free: 0, free)
     e_int = K_x[:2] * (xa[:2] - x[:2]) + D_int * (va[:2] - xd[:2])
-    F_int = jnp.concatenate([F_t + n_hat * (n_hat @ e_int), F_phi_int[None]])
+    F_int = jnp.concatenate([interim_tangential * F_t + n_hat * (n_hat @ e_int), F_phi_int[None]])
     # POST: a constant force into the surface along the plate's normal
     F_n = -f_press - D_x[1] * (n_hat @ xd[:2])
     e_post = K_x[:2] * (xp[:2] - x[:2]) + D_t_post * (vp[:2] - xd[:2])

@@ -218,7 +218,7 @@ def _simulate(scenario: Scenario, config: SimConfig, params: Params | None = Non
         tau_cmd = impedance(
             terms, phase, (ax, av, aa), (px, pv, pa), K_x, D_x, ctl.f_press,
             ctl.D_phi_free, ctl.D_int, m_ext, ctl.k_m, ctl.k_m_post, B_theta, ctl.D_t_post,
-            ctl.rho_post * half_length * jnp.maximum(f_n, 0.0), ctl.D_phi_post,
+            ctl.rho_post * half_length * jnp.maximum(f_n, 0.0), ctl.D_phi_post, ctl.interim_tangential,
         )
         tau_act = torque_control(tau_cmd, tau_J, ctl.k_T, dtau_J, ctl.k_S)
         # 5. plant (and the contact forces at t_k)
