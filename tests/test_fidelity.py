@@ -187,7 +187,7 @@ def test_impact_sequence_ends_with_eq4_on_the_actual_surface(spread):
         qd_plus, _ = jm.impact_map(rob, q, qd, contact_normal_jacobian(rob, q, bb), B_t)
         tangent = np.array([np.cos(bb), np.sin(bb)])
 
-        def v_t(qq, vv):
+        def v_t(qq, vv, tangent=tangent):
             return float(np.asarray(planar.task_kinematics(rob.pp, qq, vv, phi0).xd)[:2] @ tangent)
 
         k_full = int(np.searchsorted(t, c.t_full - 1e-9))
