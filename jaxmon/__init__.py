@@ -20,7 +20,9 @@ __version__ = "0.1.0"
 
 _MODULE_EXPORTS: dict[str, tuple[str, ...]] = {
     "_src.monitor.classifier": ("ClassifierState", "Mode", "classifier_init", "classifier_step"),
-    "_src.plant.contact_state": ("ContactCompletion", "contact_completion", "contact_completions"),
+    "_src.plant.contact_state": (
+        "ContactCompletion", "contact_completion", "contact_completions", "impact_sequence_error",
+    ),
     "_src.plant.control": ("Phase",),
     "_src.monitor.detector": ("DetectorState", "detector_init", "detector_step"),
     "_src.monitor.envelope": ("EnvelopeState", "envelope", "envelope_init", "envelope_step"),

@@ -157,42 +157,26 @@ def test_impact_sequence_ends_with_eq4_on_the_actual_surface(spread):
     contact: a rigid frictionless sequence of impacts with nothing acting in between ends with
     the simultaneous impact's velocity (nested M_r-orthogonal projections), and the interim mode
     leaves the tangential motion and the orientation free so as not to act in between (models/
-    closed_loop.toml, interim_tangential). Measured on these cases (1 <= |beta| <= 4), the mean
-    over 10..20 ms after full contact against the approach speed |v^-|: at most 0.037 for beta
+    closed_loop.toml, interim_tangential). ``jm.impact_sequence_error`` measures it: the mean
+    over 10..20 ms after full contact against the approach speed |v^-|. On these cases (1 <=
+    |beta| <= 4): at most 0.037 for beta
     < 0 (rear corner first) and 0.153 for beta > 0 (alpha 120 / x_imp 0.2 / beta +4). With
     rounds 1-5's interim (tracking the post-impact tangential velocity, turning the plate with
     the amplified contact moment) 0.33-0.40 at every beta -4 case, where the plate reached the
     front corner's landing spinning at ~1.1 rad/s about its rear corner and that landing turned
     the spin into sliding, and 0.08 for beta > 0."""
-    from jaxmon._src.model import planar
-    from jaxmon._src.model.impact_map import contact_normal_jacobian
     from jaxmon._src.model.robot import load_robot
-    from jaxmon._src.plant.simulate import believed_robot, planar_chain
+    from jaxmon._src.plant.contact_state import impact_sequence_error
+    from jaxmon._src.plant.simulate import believed_robot
 
     logs, comps = spread
     p = jm.default_params(CFG)
     rob = believed_robot(load_robot(CFG.robot), p, CFG)  # = the plant: no model error here
-    phi0 = planar_chain(rob).phi0
-    B_t = rob.B / (1.0 + p.control.k_T)
-    speed = float(p.task.speed)
-    t = np.asarray(logs.t)[0]
     errs = []
     for i, ((a, x, b), c) in enumerate(zip(CASES, comps)):
-        if not 1.0 <= abs(b) <= 4.0:
-            continue
-        F = np.asarray(logs.contact_force[i])
-        k0 = int(np.argmax(F.max(axis=1) > 1.0)) - 1  # the sample before the first contact
-        q, qd = logs.q[i, k0], logs.qd[i, k0]
-        bb = np.deg2rad(b)
-        qd_plus, _ = jm.impact_map(rob, q, qd, contact_normal_jacobian(rob, q, bb), B_t)
-        tangent = np.array([np.cos(bb), np.sin(bb)])
-
-        def v_t(qq, vv, tangent=tangent):
-            return float(np.asarray(planar.task_kinematics(rob.pp, qq, vv, phi0).xd)[:2] @ tangent)
-
-        k_full = int(np.searchsorted(t, c.t_full - 1e-9))
-        sim = np.mean([v_t(logs.q[i, k], logs.qd[i, k]) for k in range(k_full + 10, k_full + 20)])
-        errs.append((abs(sim - v_t(q, qd_plus)) / speed, a, x, b))
+        if 1.0 <= abs(b) <= 4.0:
+            log = jax.tree_util.tree_map(lambda v, i=i: v[i], logs)
+            errs.append((impact_sequence_error(rob, p, log, b, c.t_full), a, x, b))
     assert len(errs) >= 12
     assert max(errs)[0] <= 0.16, sorted(errs)[-3:]
     assert max(e for e in errs if e[3] < 0)[0] <= 0.05, sorted(e for e in errs if e[3] < 0)[-3:]

@@ -66,3 +66,39 @@ def contact_completions(log, f_min: float = 5.0, max_gap: int = 2) -> list[Conta
         return [contact_completion(t, F, det, f_min, max_gap)]
     t = np.broadcast_to(t, det.shape)
     return [contact_completion(t[i], F[i], det[i], f_min, max_gap) for i in range(F.shape[0])]
+
+
+def impact_sequence_error(robot, params, log, beta_deg: float, t_full: float, window=(0.010, 0.020)) -> float:
+    """The impact sequence against eq. (4) on the ACTUAL surface, as a fraction of the approach speed.
+
+    A rigid frictionless sequence of inelastic impacts with nothing acting in between ends with
+    the simultaneous impact's velocity (each impact is an M_r-orthogonal projection, onto nested
+    subspaces). So once both corners are down, the plate's sliding velocity along the surface
+    of inclination ``beta_deg`` should be eq. (4)'s (``jm.impact_map``, both corners on that
+    surface, M_r = M + B / (1 + k_T)) from the joint velocity at the sample before the first
+    contact (a corner > 1 N). Returns |v_t(sim) - v_t(eq. 4)| / speed, v_t(sim) the mean over
+    ``window`` [s] after ``t_full`` (``ContactCompletion.t_full``); ``robot`` is the plant's (no
+    model error: the believed one), ``log`` ONE scenario's noise-free log.
+    """
+    import jax.numpy as jnp
+
+    from jaxmon._src.model import planar
+    from jaxmon._src.model.impact_map import contact_normal_jacobian, impact_map
+    from jaxmon._src.plant.simulate import planar_chain
+
+    t = np.asarray(log.t)
+    F = np.asarray(log.contact_force)
+    k0 = int(np.argmax(F.max(axis=1) > 1.0)) - 1
+    q, qd = jnp.asarray(log.q[k0]), jnp.asarray(log.qd[k0])
+    b = np.deg2rad(beta_deg)
+    qd_plus, _ = impact_map(robot, q, qd, contact_normal_jacobian(robot, q, b), robot.B / (1.0 + params.control.k_T))
+    tangent = np.array([np.cos(b), np.sin(b)])
+    phi0 = planar_chain(robot).phi0
+
+    def v_t(qq, vv):
+        return float(np.asarray(planar.task_kinematics(robot.pp, qq, vv, phi0).xd)[:2] @ tangent)
+
+    k1 = int(np.searchsorted(t, t_full - 1e-9))
+    ks = range(k1 + int(round(window[0] / (t[1] - t[0]))), k1 + int(round(window[1] / (t[1] - t[0]))))
+    sim = np.mean([v_t(jnp.asarray(log.q[k]), jnp.asarray(log.qd[k])) for k in ks])
+    return abs(sim - v_t(q, qd_plus)) / float(params.task.speed)
