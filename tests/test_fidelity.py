@@ -128,11 +128,11 @@ def test_post_impact_velocity_within_5_percent_over_the_paper_range(flat):
     Where eq. (4) predicts nearly no motion (its window mean crosses zero near alpha 104-108:
     down to 0.5 % of the approach velocity |qd^-|), the error is taken against 10 % of |qd^-|
     instead (5 % of the prediction itself is below the 2 mrad/s sensor noise there); the same
-    criterion as experiments/calibrate_fig7b.py's. Measured on these cases: at most 0.65 %
-    (alpha 110 / x_imp 0.4); with the same constants re-anchored only once (t_anchor 0, as in
-    rounds 1-4) 6.6 % (alpha 100 / x_imp 0.4): the catch-up of the landing's position error, a
-    drift of ~1.5 mm/s towards the base (with round 4's constants 61 % at alpha 110 / x_imp 0.2
-    by the plain relative error)."""
+    criterion as experiments/calibrate_fig7b.py's. Measured on these cases: at most 1.07 %
+    (alpha 100 / x_imp 0.2; round 5's constants: 0.65 % at alpha 110 / x_imp 0.4); with round
+    5's constants re-anchored only once (t_anchor 0, as in rounds 1-4) 6.6 % (alpha 100 / x_imp
+    0.4): the catch-up of the landing's position error, a drift of ~1.5 mm/s towards the base
+    (with round 4's constants 61 % at alpha 110 / x_imp 0.2 by the plain relative error)."""
     t = np.asarray(flat.t)[0]
     t_d = float(jm.default_params(CFG).task.t_d)
     w = (t >= t_d + 0.1 - 1e-9) & (t < t_d + 0.3 - 1e-9)
