@@ -43,9 +43,9 @@ def main(argv: list[str] | None = None) -> int:
     import jax
 
     jax.config.update("jax_enable_x64", True)
-    import jax.numpy as jnp
 
     import jaxmon as jm
+    from jaxmon._src.analysis.sweep import grid_scenarios
     from jaxmon._src.model.robot import load_robot
     from jaxmon._src.plant.simulate import _simulate, believed_robot
 
@@ -59,14 +59,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"impact_sequence: bad --param {kv!r} ({e}); want LEAF=NUMBER", file=sys.stderr)
             return 2
     robot = believed_robot(load_robot(cfg.robot), params, cfg)  # the plant (no model error)
-    cases = [(a, x, b) for b in BETAS for a in ALPHAS for x in X_IMPS]
-    n = len(cases)
-    z, o = jnp.zeros(n), jnp.ones(n)
-    sc = jm.Scenario(
-        alpha_deg=jnp.array([c[0] for c in cases]), x_imp=jnp.array([c[1] for c in cases]),
-        beta_deg=jnp.array([c[2] for c in cases]), seed=jnp.zeros(n, jnp.uint32), noise_q=z,
-        noise_qd=z, noise_tau=z, z_offset=z, K_scale=o, k_contact_scale=o,
-    )
+    sc = grid_scenarios(jm.Grid(ALPHAS, X_IMPS, BETAS), config=cfg, params=params)
+    cases = list(zip(*(np.asarray(v).tolist() for v in (sc.alpha_deg, sc.x_imp, sc.beta_deg))))
     logs = jax.jit(lambda s: jax.lax.map(lambda one: _simulate(one, cfg, params), s, batch_size=50))(sc)
     comps = jm.contact_completions(logs)
     rows = []

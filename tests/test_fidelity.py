@@ -180,3 +180,16 @@ def test_impact_sequence_ends_with_eq4_on_the_actual_surface(spread):
     assert len(errs) >= 12
     assert max(errs)[0] <= 0.16, sorted(errs)[-3:]
     assert max(e for e in errs if e[3] < 0)[0] <= 0.05, sorted(e for e in errs if e[3] < 0)[-3:]
+
+
+def test_impact_sequence_error_refuses_a_log_without_contact():
+    from types import SimpleNamespace
+
+    t = np.arange(10) * 1e-3
+    none = SimpleNamespace(t=t, contact_force=np.zeros((10, 2)))
+    with pytest.raises(ValueError, match="first contact"):
+        jm.impact_sequence_error(None, None, none, 2.0, 5e-3)
+    F = np.zeros((10, 2))
+    F[3:] = 9.0
+    with pytest.raises(ValueError, match="t_full is nan"):
+        jm.impact_sequence_error(None, None, SimpleNamespace(t=t, contact_force=F), 2.0, float("nan"))

@@ -88,7 +88,12 @@ def impact_sequence_error(robot, params, log, beta_deg: float, t_full: float, wi
 
     t = np.asarray(log.t)
     F = np.asarray(log.contact_force)
-    k0 = int(np.argmax(F.max(axis=1) > 1.0)) - 1
+    touching = F.max(axis=1) > 1.0
+    k0 = int(np.argmax(touching)) - 1
+    if not touching.any() or k0 < 0:
+        raise ValueError("impact_sequence_error: the log needs a first contact (a corner > 1 N) after its first sample")
+    if not np.isfinite(t_full):
+        raise ValueError(f"impact_sequence_error: t_full is {t_full}; the log never reaches full contact")
     q, qd = jnp.asarray(log.q[k0]), jnp.asarray(log.qd[k0])
     b = np.deg2rad(beta_deg)
     qd_plus, _ = impact_map(robot, q, qd, contact_normal_jacobian(robot, q, b), robot.B / (1.0 + params.control.k_T))
