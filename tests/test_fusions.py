@@ -2,7 +2,7 @@
 
 The optimised HLO of the sweep's block program (:func:`jaxmon._src.analysis.sweep._sweep_block`: a block of 8
 scenarios, tuning fig7b, float64, compiled with the entry points' XLA flags,
-:data:`jaxmon.runtime.XLA_CPU_FLAGS`, in a fresh process) has four loops of 1 kHz: the
+:data:`jaxmon.runtime.XLA_CPU_FLAGS`, in a fresh process) had four loops of 1 kHz (three now, see below): the
 closed-loop step (sensors, model terms, observer, detector, control, one plant substep), the
 plant substeps inside it (``substeps - 1`` trips per step), Algorithm 1 per tuning and the
 margin's envelope. Each fusion is one pass over the block in memory, so their count per step is
@@ -19,8 +19,12 @@ cheaper passes (the paper sweep computes ~8 % faster). Since the chain's sin / c
 ``sine`` / ``cosine`` to one scalar C-library call per element), the substep has no ``sine`` /
 ``cosine`` instruction and 6 range reductions (``round-nearest-even``): the 3 angles, each in
 the fusion of its sin and in that of its cos (both need both polynomials for the quadrant's
-select), and no more copies in the consumers (the barrier after the chain's cos / sin). Lower
-counts pass (then lower the numbers here); more than today's + SLACK fail.
+select), and no more copies in the consumers (the barrier after the chain's cos / sin). Since
+the fusion barrier before the plant's linear solve was dropped (issue 14, ~10 % of the plant),
+the substep has 42 fusions and the step 125; since the sweep's exact margin reads the online
+classifier's envelope (``margin_parts(..., envelope=)``, bit-identical), the sweep program has
+no margin loop at all and the monitor's loop 29 fusions (it emits lb / ub): 125 + 42 x 9 + 29 =
+532 per step. Lower counts pass (then lower the numbers here); more than today's + SLACK fail.
 """
 
 from __future__ import annotations
@@ -31,10 +35,11 @@ import subprocess
 import sys
 
 #: today's counts (see the module docstring)
-STEP_FUSIONS = 128
-SUBSTEP_FUSIONS = 48
-MONITOR_FUSIONS = 30
-MARGIN_FUSIONS = 4
+STEP_FUSIONS = 125
+SUBSTEP_FUSIONS = 42
+MONITOR_FUSIONS = 29
+#: the sweep's margin has no loop: it reads the classifier's envelope (eq. 15-16)
+MARGIN_LOOPS = 0
 #: range reductions of numerics.sin_cos per substep: the chain's 3 angles x (its sin fusion,
 #: its cos fusion); no sine / cosine instruction
 SUBSTEP_ROUND = 6
@@ -67,7 +72,7 @@ print(json.dumps(dict(
     step=loops[pre + "vmap(jit(_simulate))/while"],
     sub=loops[pre + "vmap(jit(_simulate))/while/body/closed_call/while"],
     monitor=loops[pre + "vmap(vmap(jit(_run_monitor_jit)))/while"],
-    margin=loops[pre + "vmap(vmap(jit(_parts_impl)))/while"],
+    margin_loops=sum(1 for name in loops if "_parts_impl" in name),
     substeps=cfg.substeps, steps=cfg.n_steps,
     ops={f"{stage}/{op}": sum(1 for line in text.splitlines()
                               if re.search(rf"\\s{op}\\(", line) and stage in line)
@@ -81,16 +86,16 @@ def test_fusions_per_closed_loop_step_do_not_grow():
                        timeout=600, check=False)
     assert p.returncode == 0, p.stderr[-2000:]
     r = json.loads(p.stdout.strip().splitlines()[-1])
-    step, sub, mon, mar = r["step"], r["sub"], r["monitor"], r["margin"]
+    step, sub, mon = r["step"], r["sub"], r["monitor"]
     assert step["trips"] >= r["steps"] and sub["trips"] == r["substeps"] - 1
-    per_step = step["fusions"] + sub["trips"] * sub["fusions"] + mon["fusions"] + mar["fusions"]
-    today = (STEP_FUSIONS + sub["trips"] * SUBSTEP_FUSIONS + MONITOR_FUSIONS + MARGIN_FUSIONS)
+    per_step = step["fusions"] + sub["trips"] * sub["fusions"] + mon["fusions"]
+    today = STEP_FUSIONS + sub["trips"] * SUBSTEP_FUSIONS + MONITOR_FUSIONS
     msg = (f"{step['fusions']} fusions in the step + {sub['fusions']} x {sub['trips']} substeps "
-           f"+ {mon['fusions']} monitor + {mar['fusions']} margin = {per_step} per 1 kHz step "
-           f"(today {today})")
-    for got, was in ((step, STEP_FUSIONS), (sub, SUBSTEP_FUSIONS), (mon, MONITOR_FUSIONS),
-                     (mar, MARGIN_FUSIONS)):
+           f"+ {mon['fusions']} monitor = {per_step} per 1 kHz step (today {today}); "
+           f"{r['margin_loops']} margin loop(s)")
+    for got, was in ((step, STEP_FUSIONS), (sub, SUBSTEP_FUSIONS), (mon, MONITOR_FUSIONS)):
         assert got["fusions"] <= was + SLACK, msg
+    assert r["margin_loops"] == MARGIN_LOOPS, msg
     assert per_step <= today + 2 * SLACK, msg
     assert sub["sine"] == 0 and sub["cosine"] == 0 and sub["round"] <= SUBSTEP_ROUND, sub
     # the margin's window min / max is a chain of static slices, not a gather of every step's

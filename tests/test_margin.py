@@ -87,6 +87,36 @@ def test_margin_parts_and_thresholds(small_logs):
     assert flips >= 3
 
 
+@pytest.mark.parametrize("name", TUNINGS + ("per_joint",))
+def test_envelope_from_the_classifier_is_the_margins_own(small_logs, name):
+    """The exact margin fed the online classifier's envelope (what a sweep does, to skip eq.
+    (16)'s scan) equals the margin that computes it, every field bit for bit: the two compute
+    the same envelope (eq. 15-16, exact min / max, the same update function)."""
+    tu = (jm.tuning("fig7b").replace(e_m=jnp.asarray([0.05, 0.02, 0.04])) if name == "per_joint"
+          else jm.tuning(name))
+
+    def both(lg):
+        out = jm.classify(tu, lg, max_window=20)
+        return (margin_parts(tu, lg, max_window=20),
+                margin_parts(tu, lg, max_window=20, envelope=(out.lb, out.ub)))
+
+    own, fed = jax.jit(jax.vmap(both))(small_logs)
+    for f in own._fields:
+        np.testing.assert_array_equal(np.asarray(getattr(fed, f)), np.asarray(getattr(own, f)),
+                                      err_msg=f)
+    assert len(set(np.sign(np.asarray(own.mu)).tolist())) == 2  # both verdicts occur
+
+
+def test_envelope_input_is_checked(small_logs):
+    tu = jm.tuning("fig7b")
+    lg = jax.tree_util.tree_map(lambda x: x[0], small_logs)
+    out = jm.classify(tu, lg)
+    with pytest.raises(ValueError, match=r"envelope given with temperature = 0\.01"):
+        margin_parts(tu, lg, 1e-2, envelope=(out.lb, out.ub))
+    with pytest.raises(ValueError, match=r"envelope of shapes \(600, 3\)"):
+        margin_parts(tu, lg, envelope=(out.lb[1:], out.ub[1:]))
+
+
 def test_yet_unknown_and_bad(small_logs):
     tu = jm.tuning("fig7b")
     lg = jax.tree_util.tree_map(lambda x: x[3], small_logs)

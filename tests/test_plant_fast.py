@@ -87,10 +87,10 @@ def test_fusion_barrier_survives_compilation(planar):
     """Every fusion barrier of the plant stays in the optimised HLO, and does its job.
 
     As the closed loop calls it: vmapped over a block, inside ``perf.fusion_barriers`` with an
-    unbatched, traced counter. Each substep has three barriers (the chain's cos / sin, the
-    kinematics, before the solve): the first substep's and the fori_loop body's give 6
-    conditionals. The control is the same function outside ``perf.fusion_barriers``
-    (``perf.barrier`` an identity): no conditional at all (so the 6 are the barriers), and XLA
+    unbatched, traced counter. Each substep has two barriers (the chain's cos / sin, the
+    kinematics; the one before the solve was dropped as 10 % slower): the first substep's and
+    the fori_loop body's give 4 conditionals. The control is the same function outside ``perf.fusion_barriers``
+    (``perf.barrier`` an identity): no conditional at all (so the 4 are the barriers), and XLA
     duplicates the chain's sin / cos (``numerics.sin_cos``, counted by its range reductions,
     ``round-nearest-even``) into the consumer fusions; with the barriers each substep reduces
     the chain's 3 angles once: 6 in all. At least twice as many without them is required
@@ -113,6 +113,6 @@ def test_fusion_barrier_survives_compilation(planar):
     n_cond, n_trig = counts(True)
     n_cond0, n_trig0 = counts(False)
     assert n_cond0 == 0, n_cond0
-    assert n_cond == 6, n_cond
+    assert n_cond == 4, n_cond
     assert n_trig == 6 and 2 * n_trig <= n_trig0, (n_trig, n_trig0)
     assert not perf._stack()  # the block ended with the trace

@@ -112,9 +112,11 @@ class MarginParts(NamedTuple):
 # ------------------------------------------------------------------------------------------
 
 
-def _parts_impl(tuning: Tuning, log: Log, temperature, max_window: int) -> MarginParts:
+def _parts_impl(tuning: Tuning, log: Log, temperature, max_window: int,
+                envelope: tuple[jax.Array, jax.Array] | None = None) -> MarginParts:
     """:class:`MarginParts` of one log: Algorithm 1 (:mod:`jaxmon._src.monitor.algorithm1`) over the whole
-    log, every min / max read exactly (temperature 0) or smoothly."""
+    log, every min / max read exactly (temperature 0) or smoothly; ``envelope``: the exact
+    (lb, ub) [T, n] of eq. (15)-(16) if the caller has them (see :func:`margin_parts`)."""
     T = temperature
     rd = A1.Reading(T)
     t, r, q, qd, qd_d = log.t, log.r, log.q, log.qd, log.qd_d
@@ -163,14 +165,17 @@ def _parts_impl(tuning: Tuning, log: Log, temperature, max_window: int) -> Margi
 
     # envelope of e_vel (eq. 14-16) with Algorithm 1's resets and growing window, its min / max
     # at temperature T e_s,i on joint i
-    e_vel = qd - qd_d
     e_m = jnp.asarray(tuning.e_m, dtype)  # () or [n] (per joint)
     e_s = jnp.where(e_m > 0, e_m, 1.0)
-    rd_env = A1.EXACT if rd.exact else A1.Reading(T * e_s)
-    oldest = A1.oldest_age(A1.window_length(d, tuning.m_max), k, W)
-    x_min, x_max = A1.window_bounds_log(e_vel, oldest, W, rd_env)  # eq. (15)
-    w, adt = A1.decay_weights(tuning.a, dt)
-    lb, ub = A1.envelope_log(e_vel, x_min, x_max, (k == 0) | det, w, adt, rd_env)  # eq. (16)
+    if envelope is None:
+        e_vel = qd - qd_d
+        rd_env = A1.EXACT if rd.exact else A1.Reading(T * e_s)
+        oldest = A1.oldest_age(A1.window_length(d, tuning.m_max), k, W)
+        x_min, x_max = A1.window_bounds_log(e_vel, oldest, W, rd_env)  # eq. (15)
+        w, adt = A1.decay_weights(tuning.a, dt)
+        lb, ub = A1.envelope_log(e_vel, x_min, x_max, (k == 0) | det, w, adt, rd_env)  # eq. (16)
+    else:
+        lb, ub = (jnp.asarray(v, dtype) for v in envelope)
 
     # time-window slack, eq. (17), each joint's in units of its own e_m. The divisor is
     # materialised at full shape: XLA may rewrite x / broadcast(y) into x * (1 / y), which is
@@ -262,7 +267,8 @@ def _temperature(temperature) -> float | jax.Array:
 
 
 def margin_parts(
-    tuning: Tuning, log: Log, temperature: float = 0.0, *, max_window: int | None = None
+    tuning: Tuning, log: Log, temperature: float = 0.0, *, max_window: int | None = None,
+    envelope: tuple[jax.Array, jax.Array] | None = None,
 ) -> MarginParts:
     """The margin of ONE simulated log and its pieces (see the module docstring).
 
@@ -272,13 +278,37 @@ def margin_parts(
         temperature: 0 (exact: ``mu >= 0`` iff Algorithm 1 says Expected) or > 0 (smooth).
             A Python number (it selects the code path); a traced value means > 0.
         max_window: static envelope capacity (>= m_max); default the concrete ``tuning.m_max``.
+        envelope: optional ``(lb, ub)`` [T, n], the envelope of eq. (15)-(16) that the online
+            classifier computed over the SAME log with the SAME tuning (``jm.run_monitor``'s
+            ``lb`` / ``ub``, e.g. :func:`jaxmon._src.plant.simulate.classify`): the exact margin
+            then reads it instead of computing it again. It is the same envelope bit for bit
+            (the same :func:`~jaxmon._src.monitor.algorithm1.envelope_update`, exact min / max;
+            ``tests/test_margin.py`` checks it), and a sweep, which runs both, saves the
+            margin's costliest part (eq. 16's scan). Exact margin only (temperature 0).
 
     Returns:
         :class:`MarginParts`.
+
+    Raises:
+        ValueError: ``envelope`` with a temperature other than 0, or of a shape other than
+            the log's [T, n].
     """
     T = _temperature(temperature)
     mw = max_window_of(tuning, max_window, "margin_parts")
     check_e_m_joints(tuning.e_m, log.r.shape[-1], "margin_parts: tuning")
+    if envelope is not None:
+        if not (isinstance(T, float) and T == 0.0):
+            raise ValueError(
+                f"margin_parts: envelope given with temperature = {temperature!r}; allowed: "
+                "only the exact margin (temperature 0) reads the online classifier's envelope"
+            )
+        lb, ub = envelope
+        if jnp.shape(lb) != log.r.shape or jnp.shape(ub) != log.r.shape:
+            raise ValueError(
+                f"margin_parts: envelope of shapes {jnp.shape(lb)} / {jnp.shape(ub)}; allowed: "
+                f"the log's [T, n] = {log.r.shape} each"
+            )
+        return _parts(tuning, log, 0.0, mw, (lb, ub))
     if isinstance(T, float):
         return _parts(tuning, log, T, mw)
     return _parts_traced_T(tuning, log, T, mw)

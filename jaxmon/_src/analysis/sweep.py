@@ -140,7 +140,9 @@ def _summarize(scenario: Scenario, tunings: Tuning, params: Params, config: SimC
         draws = jnp.zeros((0,), config.jdtype)
     log = _simulate(scenario, config, params)
     out = jax.vmap(lambda tu: classify(tu, log, max_window=max_window))(tunings)
-    mu = jax.vmap(lambda tu: margin_parts(tu, log, 0.0, max_window=max_window).mu)(tunings)
+    # the exact margin reads the classifier's envelope (bit-identical) instead of recomputing it
+    mu = jax.vmap(lambda tu, lb, ub: margin_parts(tu, log, 0.0, max_window=max_window,
+                                                  envelope=(lb, ub)).mu)(tunings, out.lb, out.ub)
     return Summary(
         status=log.status,
         verdict=out.verdict,

@@ -121,7 +121,10 @@ def _step(c, p: PlantParams, x: tuple, tau: tuple, h) -> tuple:
     tau_J = [p.K[i] * (th[i] - q[i]) for i in range(n)]
     tau_D = [p.D[i] * (thd[i] - qd[i]) for i in range(n)]  # = D K^-1 dtau_J
     rhs = [tau_J[i] + tau_D[i] + tau_ext[i] - hb[i] for i in range(n)]
-    M, rhs = perf.barrier((M, rhs))
+    # no fusion barrier before the solve: letting XLA fuse M, rhs and the unrolled Cholesky
+    # made the plant ~10 % faster (closed loop of a 512-scenario block on one core: 0.38 ->
+    # 0.35 s) with bit-identical results; the one after the chain's cos / sin is what stops
+    # the duplication of transcendentals
     qdd = spd_solve_list(M, rhs)
     out_qd = [qd[i] + h * qdd[i] for i in range(n)]
     out_thd = [thd[i] + h * (tau[i] - tau_J[i] - tau_D[i]) / p.B[i] for i in range(n)]
