@@ -23,8 +23,12 @@ def test_with_xla_flags_appends_and_keeps_the_users_setting():
     assert runtime.with_xla_flags("") == " ".join(runtime.XLA_CPU_FLAGS)
     mine = "--xla_force_host_platform_device_count=2"
     assert runtime.with_xla_flags(mine) == " ".join((mine, *runtime.XLA_CPU_FLAGS))
+    rest = [f for f in runtime.XLA_CPU_FLAGS if not f.startswith(FLAG + "=")]
     for user in (f"{FLAG}=true", f"{FLAG}", f"-{FLAG[2:]}=true", f"{mine}  {FLAG}=true"):
-        assert runtime.with_xla_flags(user) == " ".join(user.split())  # the user's value wins
+        # the user's value wins; the other flags are appended
+        assert runtime.with_xla_flags(user) == " ".join((*user.split(), *rest))
+    every = " ".join(f.split("=")[0] + "=7" for f in runtime.XLA_CPU_FLAGS)
+    assert runtime.with_xla_flags(every) == every  # nothing added where the user set them all
     again = runtime.with_xla_flags(runtime.with_xla_flags(mine))
     assert again == runtime.with_xla_flags(mine)  # idempotent
 
