@@ -41,7 +41,7 @@ DEFAULT_CACHE_DIR = "~/.cache/jaxmon/jax"
 #: ``--xla_cpu_prefer_vector_width=512``: LLVM may use 512-bit vectors (8 float64 lanes) where
 #: the CPU has them (AVX-512; elsewhere the widest it has). Measured on this 2-core AVX-512
 #: machine (issue 14, the plant's closed loop of a 512-scenario block on each core at once,
-#: interleaved pairs): 0.29-0.35 s instead of 0.36-0.46 s; the paper sweep ~6 % faster in four
+#: interleaved pairs): 0.28-0.35 s instead of 0.36-0.46 s; the paper sweep ~6 % faster in four
 #: interleaved pairs (the monitor does not gain); its results.csv byte-identical. Earlier, with
 #: libm's sin / cos in the plant (before ``numerics.sin_cos``), it gained nothing.
 XLA_CPU_FLAGS: tuple[str, ...] = (
