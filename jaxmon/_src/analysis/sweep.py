@@ -4,8 +4,9 @@ A sweep runs every (grid point, seed) scenario through the closed loop ONCE and 
 log with EVERY given tuning inside the same jitted function (the tunings are stacked and
 ``run_monitor`` is vmapped over them), reducing each scenario to a small summary on the device
 (status, and per tuning: verdict, final inst / post codes, n_impacts, first_impact_t, the hard
-verdict margin of :mod:`jaxmon._src.analysis.margin` and the margin of (17)) so no log ever travels back to
-the host.
+verdict margin of :mod:`jaxmon._src.analysis.margin`, computed from the classifier's own envelope
+of eq. (15)-(16) rather than a second pass, and the margin of (17)) so no log ever travels back
+to the host.
 
 Scenarios are processed in chunks of a fixed size (at most the sweep's, rounded up to a block);
 a chunk is split into blocks of ``block`` scenarios, the last chunk into as many as hold its rows,
