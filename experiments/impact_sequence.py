@@ -1,6 +1,6 @@
 """The impact sequence on a tilted surface against eq. (4) on the ACTUAL surface (issue 12, round 6).
 
-    python experiments/impact_sequence.py [--out DIR] [--param LEAF=VALUE ...]
+    python experiments/impact_sequence.py [--out DIR] [--param NAME=VALUE ...]
 
 Where the surface is tilted the plate's corners land one after the other. A rigid frictionless
 sequence of inelastic impacts with nothing acting in between ends with the simultaneous
@@ -37,8 +37,10 @@ BETAS = (-6.0, -4.0, -3.0, -2.0, -1.0, 1.0, 2.0, 3.0, 4.0, 6.0)
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out", default="out/impact_sequence", help="output folder")
-    p.add_argument("--param", action="append", default=[], metavar="LEAF=VALUE",
-                   help="override a jm.Params leaf (repeatable)")
+    from jaxmon.cli import UsageError
+    from jaxmon.cli.params import add_param_flag, params_from_args
+
+    add_param_flag(p)
     args = p.parse_args(argv)
     import jax
 
@@ -50,14 +52,11 @@ def main(argv: list[str] | None = None) -> int:
     from jaxmon._src.plant.simulate import _simulate, believed_robot
 
     cfg = jm.SimConfig(sensor_noise=False)
-    params = jm.default_params(cfg)
-    for kv in args.param:
-        leaf, sep, value = kv.partition("=")
-        try:
-            params = jm.set_leaf(params, leaf, float(value))
-        except (ValueError, KeyError) as e:
-            print(f"impact_sequence: bad --param {kv!r} ({e}); want LEAF=NUMBER", file=sys.stderr)
-            return 2
+    try:
+        params = params_from_args(args, cfg)  # the command line's own --param (validated)
+    except UsageError as e:
+        print(f"impact_sequence: error: {e}", file=sys.stderr)
+        return 2
     robot = believed_robot(load_robot(cfg.robot), params, cfg)  # the plant (no model error)
     sc = grid_scenarios(jm.Grid(ALPHAS, X_IMPS, BETAS), config=cfg, params=params)
     cases = list(zip(*(np.asarray(v).tolist() for v in (sc.alpha_deg, sc.x_imp, sc.beta_deg))))
