@@ -40,15 +40,18 @@ import sys
 
 SCALES = (1.5, 1.0, 0.8, 0.6, 0.4)
 SCENARIOS = ((90.0, 0.3, 0.0), (60.0, 0.3, -4.0))
-#: {leaf: value}; a string value names the leaf whose value is copied
+#: the post mode's orientation damping of the ``D_phi_post_low`` variants [Nms/rad]: round 5's
+#: interim damping D_phi_free (0 since round 6, so no longer a leaf to copy it from)
+D_PHI_POST_LOW = 2.088
+#: {leaf: value}
 VARIANTS = {
     "defaults": {},
     "believed_follows": {"believed_follows": True},
     "k_m_post_0": {"control.k_m_post": 0.0},
     "no_dead_band": {"control.rho_post": 0.0},
-    "D_phi_post_low": {"control.D_phi_post": 2.088},
+    "D_phi_post_low": {"control.D_phi_post": D_PHI_POST_LOW},
     "k_S_0": {"control.k_S": 0.0},
-    "without_all_three": {"control.rho_post": 0.0, "control.D_phi_post": 2.088,
+    "without_all_three": {"control.rho_post": 0.0, "control.D_phi_post": D_PHI_POST_LOW,
                           "control.k_S": 0.0},
 }
 
@@ -99,7 +102,7 @@ def main(argv: list[str] | None = None) -> int:
         p0 = base
         for leaf, v in var.items():
             if leaf != "believed_follows":
-                p0 = set_leaf(p0, leaf, get_leaf(base, v) if isinstance(v, str) else np.asarray(v))
+                p0 = set_leaf(p0, leaf, np.asarray(v))
         for a, x, b in SCENARIOS:
             for s in scales:
                 p = set_leaf(p0, "world.robot.D", get_leaf(p0, "world.robot.D") * s)
