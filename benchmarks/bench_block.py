@@ -50,7 +50,7 @@ def main(argv: list[str] | None = None) -> int:
     import jaxmon as jm
     from jaxmon._src.analysis.margin import margin_parts
     from jaxmon._src.model.scenario import Scenario
-    from jaxmon._src.plant.simulate import _simulate
+    from jaxmon._src.plant.simulate import closed_loop
 
     sw = importlib.import_module("jaxmon._src.analysis.sweep")
     cfg = sw.run_config(jm.SimConfig(sensor_noise=False), 1)
@@ -74,10 +74,10 @@ def main(argv: list[str] | None = None) -> int:
     block = jax.jit(jax.vmap(lambda s: sw._summarize(s, tun, par, cfg, mw, None)))
 
     def loop_only(s):
-        lg = _simulate(s, cfg, par)
+        lg = closed_loop(s, cfg, par)
         return lg.status, lg.r.sum() + lg.q.sum() + lg.qd.sum() + lg.qd_d.sum()
 
-    logs = jax.jit(jax.vmap(lambda s: _simulate(s, cfg, par)))(sc)
+    logs = jax.jit(jax.vmap(lambda s: closed_loop(s, cfg, par)))(sc)
     per_log = lambda f: jax.jit(jax.vmap(lambda lg: jax.vmap(lambda tu: f(tu, lg))(tun)))  # noqa: E731
     cls = per_log(lambda tu, lg: jm.classify(tu, lg, max_window=mw))
     out = cls(logs)

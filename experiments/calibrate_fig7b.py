@@ -21,7 +21,7 @@ calibration), ``lax.map`` over the scenarios of a grid.
    the smallest mu inside the band or -mu from 5 deg).
 
 Fidelity first: a candidate is ADMISSIBLE only if it keeps issue 12's physics requirements
-(``tests/test_fidelity.py`` and ``tests/test_closed_loop.py`` check the same on their grids), here
+(``tests/integration/test_fidelity.py`` and ``tests/plant/test_simulate.py`` check the same on their grids), here
 on alpha 60 / 90 / 120 x x_imp 0.2 / 0.3 x beta -10 .. 10, plus beta +-3 and x_imp 0.4 at
 |beta| 10, with the plant's true corner forces: every run ok; full contact (both corners >= 5 N
 to the end, lift-offs <= 2 ms) within 100 ms of the first detection for |beta| <= 4 and 250 ms
@@ -30,7 +30,7 @@ the paper's whole alpha x x_imp range, no second detection either), the plate ne
 surface, and the mean post-impact velocity over t_d + 0.1 .. 0.3 s is within 5 % of eq. (4)'s
 (carried on by the post-impact reference, or of 10 % of the approach velocity where that
 prediction is smaller: :data:`ITEM3_FLOOR`; item 3, also on FLAT_PAIRS). With ``--robust`` also ROBUST: under two model
-errors of 1-2 sigma of jaxmon/models/uncertainty.toml in the destabilising directions (true joint damping x 0.6 with the
+errors of 1-2 sigma of models/uncertainty.toml in the destabilising directions (true joint damping x 0.6 with the
 stiffness x 1.1; and damping x 1.5, stiffness x 0.8, motor inertia x 1.1, a plate 1.5 times
 heavier, a contact 2.7 times softer with half the damping), every run of
 :data:`ROBUST_CASES` stays ok and, where an impact is detected, settles (max |qd - qd_d| over the
@@ -221,7 +221,7 @@ def make_fidelity_runner(config):
     import jax
     import jax.numpy as jnp
 
-    from jaxmon._src.plant.simulate import _simulate
+    from jaxmon._src.plant.simulate import closed_loop
 
     n = len(FIDELITY_PAIRS)
     sc = _batch(FIDELITY_PAIRS)
@@ -229,7 +229,7 @@ def make_fidelity_runner(config):
     @jax.jit
     def run(p):
         def one(s):
-            lg = _simulate(s, config, p)
+            lg = closed_loop(s, config, p)
             F = lg.contact_force
             return (lg.status, jnp.all(F >= 5.0, axis=1), lg.detected, jnp.max(F, axis=1) > 0.5,
                     _post_velocity_error(lg))
@@ -256,14 +256,14 @@ def make_flat_runner(config):
     import jax
     import jax.numpy as jnp
 
-    from jaxmon._src.plant.simulate import _simulate
+    from jaxmon._src.plant.simulate import closed_loop
 
     sc = _batch(FLAT_PAIRS)
 
     @jax.jit
     def run(p):
         def one(s):
-            lg = _simulate(s, config, p)
+            lg = closed_loop(s, config, p)
             return (lg.status, lg.detected, jnp.max(lg.contact_force, axis=1) > 0.5,
                     _post_velocity_error(lg))
 
@@ -312,7 +312,7 @@ def _flat_violations(where: str, det_t: np.ndarray, touching: np.ndarray, rel: f
 
 
 #: robustness: the closed loop must stay stable under model errors of 1-2 sigma of
-#: jaxmon/models/uncertainty.toml in the destabilising directions (the world only; believed nominal)
+#: models/uncertainty.toml in the destabilising directions (the world only; believed nominal)
 ROBUST_CASES = [(60.0, 0.3, 0.0), (90.0, 0.3, -4.0), (120.0, 0.3, 4.0), (90.0, 0.2, 10.0),
                 (90.0, 0.4, -10.0), (60.0, 0.2, -2.0)]
 ROBUST_VARIANTS = (
@@ -347,7 +347,7 @@ def make_robust_runner(config):
     import jax
     import jax.numpy as jnp
 
-    from jaxmon._src.plant.simulate import _simulate
+    from jaxmon._src.plant.simulate import closed_loop
 
     n = len(ROBUST_CASES)
     sc = _batch(ROBUST_CASES)
@@ -355,7 +355,7 @@ def make_robust_runner(config):
     @jax.jit
     def run(p):
         def one(s):
-            lg = _simulate(s, config, p)
+            lg = closed_loop(s, config, p)
             tail = lg.t >= lg.t[-1] - 0.1 + 1e-9
             before = (lg.t >= lg.t[-1] - 0.2 + 1e-9) & ~tail
             e = jnp.abs(lg.qd - lg.qd_d)
@@ -433,7 +433,7 @@ def make_runner(grid, config, margins: bool = False):
 
     import jaxmon as jm
     from jaxmon._src.analysis.sweep import grid_scenarios
-    from jaxmon._src.plant.simulate import _simulate
+    from jaxmon._src.plant.simulate import closed_loop
 
     sc = grid_scenarios(grid, config=config)
     tus = [jm.tuning(k) for k in TUNINGS]
@@ -441,7 +441,7 @@ def make_runner(grid, config, margins: bool = False):
     @jax.jit
     def run(p):
         def one(s):
-            lg = _simulate(s, config, p)
+            lg = closed_loop(s, config, p)
             out = (jnp.stack([jm.classify(t, lg).verdict for t in tus]), lg.status)
             if margins:  # fig7b's exact margin (>= 0 iff Expected)
                 out += (jm.margin_parts(tus[0], lg).mu,)

@@ -63,7 +63,7 @@ def _parse(argv):
     )  # fmt: skip
     p.add_argument(
         "--uncertainty", default="default",
-        help="model uncertainty: default (jaxmon/models/uncertainty.toml), none or a TOML file",
+        help="model uncertainty: default (models/uncertainty.toml), none or a TOML file",
     )  # fmt: skip
     p.add_argument("--batch", type=int, default=32, help="simulations per lax.map batch")
     args = p.parse_args(argv)

@@ -36,7 +36,7 @@ def main(argv: list[str] | None = None) -> int:
 
     import jaxmon as jm
     from jaxmon._src.analysis.sweep import grid_scenarios
-    from jaxmon._src.plant.simulate import _simulate
+    from jaxmon._src.plant.simulate import closed_loop
 
     cfg = jm.SimConfig(sensor_noise=False)
     grid = jm.Grid(np.arange(60.0, 121.0, 10.0), (0.2, 0.3, 0.4), np.arange(-10.0, 10.5, 1.0))
@@ -44,7 +44,7 @@ def main(argv: list[str] | None = None) -> int:
     sc = grid_scenarios(grid, config=cfg)
     A, X, B = (np.asarray(v) for v in (sc.alpha_deg, sc.x_imp, sc.beta_deg))
     n = A.size
-    logs = jax.lax.map(lambda s: _simulate(s, cfg), sc, batch_size=64)
+    logs = jax.lax.map(lambda s: closed_loop(s, cfg), sc, batch_size=64)
     comps = jm.contact_completions(logs)
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

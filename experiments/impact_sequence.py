@@ -49,7 +49,7 @@ def main(argv: list[str] | None = None) -> int:
     import jaxmon as jm
     from jaxmon._src.analysis.sweep import grid_scenarios
     from jaxmon._src.model.robot import load_robot
-    from jaxmon._src.plant.simulate import _simulate, believed_robot
+    from jaxmon._src.plant.simulate import believed_robot, closed_loop
 
     cfg = jm.SimConfig(sensor_noise=False)
     try:
@@ -60,7 +60,7 @@ def main(argv: list[str] | None = None) -> int:
     robot = believed_robot(load_robot(cfg.robot), params, cfg)  # the plant (no model error)
     sc = grid_scenarios(jm.Grid(ALPHAS, X_IMPS, BETAS), config=cfg, params=params)
     cases = list(zip(*(np.asarray(v).tolist() for v in (sc.alpha_deg, sc.x_imp, sc.beta_deg))))
-    logs = jax.jit(lambda s: jax.lax.map(lambda one: _simulate(one, cfg, params), s, batch_size=50))(sc)
+    logs = jax.jit(lambda s: jax.lax.map(lambda one: closed_loop(one, cfg, params), s, batch_size=50))(sc)
     comps = jm.contact_completions(logs)
     rows = []
     for i, ((a, x, b), c) in enumerate(zip(cases, comps)):

@@ -45,7 +45,7 @@ _MODULE_EXPORTS: dict[str, tuple[str, ...]] = {
     ),
     "_src.model.scenario": ("Scenario", "SimConfig"),
     "_src.analysis.sensitivity": ("Boundary", "MarginGrad", "boundary", "margin_and_grad", "sensitivity"),
-    "_src.plant.simulate": ("STATUS_NAMES", "Log", "classify", "simulate"),
+    "_src.plant.simulate": ("STATUS_NAMES", "Log", "classify", "closed_loop", "simulate"),
     "_src.analysis.sweep": ("SweepResult", "sweep"),
     "_src.analysis.tune": ("TuneResult", "tune"),
     "_src.analysis.tune_logs": ("Logs", "classify_logs", "compute_needs", "simulate_logs"),

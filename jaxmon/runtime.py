@@ -190,7 +190,7 @@ def lower_cached(fn: Callable, args: tuple, what: str | None):
     :func:`source_digest`; a later process with the same key deserialises it instead of
     tracing (the paper sweep's block program: 1.7 s of tracing and lowering, 0.25 s this way),
     and compiles it from the compilation cache. The program is the same either way: the paper
-    sweep's results are byte-identical with and without (``tests/test_cli_sweep.py``). Without the
+    sweep's results are byte-identical with and without (``tests/cli/test_sweep.py``). Without the
     cache, or without ``flatbuffers`` (which ``jax.export`` serialises with), or where the file
     cannot be read or written, it is traced as usual.
     """

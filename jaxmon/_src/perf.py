@@ -7,8 +7,8 @@ predicate is a runtime value that ``vmap`` does not batch. The physics marks its
 with :func:`barrier` (an identity, no argument but the values); the loop that runs it opens
 :func:`fusion_barriers` with such a value (the closed loop: the scan's time t_k), and only
 inside that block, while it is traced, do the marks become conditionals. Outside it (tests, the
-array API, the planner) :func:`barrier` is a plain identity. ``tests/test_fusions.py`` and
-``tests/test_plant_fast.py`` check that the conditionals survive compilation and do their job;
+array API, the planner) :func:`barrier` is a plain identity. ``tests/analysis/test_hlo.py`` and
+``tests/plant/test_rfj.py`` check that the conditionals survive compilation and do their job;
 check again after JAX upgrades.
 
 The block is a trace-time setting (a thread-local stack), not a traced argument: nothing in a

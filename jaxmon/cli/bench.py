@@ -64,8 +64,8 @@ def _fmt_s(s: float) -> str:
 def _short(op_name: str) -> str:
     """A readable name of one of the sweep program's while loops (from its op_name)."""
     s = op_name.replace("jit(_sweep_block)/", "")
-    names = {"vmap(jit(_simulate))/while": "closed loop (1 kHz)",
-             "vmap(jit(_simulate))/while/body/closed_call/while": "plant substeps",
+    names = {"vmap(jit(closed_loop))/while": "closed loop (1 kHz)",
+             "vmap(jit(closed_loop))/while/body/closed_call/while": "plant substeps",
              "vmap(vmap(jit(_run_monitor_jit)))/while": "monitor (1 kHz x tunings)"}
     if s in names:
         return names[s]
@@ -143,9 +143,9 @@ def report(r: dict) -> str:
             f"{_short(k)} x{v[0]}: {100 * v[1] / j['flops_total']:.0f} %" for k, v in big))
         lines.append(f"  transcendentals per plant scenario-step: {j['transcendentals_total'] / steps:.0f}")
         lf = j.get("loop_fusions") or {}
-        step = next((v for k, v in lf.items() if k.endswith("vmap(jit(_simulate))/while")), None)
+        step = next((v for k, v in lf.items() if k.endswith("vmap(jit(closed_loop))/while")), None)
         sub = next((v for k, v in lf.items()
-                    if k.endswith("vmap(jit(_simulate))/while/body/closed_call/while")), None)
+                    if k.endswith("vmap(jit(closed_loop))/while/body/closed_call/while")), None)
         if step and sub:
             lines.append(
                 f"  fusions per 1 kHz step: {step['fusions']} in the step + {sub['fusions']} x "

@@ -52,7 +52,7 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--noise",
         action="store_true",
-        help="add the default sensor noise (jaxmon/models/closed_loop.toml [noise])",
+        help="add the default sensor noise (models/closed_loop.toml [noise])",
     )
     parser.add_argument("--out", type=pathlib.Path, help="write fig4.png and fig6a.png here")
     parser.add_argument(

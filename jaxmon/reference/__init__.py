@@ -10,7 +10,7 @@ dynamics, Hunt-Crossley contact, the flexible-joint plant), ``trajectory`` (refe
 the impact map) and ``simulate`` (the closed loop, :func:`simulate` and :func:`classify`).
 
 ``import jaxmon.reference`` runs ``jaxmon/__init__.py`` first, which imports nothing of JAX (its
-exports are lazy), so the reference loads without JAX (``tests/test_imports.py`` checks
+exports are lazy), so the reference loads without JAX (``tests/integration/test_imports.py`` checks
 it in a fresh process).
 """
 

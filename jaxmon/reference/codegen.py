@@ -8,7 +8,7 @@ unrolled over the joints, with the model's constants inlined and zero terms drop
 Panda's joint rotations are mostly 0 / +-1). Constants within 1e-14 of 0 or +-1 in the joint
 rotations and offsets are snapped to them (the URDF's cos(pi/2) = 6e-17); this changes results
 by ~1e-16 relative. Checked against the NumPy recursions of :mod:`jaxmon.reference.robot` and
-against Pinocchio (tests/test_reference_robot.py).
+against Pinocchio (tests/reference/test_robot.py).
 """
 
 from __future__ import annotations

@@ -2,17 +2,17 @@
 
 This module shares no code with :mod:`jaxmon._src.model.robot` (the JAX model); it reads the same URDF
 (example-robot-data's ``panda.urdf``, found through the installed cmeel distribution) and the same
-parameter files in ``jaxmon/models/``, and must give the same numbers.
+parameter files in ``models/``, and must give the same numbers.
 
 Model (identical to the JAX model's documented one):
 
 - ``"panda"``: the 7 arm joints active, the finger joints locked at 0.
 - ``"panda_planar"``: joints 2, 4, 6 active; 1, 3, 5 locked at 0; 7 locked at pi/4; fingers at 0,
   so the plate moves in the base x-z plane.
-- ``end_effector="flat"`` adds the plate of ``jaxmon/models/flat_end_effector.toml`` rigidly to
+- ``end_effector="flat"`` adds the plate of ``models/flat_end_effector.toml`` rigidly to
   ``panda_hand``; ``None`` keeps exactly the URDF's inertias (end-effector frame: the flange
   ``panda_link8``; no contact points).
-- ``B``, ``K``, ``D`` from ``jaxmon/models/panda_flexible.toml``.
+- ``B``, ``K``, ``D`` from ``models/panda_flexible.toml``.
 
 Formulation (deliberately different from the JAX model's Jacobian sums):
 

@@ -48,7 +48,7 @@ plant steps with the motor torque held. At step k, t_k = k dt (k = 0 .. n_steps 
 
 The plant starts at rest at q0 = IK(P0) with the springs pre-loaded by gravity,
 theta0 = q0 + g(q0) / K (true K). Plan and references: :mod:`jaxmon.reference.trajectory`.
-The defaults are read from ``jaxmon/models/closed_loop.toml`` (the same data file as the JAX side).
+The defaults are read from ``models/closed_loop.toml`` (the same data file as the JAX side).
 
 Noise: NumPy cannot reproduce JAX's PRNG. ``simulate(..., noise=z)`` takes standard-normal draws
 z of shape [T, 4, n] (rows: q, qd, theta, tau_J) and adds z * (noise_q, noise_qd, noise_q,
@@ -195,7 +195,7 @@ _D = _read_defaults()
 class SimConfig:
     """Settings of the closed loop (the fields of ``jaxmon.SimConfig``).
 
-    Attributes: see ``jaxmon/models/closed_loop.toml``, where each default is documented.
+    Attributes: see ``models/closed_loop.toml``, where each default is documented.
     """
 
     robot: str = _D["robot"]
@@ -552,7 +552,7 @@ def simulate(
         scenario: a :class:`Scenario`, a mapping, or any object with its attribute names
             (e.g. ``jaxmon.Scenario``); None: the defaults.
         config: a :class:`SimConfig`, a mapping, any object with its attribute names (e.g.
-            ``jaxmon.SimConfig``), or None (``jaxmon/models/closed_loop.toml``).
+            ``jaxmon.SimConfig``), or None (``models/closed_loop.toml``).
         params: a ``jaxmon.Params`` (or a tree with its names) read as plain numbers
             (:func:`as_params`): its task, control, contact, monitor and noise numbers replace
             the config's; ``believed`` is the arm of the planner, controller and observer,

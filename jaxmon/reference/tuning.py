@@ -1,7 +1,7 @@
 """Classifier tunings of the NumPy reference (Tab. 1): the eight thresholds of Algorithm 1.
 
 :class:`TuningParams`, :func:`as_tuning` (from a mapping, a name or a TOML file),
-:func:`load_tuning` (jaxmon/models/tunings.toml by name, or a file) and :func:`e_m_per_joint`.
+:func:`load_tuning` (models/tunings.toml by name, or a file) and :func:`e_m_per_joint`.
 Written independently of jaxmon's JAX code (nothing here imports it).
 """
 
@@ -133,7 +133,7 @@ def _is_number(x: Any) -> bool:
 
 def load_tuning(name_or_path: str | pathlib.Path) -> TuningParams:
     """A tuning by name ("fig7a", "fig7b", "fig7c", "fig8a", "fig8b": the paper's Tab. 1 / 2,
-    from ``jaxmon/models/tunings.toml``) or from a TOML file with one key per field."""
+    from ``models/tunings.toml``) or from a TOML file with one key per field."""
     tables = _read_model_toml("tunings.toml")
     if str(name_or_path) in tables:
         return as_tuning(tables[str(name_or_path)])

@@ -1,7 +1,7 @@
 """Cross-check of jaxmon's plant and contact dynamics against MuJoCo C and MJX (issue 7).
 
-The scenes are ``jaxmon._src.model.mjcf``'s generated MJCF (``jaxmon/models/panda_planar_scene.xml`` rigid,
-``jaxmon/models/panda_planar_flexible_scene.xml`` RFJ): the same URDF inertias, the plate as a box
+The scenes are ``jaxmon._src.model.mjcf``'s generated MJCF (``models/panda_planar_scene.xml`` rigid,
+``models/panda_planar_flexible_scene.xml`` RFJ): the same URDF inertias, the plate as a box
 geom, a mocap plane as the tiltable platform, semi-implicit Euler at the plant step 1e-4 s with
 explicit joint damping (``eulerdamp`` disabled), exactly ``rfj.step``'s method. Per scenario
 (alpha, x_imp, beta) three checks run in jaxmon, MuJoCo C and MJX:

@@ -15,7 +15,7 @@ computations (name -> instructions: name, shape, opcode, the rest of the line); 
 - :func:`loop_fusions`: the fusions (each one kernel, one pass over its operands in memory), the
   sine / cosine instructions and the range reductions of ``numerics.sin_cos`` (round-nearest-even)
   in the body of each while loop, nested loops apart, by the
-  loop's ``op_name`` (what tests/test_fusions.py holds the sweep program to).
+  loop's ``op_name`` (what tests/analysis/test_hlo.py holds the sweep program to).
 
 Caveats: the parser reads the text format of the XLA that jax ships (instruction lines
 ``%name = shape opcode(...)``, ``known_trip_count``, ``op_name`` metadata); a format change shows

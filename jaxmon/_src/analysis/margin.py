@@ -283,7 +283,7 @@ def margin_parts(
             ``lb`` / ``ub``, e.g. :func:`jaxmon._src.plant.simulate.classify`): the exact margin
             then reads it instead of computing it again. It is the same envelope bit for bit
             (the same :func:`~jaxmon._src.monitor.algorithm1.envelope_update`, exact min / max;
-            ``tests/test_margin.py`` checks it), and a sweep, which runs both, saves the
+            ``tests/analysis/test_margin.py`` checks it), and a sweep, which runs both, saves the
             margin's costliest part (eq. 16's scan). Exact margin only (temperature 0).
 
     Returns:

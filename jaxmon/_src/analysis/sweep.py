@@ -73,7 +73,7 @@ from jaxmon._src.monitor.tuning import (
     stack_tunings,
     tuning,
 )
-from jaxmon._src.plant.simulate import STATUS_NAMES, STATUS_OK, _simulate, classify
+from jaxmon._src.plant.simulate import STATUS_NAMES, STATUS_OK, classify, closed_loop
 from jaxmon.runtime import (
     check_sweep_memory,
     lower_cached,
@@ -139,7 +139,7 @@ def _summarize(scenario: Scenario, tunings: Tuning, params: Params, config: SimC
         params = uncertainty.apply(params, draws)
     else:
         draws = jnp.zeros((0,), config.jdtype)
-    log = _simulate(scenario, config, params)
+    log = closed_loop(scenario, config, params)
     out = jax.vmap(lambda tu: classify(tu, log, max_window=max_window))(tunings)
     # the exact margin reads the classifier's envelope (bit-identical) instead of recomputing it
     mu = jax.vmap(lambda tu, lb, ub: margin_parts(tu, log, 0.0, max_window=max_window,

@@ -40,7 +40,7 @@ from jaxmon._src.analysis.grids import Grid, get_grid
 from jaxmon._src.model.scenario import Scenario, SimConfig
 from jaxmon._src.monitor import algorithm1 as A1
 from jaxmon._src.monitor.tuning import Tuning
-from jaxmon._src.plant.simulate import STATUS_OK, _simulate
+from jaxmon._src.plant.simulate import STATUS_OK, closed_loop
 
 #: Scenarios per block of the simulation / feature passes (vmapped together on one device).
 BLOCK = 128
@@ -91,7 +91,7 @@ def _sim_block(static: tuple, **cols) -> dict[str, jax.Array]:
 
     def one(cols):
         sc = Scenario(**cols)
-        log = _simulate(sc, config)
+        log = closed_loop(sc, config)
         return {"t": log.t, "r": log.r, "q": log.q, "e_vel": log.qd - log.qd_d,
                 "q_d": log.q_d_impact, "t_d": log.t_d, "r_b": log.r_b, "status": log.status}
 

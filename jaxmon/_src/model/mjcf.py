@@ -20,7 +20,7 @@ cross-checks against jaxmon's own model rely on):
   finger joints' ``<mimic>`` (an equality constraint in MuJoCo) goes with them.
 - The URDF's joint damping (0.003) is set to 0: jaxmon's rigid model has no joint friction
   (damping lives in the flexible-joint model, eq. 1); it does not affect ``qfrc_bias``.
-- ``end_effector="flat"`` appends the plate of ``jaxmon/models/flat_end_effector.toml`` as a body
+- ``end_effector="flat"`` appends the plate of ``models/flat_end_effector.toml`` as a body
   ``plate`` on ``panda_hand`` with its given mass and inertia (a box geom of its size, massless for
   the compiler), sites ``corner0..`` at the contact corners and a site ``ee`` at its centre.
   Without a plate, site ``ee`` sits at the flange (``panda_link8``), as ``robot.ee_pose``.
@@ -289,12 +289,12 @@ def panda_mjmodel(
 
 #: scene variants: "flexible" (RFJ, eq. 1: a rotor per joint) and "rigid" (M + B / (1 + k_T))
 SCENE_KINDS = ("flexible", "rigid")
-#: the scene files in jaxmon/models/, written by ``write_scene_files`` (``python -m jaxmon._src.model.mjcf``)
+#: the scene files in models/, written by ``write_scene_files`` (``python -m jaxmon._src.model.mjcf``)
 SCENE_FILES = {
     "flexible": models.path("panda_planar_flexible_scene.xml"),
     "rigid": models.path("panda_planar_scene.xml"),
 }
-#: plant step of the closed loop (jaxmon/models/closed_loop.toml: dt / substeps)
+#: plant step of the closed loop (models/closed_loop.toml: dt / substeps)
 PLANT_DT = 1e-4
 #: mass [kg] and inertia [kg m^2] of the rotor bodies (MuJoCo needs > 1e-15; 1e-12 of B)
 ROTOR_MASS = 1e-12
@@ -558,8 +558,8 @@ def scene_mjmodel(kind: str = "rigid", from_file: bool = False) -> tuple[mujoco.
 
     Args:
         kind: see ``scene_xml``.
-        from_file: load ``SCENE_FILES[kind]`` from jaxmon/models/ instead of generating it (the same
-            text when the file is up to date; ``tests/test_crosscheck.py`` checks that).
+        from_file: load ``SCENE_FILES[kind]`` from models/ instead of generating it (the same
+            text when the file is up to date; ``tests/analysis/test_crosscheck.py`` checks that).
     """
     if kind not in SCENE_KINDS:
         raise ValueError(f"unknown scene kind {kind!r}; allowed: {', '.join(SCENE_KINDS)}")
@@ -589,7 +589,7 @@ def set_platform(data: mujoco.MjData, info: SceneInfo, point_xz, beta: float) ->
 
 
 def write_scene_files() -> list[str]:
-    """Write ``SCENE_FILES`` (both kinds) into jaxmon/models/; returns their paths."""
+    """Write ``SCENE_FILES`` (both kinds) into models/; returns their paths."""
     out = []
     for kind, path in SCENE_FILES.items():
         path.write_text(scene_xml(kind))

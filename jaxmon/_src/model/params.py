@@ -20,7 +20,7 @@ carries its own levels: ``jm.Scenario.noise_*``).
 
 Leaves are named by their dotted path, ``"world.robot.K"`` or ``"control.f_press"``
 (:func:`leaf_names`, :func:`get_leaf`, :func:`set_leaf`); an array leaf's entry by an index,
-``"world.robot.K[1]"``. Defaults (package data in ``jaxmon/models/``): ``panda_flexible.toml``
+``"world.robot.K[1]"``. Defaults (package data in ``models/``): ``panda_flexible.toml``
 (B, K, D), ``flat_end_effector.toml`` (the plate) and ``closed_loop.toml`` (the rest), each number
 documented there.
 """
@@ -39,7 +39,7 @@ import numpy as np
 from jaxmon import models
 from jaxmon._src.pytree import pytree_dataclass
 
-#: the model files (package data, ``jaxmon/models/``)
+#: the model files (package data, ``models/``)
 MODELS = models.path()
 CONFIG_FILE = MODELS / "closed_loop.toml"
 
@@ -69,7 +69,7 @@ class World:
 
     Attributes:
         robot: the arm as it is (:class:`Body`).
-        k_c: Hunt-Crossley stiffness [N/m^1.5] (jaxmon/models/closed_loop.toml [contact]).
+        k_c: Hunt-Crossley stiffness [N/m^1.5] (models/closed_loop.toml [contact]).
         c_hc: Hunt-Crossley damping [s/m].
         delta0: softplus width of the smoothed penetration [m].
         surface_dz: true surface height minus the planned one [m] (adds to
@@ -89,7 +89,7 @@ class Control:
 
     Attributes: ``K_x`` [3], ``D_x`` [3], ``f_press``, ``k_T``, ``t_interim``, ``t_interim_min``,
     ``D_int``, ``rho_flat``, ``f_flat``, ``k_m``, ``k_m_post``, ``rho_post``, ``D_phi_post``,
-    ``D_phi_free``, ``D_t_post``, ``t_anchor``, ``interim_tangential``, ``k_S``: see jaxmon/models/closed_loop.toml [control].
+    ``D_phi_free``, ``D_t_post``, ``t_anchor``, ``interim_tangential``, ``k_S``: see models/closed_loop.toml [control].
     """
 
     K_x: Any
@@ -127,7 +127,7 @@ class Monitor:
 
 @pytree_dataclass
 class Task:
-    """The task's numbers (jaxmon/models/closed_loop.toml [task]).
+    """The task's numbers (models/closed_loop.toml [task]).
 
     Attributes: ``x_origin``, ``z_imp`` [m], ``speed`` [m/s], ``t_d``, ``t_f`` [s],
     ``approach`` [m], ``post_slide`` [-].
@@ -220,7 +220,7 @@ def plate_split(robot_name: str = "panda_planar") -> dict:
 
 
 def default_params(config: Any = None) -> Params:
-    """The defaults from jaxmon/models/*.toml, ``world`` equal to ``believed`` (no model error).
+    """The defaults from models/*.toml, ``world`` equal to ``believed`` (no model error).
 
     Args:
         config: a ``jm.SimConfig`` (its ``robot`` and ``dtype``); None: ``SimConfig()``.

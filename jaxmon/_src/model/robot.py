@@ -33,7 +33,7 @@ from jaxmon._src.pytree import pytree_dataclass, static_field
 
 ROBOT_NAMES = ("panda", "panda_planar")
 END_EFFECTORS = ("flat", None)
-#: the model files (package data, ``jaxmon/models/``)
+#: the model files (package data, ``models/``)
 MODELS_DIR = models.path()
 GRAVITY = np.array([0.0, 0.0, -9.81])
 

@@ -4,7 +4,7 @@ A ``Scenario`` is ONE impact experiment: a frozen pytree whose float fields are 
 them for a sweep, differentiate with respect to them). ``SimConfig`` holds what is static
 (robot, rates, duration, dtype, switches): it is hashable and passed to jit as a static
 argument. The physical numbers are ``jm.Params`` (jaxmon/_src/model/params.py). Defaults live in
-``jaxmon/models/closed_loop.toml``.
+``models/closed_loop.toml``.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Model-uncertainty Monte Carlo: draws of ``jm.Params`` leaves, one set per sweep seed.
 
-A spec (a TOML file; ``"default"`` is ``jaxmon/models/uncertainty.toml``) names Params leaves by
+A spec (a TOML file; ``"default"`` is ``models/uncertainty.toml``) names Params leaves by
 their dotted path, each with a distribution::
 
     ["world.robot.K"]        # all entries of the array leaf scaled together

@@ -316,7 +316,7 @@ def window_bounds_by_shift(
     (broadcast against it from the left, e.g. [T] against [T, n]).
 
     Min and max are exact, so this is bit for bit the masked reduction of
-    :func:`window_bounds` over the same samples (``tests/test_classifier_core.py``). Over a
+    :func:`window_bounds` over the same samples (``tests/monitor/test_algorithm1.py``). Over a
     whole log XLA CPU fuses the chain of static shifts into one loop, where the windows of
     :func:`window_bounds` need a gather and a reduce: over a paper block's logs (256 scenarios
     x 3 tunings, one core) those took 0.15 of the exact margin's 0.18 s, this chain 0.01 s.

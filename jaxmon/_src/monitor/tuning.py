@@ -281,7 +281,7 @@ def _from_mapping(d: dict[str, Any], where: str) -> Tuning:
 def tuning(name: str) -> Tuning:
     """The paper's tuning by name: "fig7a", "fig7b", "fig7c" (Tab. 1), "fig8a", "fig8b" (Tab. 2).
 
-    The numbers are read from ``jaxmon/models/tunings.toml``.
+    The numbers are read from ``models/tunings.toml``.
 
     Raises:
         ValueError: for an unknown name (the message lists the allowed ones).

@@ -7,7 +7,7 @@ where D K^-1 dtau_J = D (thd - qd). One plant step of length h is the semi-impli
 Euler method: velocities first from the accelerations at the current state, then positions
 from the NEW velocities. It is first-order accurate, needs one evaluation of the dynamics per
 step, and keeps the energy of the undamped, uncontrolled system bounded (no drift) at
-O(h) error, which ``tests/test_closed_loop.py`` checks together with its convergence order.
+O(h) error, which ``tests/plant/test_simulate.py`` checks together with its convergence order.
 
 Written once, on Python lists of scalars, on the planar model's closed-form dynamics
 (``jaxmon._src.model.planar``'s list form; see there why): ``integrate`` runs it in the closed loop with the

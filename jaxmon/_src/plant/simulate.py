@@ -140,7 +140,22 @@ def _robot(config: SimConfig) -> Robot:
 
 
 @functools.partial(jax.jit, static_argnames=("config",))
-def _simulate(scenario: Scenario, config: SimConfig, params: Params | None = None) -> Log:
+def closed_loop(scenario: Scenario, config: SimConfig, params: Params | None = None) -> Log:
+    """One scenario's closed loop as one ``lax.scan``: the jittable core of ``jm.simulate``.
+
+    Pure in every argument: jit it, ``jax.vmap`` it over a batch of scenarios or of ``Params``,
+    ``jax.grad`` through it. Nothing is checked here (``jm.simulate`` checks concrete input
+    first); a bad value shows in the returned log's ``status`` (``STATUS_NAMES``: ``invalid``
+    for infeasible input, ``diverged`` for a non-finite or runaway run).
+
+    Args:
+        scenario: the ``jm.Scenario`` (traced leaves; batch it for vmap).
+        config: the static ``jm.SimConfig`` (hashable: it fixes shapes and code paths).
+        params: the physical numbers, ``jm.Params`` (traced); None: ``jm.default_params(config)``.
+
+    Returns:
+        The scenario's 1 kHz ``Log``.
+    """
     params = resolve(params, config)
     params = astype(params, config.jdtype)
     robot0 = _robot(config)
@@ -300,7 +315,7 @@ def simulate(scenario: Scenario, config: SimConfig | None = None, params: Params
         validate(params, n=3)
         noisy = any(float(getattr(scenario, f)) > 0 for f in ("noise_q", "noise_qd", "noise_tau"))
         config = config.replace(sensor_noise=noisy)
-        log = _simulate(scenario, config, params)
+        log = closed_loop(scenario, config, params)
         if int(log.status) == STATUS_INVALID:
             raise ValueError(
                 f"scenario alpha_deg={scenario.alpha_deg}, x_imp={scenario.x_imp}, "
@@ -308,7 +323,7 @@ def simulate(scenario: Scenario, config: SimConfig | None = None, params: Params
                 "the planar Panda's workspace or joint limits (x_imp allowed roughly 0.15 .. 0.45 m)"
             )
         return log
-    return _simulate(scenario, config, params)
+    return closed_loop(scenario, config, params)
 
 
 def classify(tuning, log: Log, *, max_window: int | None = None):

@@ -10,7 +10,7 @@ import jaxmon as jm
 from jaxmon._src.analysis.margin import margin, margin_parts, margins
 from jaxmon._src.analysis.sensitivity import margin_and_grad
 from jaxmon._src.monitor.classifier import Mode
-from jaxmon._src.plant.simulate import _simulate
+from jaxmon._src.plant.simulate import closed_loop
 
 TUNINGS = ("fig7a", "fig7b", "fig7c")
 CFG = jm.SimConfig(sensor_noise=False)
@@ -31,7 +31,7 @@ def _batch(alpha, x_imp, beta):
 def small_logs():
     """A small vmapped grid (the paper grid's corners and centre, beta across the boundary)."""
     scen = _batch([60.0, 90.0, 120.0], [0.2, 0.4], [-8.0, -3.0, -1.0, 0.0, 1.0, 3.0])
-    return jax.jit(jax.vmap(lambda s: _simulate(s, CFG)))(scen)
+    return jax.jit(jax.vmap(lambda s: closed_loop(s, CFG)))(scen)
 
 
 def _verdicts(tu, logs):
@@ -153,9 +153,9 @@ def test_grad_matches_finite_differences():
     # (t_k - t_j == xi, eq. 18): the same exact margin as on the separately computed log, up to
     # round-off (the traced params let XLA fuse the two programs differently: ~1e-12)
     hard = jax.jit(lambda s: margin(tu, s, 0.0, cfg))(sc)
-    sep = margin_parts(tu, _simulate(sc, cfg))
+    sep = margin_parts(tu, closed_loop(sc, cfg))
     np.testing.assert_allclose(float(hard), float(sep.mu), rtol=1e-9)
-    parts = jax.jit(lambda s: margin_parts(tu, _simulate(s, cfg)))(sc)
+    parts = jax.jit(lambda s: margin_parts(tu, closed_loop(s, cfg)))(sc)
     assert int(parts.k_decide) == int(sep.k_decide) and bool(parts.decided) == bool(sep.decided)
     for field, h in (("beta_deg", 1e-5), ("alpha_deg", 1e-5), ("x_imp", 1e-5), ("K_scale", 1e-7)):
         v = getattr(sc, field)  # perturbed as f64 arrays: the same jit signature, no retrace
@@ -223,7 +223,7 @@ def test_hard_sign_is_verdict_paper_grid():
     @jax.jit
     def chunk(s):
         def one(sc):
-            lg = _simulate(sc, CFG)
+            lg = closed_loop(sc, CFG)
             v = jnp.stack([jm.classify(t, lg, max_window=20).verdict for t in tus])
             m = jnp.stack([margin_parts(t, lg, max_window=20).mu for t in tus])
             return v, m, lg.status

@@ -7,7 +7,7 @@ import pytest
 import jaxmon as jm
 from jaxmon._src.analysis.sensitivity import SCENARIO_FLOAT_FIELDS, boundary, sensitivity
 from jaxmon._src.monitor.classifier import Mode
-from jaxmon._src.plant.simulate import _simulate
+from jaxmon._src.plant.simulate import closed_loop
 
 
 @pytest.mark.slow
@@ -42,7 +42,7 @@ def test_boundary_brackets_the_verdict_flip():
     def verdicts(betas):
         out = []
         for beta in betas:
-            lg = _simulate(jm.Scenario(alpha_deg=90.0, x_imp=0.3,
+            lg = closed_loop(jm.Scenario(alpha_deg=90.0, x_imp=0.3,
                                        beta_deg=jnp.asarray(beta)).as_arrays(), cfg)
             out.append(int(jm.classify(tu, lg).verdict))
         return np.array(out)

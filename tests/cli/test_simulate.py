@@ -1,7 +1,7 @@
 """``jaxmon simulate`` (issue 4, 8): verdict output, plots, the robot log, bad input -> exit 2.
 
 Runs the CLI in-process (``jaxmon.cli.main``), so the closed loop compiles once per session and is
-shared with ``test_closed_loop.py``.
+shared with ``plant/test_simulate.py``.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ import pytest
 import jaxmon as jm
 from jaxmon.cli import main
 
-ROOT = pathlib.Path(__file__).resolve().parent.parent
+ROOT = pathlib.Path(__file__).resolve().parents[2]
 
 
 def _columns(n: int) -> list[str]:

@@ -374,7 +374,7 @@ def test_online_bad_sample_leaves_state():
 
 def test_online_and_logs_run_without_jax(tmp_path):
     """A robot PC needs only NumPy: jaxmon._src.io.logs and the online monitor never load jax."""
-    root = pathlib.Path(__file__).resolve().parent.parent
+    root = pathlib.Path(__file__).resolve().parents[2]
     path = _good(tmp_path)
     code = f"""
 import sys, types

@@ -20,7 +20,7 @@ import zipfile
 from jaxmon._src.io.results import RESULT_COLUMNS
 from jaxmon.cli import COMMANDS
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
+ROOT = pathlib.Path(__file__).resolve().parents[2]
 #: what a wheel must not be built from (the .gitignore'd build outputs, the VCS, a venv)
 IGNORE = shutil.ignore_patterns(".git", ".venv", "out", "runs", "build", "dist", "*.egg-info",
                                 "__pycache__", "*.pyc", ".pytest_cache", ".ruff_cache",
@@ -44,7 +44,7 @@ def test_wheel_installs_and_sweeps_from_another_folder(tmp_path):
     (wheel,) = dist.glob("jaxmon-*.whl")
     names = zipfile.ZipFile(wheel).namelist()
     for f in MODEL_FILES:
-        assert f"jaxmon/models/{f}" in names, f
+        assert f"models/{f}" in names, f
     # the command line is a subpackage: every command's module ships (find's include "jaxmon*")
     for mod in ("jaxmon.cli", "jaxmon.cli.__main__", *(m for m, _ in COMMANDS.values())):
         f = mod.replace(".", "/") + ("/__init__.py" if mod == "jaxmon.cli" else ".py")

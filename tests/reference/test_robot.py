@@ -14,7 +14,7 @@ import pytest
 import jaxmon.reference.robot as rr
 
 MODELS = [("panda_planar", "flat"), ("panda_planar", None), ("panda", "flat"), ("panda", None)]
-ROOT = pathlib.Path(__file__).resolve().parent.parent
+ROOT = pathlib.Path(__file__).resolve().parents[2]
 N_CONF = 5
 
 
@@ -194,7 +194,7 @@ def test_fast_terms_speed_shape():
 def test_reference_imports_no_jax():
     """Static: no module under jaxmon/reference imports jax or non-reference jaxmon code (but
     jaxmon.models, the standard-library reader of the shared model files)."""
-    paths = [*(ROOT / "jaxmon" / "reference").glob("*.py"), ROOT / "jaxmon" / "models" / "__init__.py"]
+    paths = [*(ROOT / "jaxmon" / "reference").glob("*.py"), ROOT / "models" / "__init__.py"]
     for path in paths:
         for node in ast.walk(ast.parse(path.read_text())):
             names = []

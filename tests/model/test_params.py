@@ -24,7 +24,7 @@ from jaxmon._src.model.params import (
     set_leaf,
     validate,
 )
-from jaxmon._src.plant.simulate import _simulate
+from jaxmon._src.plant.simulate import closed_loop
 
 CFG = jm.SimConfig(sensor_noise=False)
 
@@ -88,7 +88,7 @@ def test_changed_value_no_recompile_and_vmap():
     sc = jm.Scenario(alpha_deg=90.0, x_imp=0.3, beta_deg=2.0).as_arrays()
     cfg = CFG.replace(duration=0.35)
     p0 = jm.default_params(cfg)
-    f = jax.jit(lambda p: _simulate(sc, cfg, p).contact_force[-1])
+    f = jax.jit(lambda p: closed_loop(sc, cfg, p).contact_force[-1])
     a = f(p0)
     n = f._cache_size()
     ps = [set_leaf(p0, "world.robot.K", p0.world.robot.K * s) for s in (0.8, 1.25)]
@@ -97,7 +97,7 @@ def test_changed_value_no_recompile_and_vmap():
     assert f._cache_size() == n  # new values, same program
     assert not np.allclose(np.asarray(a), np.asarray(outs[0]))
     batch = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *ps)
-    vm = jax.jit(jax.vmap(lambda p: _simulate(sc, cfg, p).contact_force[-1]))(batch)
+    vm = jax.jit(jax.vmap(lambda p: closed_loop(sc, cfg, p).contact_force[-1]))(batch)
     np.testing.assert_allclose(np.asarray(vm), np.stack([np.asarray(o) for o in outs]),
                                rtol=1e-9, atol=1e-9)
 
@@ -152,7 +152,7 @@ def _model_error_params(cfg):
 def test_reference_takes_the_same_params():
     """The NumPy reference (its own robot build, plant, controller, observer) reads the same
     Params as plain numbers and agrees with the JAX path to 1e-8 (the module metric of
-    tests/test_reference_closed_loop.py), model errors in plant, plate, contact, surface,
+    tests/reference/test_simulate.py), model errors in plant, plate, contact, surface,
     believed model, controller, observer and task included."""
     import jaxmon.reference as ref
 

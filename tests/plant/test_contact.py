@@ -9,7 +9,7 @@ Independent references:
   kinematics (``jm.corner_positions`` / ``jm.corner_jacobians``), to 1e-10 relative;
 - the no-contact side: 0 < F <= k_c (delta0 e^(delta/delta0))^(3/2) (1 + c_hc ddelta) (as
   ln(1 + y) <= y), i.e. zero up to the softplus smoothing;
-- the restitution bound stated in jaxmon/models/closed_loop.toml: a free impact of a point mass
+- the restitution bound stated in models/closed_loop.toml: a free impact of a point mass
   rebounds slower than 1/c_hc whatever its speed, at the speed v1 of the exact relation
   c v0 - ln(1 + c v0) = -c v1 - ln(1 - c v1); integrated here with a small NumPy RK4 on the
   JAX force, to 1e-3 relative (the softplus tail and the integrator are far below that);

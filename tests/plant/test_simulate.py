@@ -1,7 +1,7 @@
 """The closed loop of issue 4: integrator order and energy, physics of the nominal scenario, bad
 scenario values, and the verdict API under jit / vmap.
 
-Everything runs in float64 (``conftest.py``). ``_simulate`` compiles once per ``SimConfig``, so the
+Everything runs in float64 (``conftest.py``). ``closed_loop`` compiles once per ``SimConfig``, so the
 scenarios are simulated ONCE per module: the nominal one concretely (``jm.simulate``) and every
 other one in one ``jax.vmap`` batch (``batch`` fixture), the invalid ones included.
 """

@@ -9,7 +9,7 @@ import pytest
 import jaxmon as jm
 from jaxmon._src.analysis.sensitivity_grid import BOUNDARY_COLUMNS, CSV_COLUMNS
 from jaxmon._src.monitor.classifier import Mode
-from jaxmon._src.plant.simulate import _simulate
+from jaxmon._src.plant.simulate import closed_loop
 from jaxmon.cli import main
 
 H = 1e-3  # deg, finite-difference step
@@ -98,7 +98,7 @@ def test_boundary_flips_the_verdict(run_dir):
 
     def verdict(beta):
         s = jm.Scenario(alpha_deg=90.0, x_imp=0.3, beta_deg=jnp.asarray(beta)).as_arrays()
-        return int(jm.classify(tu, _simulate(s, cfg)).verdict)
+        return int(jm.classify(tu, closed_loop(s, cfg)).verdict)
 
     for side in ("lo", "hi"):
         inner, outer = float(row[f"{side}_inner"]), float(row[f"{side}_outer"])

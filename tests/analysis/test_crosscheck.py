@@ -5,16 +5,16 @@ import math
 import mujoco
 import numpy as np
 import pytest
+from jaxmon.models import read_toml
 
 from jaxmon._src.analysis import crosscheck as cc
 from jaxmon._src.model.mjcf import SCENE_FILES, SCENE_KINDS, scene_mjmodel, scene_xml
 from jaxmon.cli import main
-from jaxmon.models import read_toml
 
 
 @pytest.mark.parametrize("kind", SCENE_KINDS)
 def test_scene_files_up_to_date(kind):
-    """jaxmon/models/*.xml are what the generator writes (regenerate: python -m jaxmon._src.model.mjcf)."""
+    """models/*.xml are what the generator writes (regenerate: python -m jaxmon._src.model.mjcf)."""
     assert SCENE_FILES[kind].read_text() == scene_xml(kind)
 
 

@@ -21,7 +21,7 @@ def test_reference_and_online_monitor_import_no_jax():
 def test_exported_functions_survive_their_submodule_import():
     out = _run(
         "import types, jaxmon as jm\n"
-        "from jaxmon._src.plant.simulate import _simulate\n"
+        "from jaxmon._src.plant.simulate import closed_loop\n"
         "from jaxmon._src.monitor.tuning import TUNING_NAMES\n"
         "import jaxmon._src.analysis.margin, jaxmon._src.analysis.sweep, jaxmon._src.monitor.envelope\n"
         "fs = [jm.simulate, jm.tuning, jm.margin, jm.sweep, jm.envelope, jm.tune, jm.sensitivity]\n"

@@ -69,8 +69,8 @@ text = sw._sweep_block.lower(host, sw._stacked(named, cfg), par, config=cfg,
 loops = loop_fusions(text)
 pre = "jit(_sweep_block)/"
 print(json.dumps(dict(
-    step=loops[pre + "vmap(jit(_simulate))/while"],
-    sub=loops[pre + "vmap(jit(_simulate))/while/body/closed_call/while"],
+    step=loops[pre + "vmap(jit(closed_loop))/while"],
+    sub=loops[pre + "vmap(jit(closed_loop))/while/body/closed_call/while"],
     monitor=loops[pre + "vmap(vmap(jit(_run_monitor_jit)))/while"],
     margin_loops=sum(1 for name in loops if "_parts_impl" in name),
     substeps=cfg.substeps, steps=cfg.n_steps,

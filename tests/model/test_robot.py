@@ -16,7 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from test_mujoco_references import (
+from rigid_references import (
     CASE_IDS,
     CASES,
     mujoco_terms,

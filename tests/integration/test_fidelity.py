@@ -10,7 +10,7 @@ import pytest
 
 import jaxmon as jm
 from jaxmon._src.plant.contact_state import contact_completion, contact_completions
-from jaxmon._src.plant.simulate import _simulate
+from jaxmon._src.plant.simulate import closed_loop
 
 CFG = jm.SimConfig(sensor_noise=False)
 ALPHAS = (60.0, 90.0, 120.0)
@@ -38,7 +38,7 @@ CASES = (
 
 @pytest.fixture(scope="module")
 def spread():
-    logs = jax.vmap(lambda s: _simulate(s, CFG))(_batch(CASES))
+    logs = jax.vmap(lambda s: closed_loop(s, CFG))(_batch(CASES))
     return logs, contact_completions(logs)
 
 
@@ -109,7 +109,7 @@ FLAT_CASES = [(a, x, 0.0) for a in (60.0, 70.0, 76.0, 80.0, 86.0, 90.0, 100.0, 1
 
 @pytest.fixture(scope="module")
 def flat():
-    return jax.vmap(lambda s: _simulate(s, CFG))(_batch(FLAT_CASES))
+    return jax.vmap(lambda s: closed_loop(s, CFG))(_batch(FLAT_CASES))
 
 
 def test_one_detection_at_beta_0_over_the_paper_range(flat):

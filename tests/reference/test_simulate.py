@@ -25,7 +25,7 @@ import jaxmon.reference as ref
 from jaxmon.reference import plant
 from jaxmon.reference.simulate import STATUS_OK
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
+ROOT = pathlib.Path(__file__).resolve().parents[2]
 CFG = jm.SimConfig()
 RTOL = 1e-8
 FIELDS = ("q", "qd", "theta", "tau_J", "dtau_J", "r", "q_d", "qd_d", "contact_force")

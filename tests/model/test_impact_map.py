@@ -22,7 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 import pinocchio as pin
 import pytest
-from test_mujoco_references import pinocchio_model, random_states
+from rigid_references import pinocchio_model, random_states
 
 import jaxmon as jm
 

@@ -10,7 +10,7 @@ Independent references:
   condition (10), (11), (12), (17)-(18) and the final verdict at t_j + xi;
 - closed forms of the same logs: which verdict each must give, the step where Post turns
   Unexpected by (17) for a step in e_vel (the envelope's lag, 1 - (1 - a dt)^j, as in
-  ``tests/test_envelope.py``), and the step of the final verdict (the first t_k - t_j > xi);
+  ``tests/monitor/test_envelope.py``), and the step of the final verdict (the first t_k - t_j > xi);
 - beyond the paper (module docstring): a non-finite sample and a tuning the shift register cannot
   hold force Unexpected.
 """
