@@ -65,9 +65,10 @@ import jax.numpy as jnp
 
 from jaxmon._src.model.scenario import Scenario, SimConfig
 from jaxmon._src.monitor import algorithm1 as A1
-from jaxmon._src.monitor.tuning import Tuning, _concrete, check_e_m_joints
+from jaxmon._src.monitor.tuning import Tuning, check_e_m_joints
 from jaxmon._src.numerics import rounded
 from jaxmon._src.plant.simulate import STATUS_OK, Log, simulate
+from jaxmon._src.pytree import concrete
 
 #: The strictly negative cap of the "impacts but none decided" YetUnknown margin.
 YET_UNKNOWN_CAP = -1e-12
@@ -245,7 +246,7 @@ def max_window_of(tuning: Tuning, max_window: int | None, where: str) -> int:
         ValueError: ``where``: a traced or batched m_max without ``max_window``, or a
             ``max_window`` below m_max.
     """
-    m_max = _concrete(tuning.m_max)
+    m_max = concrete(tuning.m_max)
     if max_window is None:
         if m_max is None or m_max.ndim != 0:
             raise ValueError(

@@ -21,14 +21,11 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from jaxmon._src.model.robot import Robot, _check_q, corner_jacobians, corner_positions, mass_matrix
+from jaxmon._src.model.robot import Robot, check_q, corner_jacobians, corner_positions, mass_matrix
+from jaxmon._src.pytree import is_traced
 
 #: Relative tolerance on the smallest eigenvalue of the normalised G for "independent rows".
 RANK_RTOL = 1e-10
-
-
-def _is_concrete(x: jax.Array) -> bool:
-    return not isinstance(x, jax.core.Tracer)
 
 
 def impact_map(
@@ -53,8 +50,8 @@ def impact_map(
     ``ValueError`` is raised; inside jit / vmap the result is NaN (both outputs), so that it can
     never be used silently.
     """
-    q = _check_q(robot, q)
-    qd_minus = _check_q(robot, qd_minus, "qd_minus")
+    q = check_q(robot, q)
+    qd_minus = check_q(robot, qd_minus, "qd_minus")
     J_N = jnp.asarray(J_N)
     if J_N.ndim != 2 or J_N.shape[1] != robot.n:
         raise ValueError(f"J_N has shape {J_N.shape}; needs [n_c, {robot.n}]")
@@ -67,7 +64,7 @@ def impact_map(
     Gn = G / d[:, None] / d[None, :]
     lam_min = jnp.linalg.eigvalsh(Gn)[0]
     dependent = lam_min < RANK_RTOL * J_N.shape[0]
-    if _is_concrete(lam_min) and bool(dependent):
+    if not is_traced(lam_min) and bool(dependent):
         raise ValueError(
             f"impact_map: the {J_N.shape[0]} contact rows of J_N are linearly dependent "
             f"(smallest eigenvalue of the normalised Delassus matrix {float(lam_min):.2e}); "

@@ -46,9 +46,9 @@ from jaxmon._src.model.robot import (
     END_EFFECTORS,
     PLANAR_Q7,
     ROBOT_NAMES,
-    _axis_angle,
-    _rpy_matrix,
+    axis_angle,
     panda_urdf_path,
+    rpy_matrix,
 )
 
 #: Compiler options that keep the URDF's inertial parameters unchanged (see module docstring).
@@ -129,14 +129,14 @@ def _fix_joint(joint: ET.Element, value: float) -> None:
     if origin is None:
         origin = ET.SubElement(joint, "origin")
     xyz = np.array([float(v) for v in origin.get("xyz", "0 0 0").split()])
-    R = _rpy_matrix(np.array([float(v) for v in origin.get("rpy", "0 0 0").split()]))
+    R = rpy_matrix(np.array([float(v) for v in origin.get("rpy", "0 0 0").split()]))
     ax_el = joint.find("axis")
     axis = np.array(
         [float(v) for v in (ax_el.get("xyz") if ax_el is not None else "1 0 0").split()]
     )
     if value != 0.0:
         if joint.get("type") in ("revolute", "continuous"):
-            R = R @ _axis_angle(axis, value)
+            R = R @ axis_angle(axis, value)
         elif joint.get("type") == "prismatic":
             xyz = xyz + R @ (axis / np.linalg.norm(axis) * value)
         else:  # pragma: no cover

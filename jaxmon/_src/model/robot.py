@@ -62,7 +62,8 @@ def panda_urdf_path() -> pathlib.Path:
 # --------------------------------------------------------------------------------------------
 
 
-def _rpy_matrix(rpy: np.ndarray) -> np.ndarray:
+def rpy_matrix(rpy: np.ndarray) -> np.ndarray:
+    """The rotation of URDF roll-pitch-yaw angles [rad]: R = Rz(y) Ry(p) Rx(r) (NumPy)."""
     r, p, y = rpy
     cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
     rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
@@ -77,12 +78,13 @@ def _origin(elem: ET.Element | None) -> np.ndarray:
         return T
     xyz = np.array([float(v) for v in elem.get("xyz", "0 0 0").split()])
     rpy = np.array([float(v) for v in elem.get("rpy", "0 0 0").split()])
-    T[:3, :3] = _rpy_matrix(rpy)
+    T[:3, :3] = rpy_matrix(rpy)
     T[:3, 3] = xyz
     return T
 
 
-def _axis_angle(axis: np.ndarray, angle: float) -> np.ndarray:
+def axis_angle(axis: np.ndarray, angle: float) -> np.ndarray:
+    """The rotation by ``angle`` [rad] about ``axis`` (Rodrigues' formula, NumPy)."""
     axis = axis / np.linalg.norm(axis)
     K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
     return np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
@@ -91,7 +93,7 @@ def _axis_angle(axis: np.ndarray, angle: float) -> np.ndarray:
 def _joint_motion(jtype: str, axis: np.ndarray, value: float) -> np.ndarray:
     T = np.eye(4)
     if jtype in ("revolute", "continuous"):
-        T[:3, :3] = _axis_angle(axis, value)
+        T[:3, :3] = axis_angle(axis, value)
     elif jtype == "prismatic":
         T[:3, 3] = axis / np.linalg.norm(axis) * value
     return T
@@ -360,7 +362,9 @@ def _build_robot(name: str, end_effector: str | None) -> Robot:
 # --------------------------------------------------------------------------------------------
 
 
-def _check_q(robot: Robot, q: jax.Array, what: str = "q") -> jax.Array:
+def check_q(robot: Robot, q: jax.Array, what: str = "q") -> jax.Array:
+    """``q`` as an array of shape ``(robot.n,)`` (one configuration); ValueError naming ``what``
+    otherwise (shapes are static, so this works on traced values too)."""
     q = jnp.asarray(q)
     if q.shape != (robot.n,):
         raise ValueError(
@@ -385,7 +389,7 @@ def body_frames(robot: Robot, q: jax.Array) -> tuple[jax.Array, jax.Array, jax.A
     Returns:
         R: [n, 3, 3], p: [n, 3] (joint origins), z: [n, 3] (world joint axes).
     """
-    q = _check_q(robot, q)
+    q = check_q(robot, q)
     R = jnp.eye(3, dtype=q.dtype)
     p = jnp.zeros(3, dtype=q.dtype)
     Rs, ps, zs = [], [], []
@@ -438,8 +442,8 @@ def coriolis_matrix(robot: Robot, q: jax.Array, qd: jax.Array) -> jax.Array:
     C_ij = sum_k 1/2 (dM_ij/dq_k + dM_ik/dq_j - dM_jk/dq_i) qd_k, so that dM/dt - 2C is
     skew-symmetric and dM/dt = C + C^T (the property eq. (6) relies on).
     """
-    q = _check_q(robot, q)
-    qd = _check_q(robot, qd, "qd")
+    q = check_q(robot, q)
+    qd = check_q(robot, qd, "qd")
     dM = jax.jacfwd(lambda x: mass_matrix(robot, x))(q)  # dM[i, j, k] = dM_ij / dq_k
     return 0.5 * (
         jnp.einsum("ijk,k->ij", dM, qd)
@@ -450,8 +454,8 @@ def coriolis_matrix(robot: Robot, q: jax.Array, qd: jax.Array) -> jax.Array:
 
 def coriolis_transpose_qd(robot: Robot, q: jax.Array, qd: jax.Array) -> jax.Array:
     """C(q, qd)^T qd = 1/2 d(qd^T M(q) qd)/dq, the term of the momentum observer eq. (6)."""
-    q = _check_q(robot, q)
-    qd = _check_q(robot, qd, "qd")
+    q = check_q(robot, q)
+    qd = check_q(robot, qd, "qd")
     if _use_planar(robot):
         from jaxmon._src.model import planar
 
@@ -461,9 +465,9 @@ def coriolis_transpose_qd(robot: Robot, q: jax.Array, qd: jax.Array) -> jax.Arra
 
 def inverse_dynamics_3d(robot: Robot, q: jax.Array, qd: jax.Array, qdd: jax.Array) -> jax.Array:
     """M(q) qdd + C(q, qd) qd + g(q) by the 3-D recursive Newton-Euler algorithm (world frame)."""
-    q = _check_q(robot, q)
-    qd = _check_q(robot, qd, "qd")
-    qdd = _check_q(robot, qdd, "qdd")
+    q = check_q(robot, q)
+    qd = check_q(robot, qd, "qd")
+    qdd = check_q(robot, qdd, "qdd")
     R, p, z = body_frames(robot, q)
     n = robot.n
     w = jnp.zeros(3, dtype=R.dtype)
@@ -504,7 +508,7 @@ def mass_matrix(robot: Robot, q: jax.Array) -> jax.Array:
 
     Planar robots use the exact closed-form planar chain (``jaxmon._src.model.planar``), others the 3-D path.
     """
-    q = _check_q(robot, q)
+    q = check_q(robot, q)
     if _use_planar(robot):
         from jaxmon._src.model import planar
 
@@ -514,7 +518,7 @@ def mass_matrix(robot: Robot, q: jax.Array) -> jax.Array:
 
 def gravity(robot: Robot, q: jax.Array) -> jax.Array:
     """Gravity torques g(q) [n] (eq. 1: M qdd + C qd + g = tau)."""
-    q = _check_q(robot, q)
+    q = check_q(robot, q)
     if _use_planar(robot):
         from jaxmon._src.model import planar
 
@@ -524,9 +528,9 @@ def gravity(robot: Robot, q: jax.Array) -> jax.Array:
 
 def inverse_dynamics(robot: Robot, q: jax.Array, qd: jax.Array, qdd: jax.Array) -> jax.Array:
     """M(q) qdd + C(q, qd) qd + g(q) by the recursive Newton-Euler algorithm."""
-    q = _check_q(robot, q)
-    qd = _check_q(robot, qd, "qd")
-    qdd = _check_q(robot, qdd, "qdd")
+    q = check_q(robot, q)
+    qd = check_q(robot, qd, "qd")
+    qdd = check_q(robot, qdd, "qdd")
     if _use_planar(robot):
         from jaxmon._src.model import planar
 

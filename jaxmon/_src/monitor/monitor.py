@@ -1,30 +1,47 @@
-"""The aim-aware collision monitor: detector (eq. 8-9) + envelope / classifier (Algorithm 1).
+"""The aim-aware collision monitor over a log: detector (eq. 8-9) + envelope / classifier
+(Algorithm 1), and the signed verdict margin.
 
-One single-scenario step, :func:`monitor_step`, composes :func:`jaxmon._src.monitor.detector.detector_step`
-and :func:`jaxmon._src.monitor.classifier.classifier_step`; :func:`run_monitor` runs it over a recorded log as
-ONE ``lax.scan``. Batch with ``jax.vmap`` over a leading axis of every input, the tuning included
+One single-scenario step, :func:`monitor_step`, composes
+:func:`jaxmon._src.monitor.detector.detector_step` and
+:func:`jaxmon._src.monitor.classifier.classifier_step`; :func:`run_monitor` runs it over ONE
+log's :class:`MonitorInput` (a simulated ``Log`` gives one with ``log.monitor_input()``, a
+recorded :class:`~jaxmon._src.io.logs.RobotLog` with :func:`robot_log_input`) as ONE
+``lax.scan`` and reports the verdict with its signed margin (:func:`margin_parts`: >= 0 iff
+Expected). Batch with ``jax.vmap`` over a leading axis of every input, the tuning included
 (pass ``max_window`` then, since ``m_max`` is traced)::
 
     run = functools.partial(jm.run_monitor, max_window=15)
-    out = jax.vmap(run)(tunings, t, r, q, qd, qd_d, t_d, q_d, r_b)
+    out = jax.vmap(run)(tunings, logs.monitor_input())   # logs: a batch of jm.Log
 
-The residual r comes from the momentum observer (:mod:`jaxmon._src.monitor.observer`), which a closed-loop
-simulation runs itself (it has the sensors' tau_J, dtau_J); this module starts at r.
+The residual r comes from the momentum observer (:mod:`jaxmon._src.monitor.observer`), which a
+closed-loop simulation runs itself (it has the sensors' tau_J, dtau_J), and
+:func:`robot_log_input` runs over a recorded log; the rest of this module starts at r.
 """
 
 from __future__ import annotations
 
 import functools
-from typing import NamedTuple
+import numbers
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
+from jaxmon._src.model.robot import load_robot
+from jaxmon._src.monitor import algorithm1 as A1
 from jaxmon._src.monitor.classifier import ClassifierState, Mode, classifier_init, classifier_step
 from jaxmon._src.monitor.detector import DetectorState, detector_init, detector_step
-from jaxmon._src.monitor.tuning import Tuning, _concrete, _is_traced, check_e_m_joints
+from jaxmon._src.monitor.observer import observer_init, observer_step
+from jaxmon._src.monitor.tuning import Tuning, check_e_m_joints
+from jaxmon._src.numerics import rounded
+from jaxmon._src.pytree import concrete, is_traced
+
+#: The strictly negative cap of the "impacts but none decided" YetUnknown margin.
+YET_UNKNOWN_CAP = -1e-12
+#: the status code of a simulation that ran cleanly (``jaxmon._src.plant.simulate.STATUS_OK``)
+STATUS_OK = 0
 
 
 class MonitorParams(NamedTuple):
@@ -232,7 +249,7 @@ def run_monitor(
             )
     check_e_m_joints(tuning.e_m, n, "run_monitor: tuning")  # a scalar or one per joint
 
-    m_max = _concrete(tuning.m_max)
+    m_max = concrete(tuning.m_max)
     if max_window is None:
         if m_max is None:
             raise ValueError(
@@ -245,7 +262,7 @@ def run_monitor(
             f"run_monitor: max_window = {max_window} < tuning.m_max = {int(m_max)}; "
             "max_window must be >= m_max"
         )
-    t_c = None if _is_traced(t) else np.asarray(t)
+    t_c = None if is_traced(t) else np.asarray(t)
     if t_c is not None and T >= 2:
         d = np.diff(t_c)
         if np.all(np.isfinite(d)) and not np.all(d > 0):

@@ -21,12 +21,11 @@ import tomllib
 from collections.abc import Sequence
 from typing import Any
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 
 from jaxmon import models
-from jaxmon._src.pytree import pytree_dataclass
+from jaxmon._src.pytree import concrete, is_traced, pytree_dataclass
 
 #: Field order of :class:`Tuning` (also the TOML keys).
 TUNING_FIELDS = ("m_max", "m_c", "a", "epsilon", "zeta", "xi", "e_m", "iota")
@@ -54,10 +53,6 @@ def _is_number(x: Any) -> bool:
     return isinstance(x, (int, float)) and not isinstance(x, bool)
 
 
-def _is_traced(x: Any) -> bool:
-    return isinstance(x, jax.core.Tracer)
-
-
 _E_M_ALLOWED = "one number >= 0 [rad/s] for every joint, or a list of numbers >= 0, one per joint"
 
 
@@ -67,7 +62,7 @@ def _as_e_m(x: Any) -> Any:
     leaves instead of one ``[n]`` leaf."""
     if not isinstance(x, (list, tuple)):
         return x
-    if any(_is_traced(v) for v in x):
+    if any(is_traced(v) for v in x):
         return jnp.stack([jnp.asarray(v) for v in x])
     if len(x) == 0 or any(
         isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, float, np.integer, np.floating))
@@ -91,31 +86,13 @@ def check_e_m_joints(e_m: Any, n: int, where: str = "Tuning") -> None:
     shape = np.shape(e_m)
     if shape in ((), (n,)):
         return
-    c = _concrete(e_m)
+    c = concrete(e_m)
     shown = _fmt_e_m(c) if c is not None else f"<traced, shape {shape}>"
     got = f"{shape[0]} values" if len(shape) == 1 else f"shape {shape}"
     raise ValueError(
         f"{where}.e_m = {shown}: {got} for {n} joints; allowed: one number >= 0 [rad/s] "
         f"(every joint) or a list of {n} numbers >= 0, one per joint"
     )
-
-
-def _concrete(x: Any) -> np.ndarray | None:
-    """``x`` as a NumPy array when it is a concrete number / array; None when traced or odd.
-
-    ``jax.tree_util`` sometimes rebuilds pytrees with placeholder leaves (``None``, ``object()``);
-    those are not validated.
-    """
-    if _is_traced(x) or x is None:
-        return None
-    if isinstance(x, (bool, np.bool_)):
-        return np.asarray(x)
-    if isinstance(x, (int, float, np.ndarray, np.generic, jax.Array)):
-        try:
-            return np.asarray(x)
-        except Exception:  # noqa: BLE001 - e.g. deleted / donated buffers
-            return None
-    return None
 
 
 @pytree_dataclass
@@ -154,7 +131,7 @@ class Tuning:
         if isinstance(self.e_m, (list, tuple)):
             object.__setattr__(self, "e_m", _as_e_m(self.e_m))
         values = [getattr(self, f) for f in TUNING_FIELDS]
-        if all(_concrete(v) is not None for v in values):
+        if all(concrete(v) is not None for v in values):
             self.validate()
 
     def validate(self, dt: float | None = None, n: int | None = None) -> Tuning:
@@ -175,7 +152,7 @@ class Tuning:
         if len(e_shape) not in (nb, nb + 1) or e_shape[:nb] != np.shape(self.m_max) or (
             len(e_shape) == nb + 1 and e_shape[-1] == 0
         ):
-            c = _concrete(self.e_m)
+            c = concrete(self.e_m)
             raise ValueError(
                 f"Tuning.e_m = {_fmt_e_m(c) if c is not None else '<traced>'} (shape {e_shape}): "
                 f"must be {_E_M_ALLOWED}"
@@ -190,7 +167,7 @@ class Tuning:
                 f"number >= 0 [rad/s] (every joint) or a list of {n} numbers >= 0, one per joint"
             )
         for name in TUNING_FIELDS:
-            v = _concrete(getattr(self, name))
+            v = concrete(getattr(self, name))
             if v is None:
                 continue
             if name in _INT_FIELDS:
@@ -217,8 +194,8 @@ class Tuning:
                     )
                 raise ValueError(f"Tuning.{name} = {shown!r}: must be {allowed}")
         if dt is not None:
-            a = _concrete(self.a)
-            d = _concrete(dt)
+            a = concrete(self.a)
+            d = concrete(dt)
             if a is not None and d is not None:
                 adt = np.max(a) * np.max(d)
                 if not adt < 1:
@@ -243,7 +220,7 @@ class Tuning:
         list of floats)."""
         out: dict[str, int | float | list[float]] = {}
         for name in TUNING_FIELDS:
-            v = _concrete(getattr(self, name))
+            v = concrete(getattr(self, name))
             vector_ok = name == "e_m" and v is not None and v.ndim == 1
             if v is None or (v.ndim != 0 and not vector_ok):
                 raise ValueError(

@@ -33,6 +33,7 @@ from jaxmon._src.plant import rfj
 from jaxmon._src.plant.contact import surface_normal_xz
 from jaxmon._src.plant.control import Phase, contact_wrench, impedance, lies_flat, torque_control
 from jaxmon._src.plant.trajectory import Plan, plan, planar_chain, planar_ik, references
+from jaxmon._src.pytree import is_traced
 
 #: status codes of a simulated scenario
 STATUS_OK, STATUS_DIVERGED, STATUS_INVALID = 0, 1, 2
@@ -180,8 +181,6 @@ def closed_loop(scenario: Scenario, config: SimConfig, params: Params | None = N
         noise = jnp.zeros((N, 4, n), dtype)
 
     ctl, mon = params.control, params.monitor
-    K_x = ctl.K_x
-    D_x = ctl.D_x
     K_O = mon.K_O
     r_b = jnp.broadcast_to(mon.r_b, (n,))
     h = config.plant_dt
@@ -231,11 +230,9 @@ def closed_loop(scenario: Scenario, config: SimConfig, params: Params | None = N
         px = px.at[:2].add(x_shift)
         # 4. control
         tau_cmd = impedance(
-            terms, phase, (ax, av, aa), (px, pv, pa), K_x, D_x, ctl.f_press,
-            ctl.D_phi_free, ctl.D_int, m_ext, ctl.k_m, ctl.k_m_post, B_theta, ctl.D_t_post,
-            ctl.rho_post * half_length * jnp.maximum(f_n, 0.0), ctl.D_phi_post, ctl.interim_tangential,
+            ctl, terms, phase, (ax, av, aa), (px, pv, pa), (f_n, m_ext), B_theta, half_length
         )
-        tau_act = torque_control(tau_cmd, tau_J, ctl.k_T, dtau_J, ctl.k_S)
+        tau_act = torque_control(ctl, tau_cmd, tau_J, dtau_J)
         # 5. plant (and the contact forces at t_k)
         s_next, F_now = rfj.integrate(cc_true, pparams, s, tau_act, h, config.substeps)
         out = (q_m, qd_m, th_m, tau_J, dtau_J, r, F_now, dout.impact, post, phase, jnp.max(jnp.abs(s.qd)))
@@ -290,10 +287,6 @@ def closed_loop(scenario: Scenario, config: SimConfig, params: Params | None = N
     )
 
 
-def _is_concrete(tree) -> bool:
-    return not any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves(tree))
-
-
 def simulate(scenario: Scenario, config: SimConfig | None = None, params: Params | None = None) -> Log:
     """Simulate one scenario's closed loop; returns its 1 kHz ``Log``.
 
@@ -310,7 +303,7 @@ def simulate(scenario: Scenario, config: SimConfig | None = None, params: Params
     """
     config = config or SimConfig()
     params = resolve(params, config)
-    if _is_concrete(scenario) and _is_concrete(params):
+    if not is_traced((scenario, params)):
         scenario.validate(config)
         validate(params, n=3)
         noisy = any(float(getattr(scenario, f)) > 0 for f in ("noise_q", "noise_qd", "noise_tau"))
