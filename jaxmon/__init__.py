@@ -49,7 +49,8 @@ _MODULE_EXPORTS: dict[str, tuple[str, ...]] = {
     "_src.analysis.sweep": ("SweepResult", "sweep"),
     "_src.analysis.tune": ("TuneResult", "tune"),
     "_src.analysis.tune_logs": ("Logs", "classify_logs", "compute_needs", "simulate_logs"),
-    "_src.io.logs": ("LogError", "RobotLog", "bridge_gaps", "read_log", "read_robot_log", "write_log_csv"),
+    "_src.io.logs": ("read_log", "read_robot_log", "write_log_csv"),
+    "_src.io.robot_log": ("LogError", "RobotLog", "bridge_gaps"),
     "_src.io.plots": ("fig4", "fig6a"),
     "_src.monitor.datadriven": (
         "Reference", "apply_reference", "biased", "load_reference", "reference_from_logs",

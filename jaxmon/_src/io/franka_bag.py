@@ -12,7 +12,7 @@ Unlike libfranka's CSV, the message carries the measured ``dtau_J`` and the moto
 The controller publishes at its ``publish_rate`` parameter (30 Hz by default): for the monitor,
 record at 1 kHz (``publish_rate: 1000``). Its realtime publisher skips a message when the
 previous one is still being sent; those show as gaps, handled by the gap policy of
-:func:`jaxmon._src.io.logs.bridge_gaps` (up to ``max_gap`` consecutive messages bridged, a note each).
+:func:`jaxmon._src.io.robot_log.bridge_gaps` (up to ``max_gap`` consecutive messages bridged, a note each).
 
 The sidecar (FILE.bag -> FILE.json) has the keys of :mod:`jaxmon._src.io.franka_log` (``t_d``, ``q_d``,
 ``r_b``, ``K_O``, ``robot``; optional ``joints``, ``t0``, ``dt``, ``dq_d_source`` =
@@ -21,7 +21,7 @@ topics. Messages are read in the bag's order.
 
 Needs the pure-Python ``rosbags`` package (``pip install rosbags``), imported only here; its
 ``AnyReader`` takes the message definitions from the bag itself. Errors are
-:class:`jaxmon._src.io.logs.LogError`, one line naming the file, the message and the field.
+:class:`jaxmon._src.io.robot_log.LogError`, one line naming the file, the message and the field.
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ import pathlib
 import numpy as np
 
 from jaxmon._src.io.franka_log import assemble, read_sidecar_franka
-from jaxmon._src.io.logs import DEFAULT_MAX_GAP, RATE_TOL, LogError, RobotLog
+from jaxmon._src.io.robot_log import DEFAULT_MAX_GAP, RATE_TOL, LogError, RobotLog
 
 __all__ = ["MSGTYPE", "read_franka_bag"]
 

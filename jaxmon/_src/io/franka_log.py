@@ -36,11 +36,11 @@ for ``panda``), ``t0`` (robot clock time [s] that is t = 0; default the first sa
 ``dq_d_source``, ``dt`` [s] (default the median step, 1 ms at libfranka's 1 kHz),
 ``joint_names``.
 
-Dropped packets show as a step of 2, 3 ... ms: the gap policy of :func:`jaxmon._src.io.logs.bridge_gaps`
+Dropped packets show as a step of 2, 3 ... ms: the gap policy of :func:`jaxmon._src.io.robot_log.bridge_gaps`
 bridges up to ``max_gap`` consecutive missing samples by linear interpolation (a note each) and
 refuses longer gaps with one line naming the lines and the time.
 
-NumPy only; errors are :class:`jaxmon._src.io.logs.LogError` with one line naming file, line and column.
+NumPy only; errors are :class:`jaxmon._src.io.robot_log.LogError` with one line naming file, line and column.
 """
 
 from __future__ import annotations
@@ -49,17 +49,17 @@ import pathlib
 
 import numpy as np
 
-from jaxmon._src.io.logs import (
+from jaxmon._src.io.robot_log import (
     DEFAULT_MAX_GAP,
     LOG_FORMAT,
     RATE_TOL,
     LogError,
     RobotLog,
-    _is_num,
-    _read_csv,
     backward_difference,
     bridge_gaps,
+    is_number,
     parse_rows,
+    read_csv_rows,
     read_sidecar,
     sidecar_path,
 )
@@ -135,7 +135,7 @@ def read_sidecar_franka(path: pathlib.Path, sidecar) -> tuple[dict, tuple[int, .
             " or absent (dq_d = 0)"
         )
     t0 = meta.get("t0")
-    if t0 is not None and not (_is_num(t0) and np.isfinite(t0)):
+    if t0 is not None and not (is_number(t0) and np.isfinite(t0)):
         raise LogError(f"{where}: key 't0' = {t0!r}; allowed: a finite robot clock time [s]")
     return meta, tuple(joints), src
 
@@ -151,7 +151,7 @@ def read_franka_log(
 
     Picks the model's joints by name (``state.q[j - 1]`` ... for the sidecar's Panda joints j),
     converts ms -> s relative to ``t0``, bridges dropped packets (gap policy of
-    :func:`jaxmon._src.io.logs.bridge_gaps`), estimates dtau_J by backward differences and takes dq_d from
+    :func:`jaxmon._src.io.robot_log.bridge_gaps`), estimates dtau_J by backward differences and takes dq_d from
     ``dq_d_source`` (else 0); each of these is a note of the returned log.
 
     Args:
@@ -168,7 +168,7 @@ def read_franka_log(
         raise LogError(f"{path}: no such file (a libfranka logToCSV log)")
     meta, joints, src = read_sidecar_franka(path, sidecar)
     robot = meta["robot"]
-    raw_header, lines, rows = _read_csv(path)
+    raw_header, lines, rows = read_csv_rows(path)
     header = _normalize(raw_header)
     seen: dict[str, int] = {}
     for j, name in enumerate(header):

@@ -39,7 +39,7 @@ from typing import Any
 
 import numpy as np
 
-from jaxmon._src.io.logs import RATE_TOL, LogError, RobotLog
+from jaxmon._src.io.robot_log import RATE_TOL, LogError, RobotLog
 
 __all__ = [
     "REFERENCE_FORMAT",
