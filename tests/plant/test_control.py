@@ -45,12 +45,20 @@ def _np(terms):
     return {k: np.asarray(v) for k, v in terms._asdict().items()}
 
 
+def _ctl(g=GAINS["interim_tangential"]):
+    """The controller's parameters (``params.control``) with this test's gains; rho_post = 1 so
+    that with half_length 1 the dead band is the normal force passed in."""
+    ctl = jm.default_params().control
+    return ctl.replace(K_x=jnp.asarray(K_X), D_x=jnp.asarray(D_X), rho_post=1.0,
+                       **{**GAINS, "interim_tangential": g})
+
+
 def _tau(terms, phase, ante, post, m_ext=0.0, m_dead=0.0, g=GAINS["interim_tangential"]):
+    """tau_cmd with the dead band m_dead >= 0 (= rho_post (L/2) max(f_n, 0) at f_n = m_dead)."""
     f = jax.jit(impedance)
     return np.asarray(
-        f(terms, jnp.asarray(int(phase), jnp.int32), ante, post, jnp.asarray(K_X), jnp.asarray(D_X),
-          GAINS["f_press"], GAINS["D_phi_free"], GAINS["D_int"], m_ext, GAINS["k_m"],
-          GAINS["k_m_post"], jnp.asarray(B_THETA), GAINS["D_t_post"], m_dead, GAINS["D_phi_post"], g)
+        f(_ctl(g), terms, jnp.asarray(int(phase), jnp.int32), ante, post,
+          (jnp.asarray(m_dead), jnp.asarray(m_ext)), jnp.asarray(B_THETA), 1.0)
     )  # fmt: skip
 
 
@@ -203,10 +211,10 @@ def test_lies_flat_truth_table():
 def test_torque_control_formula(rng):
     tau_cmd, tau_J, dtau_J = (rng.normal(size=3) * s for s in (10.0, 10.0, 300.0))
     k_T, k_S = 1.5, 2e-3
-    got = np.asarray(torque_control(*(jnp.asarray(v) for v in (tau_cmd, tau_J)), k_T,
-                                    jnp.asarray(dtau_J), k_S))  # fmt: skip
+    ctl = jm.default_params().control.replace(k_T=k_T, k_S=k_S)
+    got = np.asarray(torque_control(ctl, *(jnp.asarray(v) for v in (tau_cmd, tau_J, dtau_J))))
     np.testing.assert_allclose(got, tau_cmd + k_T * (tau_cmd - tau_J) - k_S * dtau_J, rtol=1e-14)
     # no torque error and no torque rate: the command passes through unchanged
-    same = np.asarray(torque_control(jnp.asarray(tau_cmd), jnp.asarray(tau_cmd), k_T,
-                                     jnp.zeros(3), k_S))  # fmt: skip
+    same = np.asarray(torque_control(ctl, jnp.asarray(tau_cmd), jnp.asarray(tau_cmd),
+                                     jnp.zeros(3)))
     np.testing.assert_array_equal(same, tau_cmd)
