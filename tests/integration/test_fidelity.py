@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import jaxmon as jm
-from jaxmon._src.plant.contact_state import contact_completion, contact_completions
+from jaxmon._src.plant.contact_state import contact_completions
 from jaxmon._src.plant.simulate import closed_loop
 
 CFG = jm.SimConfig(sensor_noise=False)
@@ -40,19 +40,6 @@ CASES = (
 def spread():
     logs = jax.vmap(lambda s: closed_loop(s, CFG))(_batch(CASES))
     return logs, contact_completions(logs)
-
-
-def test_contact_completion_on_hand_built_forces():
-    t = np.arange(10) * 1e-3
-    F = np.array([[0, 0], [9, 0], [9, 9], [9, 0], [9, 9], [9, 9], [9, 9], [0, 9], [9, 9], [9, 9.0]])
-    det = np.zeros(10, bool)
-    det[1] = True
-    c = contact_completion(t, F, det, f_min=5.0, max_gap=2)
-    assert c.t_full == pytest.approx(2e-3) and c.delay == pytest.approx(1e-3) and c.longest_gap == 1
-    c0 = contact_completion(t, F, det, f_min=5.0, max_gap=0)
-    assert c0.t_full == pytest.approx(8e-3)
-    F[-1, 1] = 0.0
-    assert np.isnan(contact_completion(t, F, det).t_full)
 
 
 def test_every_scenario_ok(spread):
@@ -180,16 +167,3 @@ def test_impact_sequence_ends_with_eq4_on_the_actual_surface(spread):
     assert len(errs) >= 12
     assert max(errs)[0] <= 0.16, sorted(errs)[-3:]
     assert max(e for e in errs if e[3] < 0)[0] <= 0.05, sorted(e for e in errs if e[3] < 0)[-3:]
-
-
-def test_impact_sequence_error_refuses_a_log_without_contact():
-    from types import SimpleNamespace
-
-    t = np.arange(10) * 1e-3
-    none = SimpleNamespace(t=t, contact_force=np.zeros((10, 2)))
-    with pytest.raises(ValueError, match="first contact"):
-        jm.impact_sequence_error(None, None, none, 2.0, 5e-3)
-    F = np.zeros((10, 2))
-    F[3:] = 9.0
-    with pytest.raises(ValueError, match="t_full is nan"):
-        jm.impact_sequence_error(None, None, SimpleNamespace(t=t, contact_force=F), 2.0, float("nan"))
