@@ -1,5 +1,6 @@
 """jaxmon._src.pytree: a frozen dataclass whose static fields go into the treedef and whose other
-fields are leaves (traced under jit, batched by vmap, differentiated by grad)."""
+fields are leaves (traced under jit, batched by vmap, differentiated by grad); the "is this
+traced?" check and ``concrete``."""
 
 import dataclasses
 
@@ -8,7 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxmon._src.pytree import pytree_dataclass, static_field
+from jaxmon._src.pytree import concrete, is_traced, pytree_dataclass, static_field
 
 
 @pytree_dataclass
@@ -68,3 +69,30 @@ def test_vmap_and_grad_through_the_leaves():
     assert isinstance(g, _Point) and g.n == 2
     np.testing.assert_allclose(g.x, 2 * 2 * 3.0)
     np.testing.assert_allclose(g.y, [3.0, 3.0])
+
+
+def test_is_traced_inside_jit_vmap_grad_only():
+    seen = []
+
+    def f(p):
+        seen.append(is_traced(p))
+        seen.append(is_traced({"static": p.name, "none": None}))
+        return p.x * 2.0
+
+    p = _Point(jnp.asarray(1.0), jnp.zeros(2))
+    f(p)
+    jax.jit(f)(p)
+    jax.vmap(f)(_Point(jnp.arange(2.0), jnp.zeros((2, 2))))
+    jax.grad(f)(p)
+    assert seen == [False, False, True, False, True, False, True, False]
+    assert not is_traced(None) and not is_traced(()) and not is_traced(np.ones(3))
+
+
+def test_concrete_values_and_placeholders():
+    np.testing.assert_array_equal(concrete(jnp.arange(3)), [0, 1, 2])
+    assert isinstance(concrete(jnp.arange(3)), np.ndarray)
+    assert concrete(2.5) == 2.5 and concrete(True).dtype == bool and concrete(np.float32(1)) == 1
+    assert concrete(None) is None and concrete(object()) is None and concrete("1.0") is None
+    out = []
+    jax.jit(lambda x: out.append(concrete(x)) or x)(jnp.ones(2))
+    assert out == [None]  # traced: no value to check in Python
