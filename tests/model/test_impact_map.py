@@ -3,7 +3,8 @@
 Contact set-up: the surface is parallel to the plate's contact face (normal n = -z of the plate,
 pointing towards the robot), all listed corners touching: the 2 corners of the planar model, 3
 of the 4 corners of the full one (4 coplanar corners constrain only 3 directions: dependent rows,
-tested separately). Ante-impact velocity: the plate translating along -n at 0.3 m/s (no
+whose M_r-orthogonal projection is tested separately against Pinocchio on three independent
+corners and against a closed form). Ante-impact velocity: the plate translating along -n at 0.3 m/s (no
 rotation), plus, for the 7-DoF arm, a random self-motion that leaves the plate's velocity alone.
 
 Pinocchio has two impulse APIs. ``impulseDynamics(model, data, q, v, J, r, damping)`` takes an
@@ -215,24 +216,108 @@ def test_face_down_plate_moving_down_gives_nonnegative_impulses(planar):
     assert np.all(impulses[face_down] >= 0)
 
 
-def test_dependent_rows_raise_outside_jit_nan_inside(panda):
+def _closed_form_projection(Mr, J_N, qd_minus):
+    """The M_r-orthogonal projection onto {J_N qd = 0} from a null-space basis N (SVD):
+    qd_plus = N (N^T M_r N)^-1 N^T M_r qd_minus. No Delassus matrix, no pseudo-inverse."""
+    _, s, Vt = np.linalg.svd(J_N)
+    rank = int(np.sum(s > 1e-10 * s[0]))
+    N = Vt[rank:].T
+    return N @ np.linalg.solve(N.T @ Mr @ N, N.T @ Mr @ qd_minus)
+
+
+def _plate_flat_state(panda, k):
+    """The 7-DoF arm with its plate face down (surface normal along the plate's -z), all four
+    corners touching, approaching at 0.3 m/s plus a random self-motion; returns q, qd_minus,
+    the 4 corner rows J_N (rank 3) and M_r."""
+    robot, q, out = _case("panda")
+    qk = jnp.asarray(q[k])
+    _, R = jm.ee_pose(robot, qk)
+    nrm = -R[:, 2]
+    J4 = np.asarray(jnp.einsum("d,cdn->cn", nrm, jm.corner_jacobians(robot, qk)))
+    Mr = np.asarray(jm.mass_matrix(robot, qk)) + np.diag(np.asarray(robot.B))
+    return robot, q[k], out["qd_minus"][k], J4, Mr
+
+
+def test_four_coplanar_corners_rank_3(panda):
+    """Four coplanar corners constrain three directions only."""
+    for k in range(N_STATES):
+        _, _, _, J4, _ = _plate_flat_state(panda, k)
+        assert J4.shape == (4, 7) and np.linalg.matrix_rank(J4) == 3
+
+
+def test_four_corners_equal_pinocchio_on_three_independent_corners(panda):
+    """qd_plus with all 4 coplanar corners == Pinocchio's impulseDynamics on corners 0, 1, 2
+    (independent; the 4th row is implied), restitution 0, armature B: to 1e-9 of |qd_minus|;
+    J_N^T impulses is Pinocchio's J_3^T impulse (the impact's joint-space impulse is unique even
+    where its split among the corners is not)."""
+    robot = jm.load_robot("panda")
+    model = _pin_with_armature("panda", robot)
+    data = model.createData()
+    for k in range(N_STATES):
+        _, q, qd_minus, J4, _ = _plate_flat_state(panda, k)
+        qd_plus, impulses = _impact_batch("panda")(q[None], qd_minus[None], J4[None])
+        qd_plus, impulses = np.asarray(qd_plus[0]), np.asarray(impulses[0])
+        v_after = pin.impulseDynamics(model, data, q, qd_minus, J4[:3], 0.0, 0.0)
+        scale = np.abs(qd_minus).max()
+        assert np.abs(qd_plus - v_after).max() <= RTOL * scale
+        p_pin = J4[:3].T @ np.asarray(data.impulse_c)
+        np.testing.assert_allclose(J4.T @ impulses, p_pin, rtol=0, atol=RTOL * np.abs(p_pin).max())
+
+
+def test_four_corners_closed_form_projection(panda):
+    """Against the closed-form projection from a null-space basis (1e-9), and its properties:
+    J_N qd_plus = 0, M_r (qd_plus - qd_minus) = J_N^T impulses, the impulses minimum-norm (no
+    component along J_N^T's null space, here the corners' (1, -1, 1, -1) pattern), energy lost."""
+    for k in range(N_STATES):
+        _, q, qd_minus, J4, Mr = _plate_flat_state(panda, k)
+        qd_plus, impulses = _impact_batch("panda")(q[None], qd_minus[None], J4[None])
+        qd_plus, impulses = np.asarray(qd_plus[0]), np.asarray(impulses[0])
+        scale = np.abs(qd_minus).max()
+        np.testing.assert_allclose(qd_plus, _closed_form_projection(Mr, J4, qd_minus),
+                                   rtol=0, atol=RTOL * scale)
+        assert np.abs(J4 @ qd_plus).max() <= RTOL * scale
+        lhs = Mr @ (qd_plus - qd_minus)
+        np.testing.assert_allclose(lhs, J4.T @ impulses, rtol=0, atol=1e-9 * np.abs(lhs).max())
+        _, s, Vt = np.linalg.svd(J4.T)
+        null = Vt[-1]  # J4^T null = 0: the corners' redundant load pattern
+        assert s[-1] < 1e-10 * s[0]
+        assert abs(null @ impulses) <= 1e-9 * np.abs(impulses).max()
+        assert qd_plus @ Mr @ qd_plus < qd_minus @ Mr @ qd_minus
+
+
+def test_duplicate_rows_give_the_single_row_impact(planar):
+    """A contact row given twice (or scaled) is one constraint: the same qd_plus as the row
+    alone, the impulse split by minimum norm (J_N^T impulses unchanged), under jit and vmap."""
     _, q, out = _case("panda_planar")
     q, J_N, qd = q[0], out["J_N"][0], out["qd_minus"][0]
     dup = np.stack([J_N[0], 2.0 * J_N[0]])
-    with pytest.raises(ValueError, match="2 contact rows of J_N are linearly dependent"):
-        jm.impact_map(jm.load_robot("panda_planar"), q, qd, dup)
-    # Inside jit (here under vmap): NaN for the dependent pair, finite for the independent one.
+    single = np.stack([J_N[0], J_N[1]])
     qd_plus, impulses = _impact_batch("panda_planar")(
-        np.stack([q, q]), np.stack([qd, qd]), np.stack([dup, J_N])
+        np.stack([q, q]), np.stack([qd, qd]), np.stack([dup, single])
     )
-    assert np.all(np.isnan(qd_plus[0])) and np.all(np.isnan(impulses[0]))
-    assert np.all(np.isfinite(qd_plus[1])) and np.all(np.isfinite(impulses[1]))
-    # Four coplanar corners of the full arm constrain 3 directions only (rank 3).
-    q7 = jnp.asarray([0.0, -0.3, 0.0, -2.2, 0.0, 2.0, np.pi / 4])
-    J4 = jax.jit(lambda x: jm.contact_normal_jacobian(panda, x, 0.0))(q7)
-    assert J4.shape == (4, 7) and np.linalg.matrix_rank(np.asarray(J4)) == 3
-    with pytest.raises(ValueError, match="4 contact rows of J_N are linearly dependent"):
-        jm.impact_map(panda, q7, jnp.ones(7), J4)
+    qd_one, lam_one = jm.impact_map(planar, q, qd, J_N[:1])
+    scale = np.abs(qd).max()
+    np.testing.assert_allclose(qd_plus[0], qd_one, rtol=0, atol=RTOL * scale)
+    np.testing.assert_allclose(dup.T @ np.asarray(impulses[0]), J_N[0] * float(lam_one[0]),
+                               rtol=0, atol=RTOL * abs(float(lam_one[0])) * np.abs(J_N).max())
+    # the min-norm split of lambda over rows r and 2 r: lambda (1, 2) / 5
+    np.testing.assert_allclose(impulses[0], float(lam_one[0]) * np.array([1.0, 2.0]) / 5.0,
+                               rtol=1e-9)
+    # the independent pair in the same batch is eq. (4)'s
+    np.testing.assert_allclose(qd_plus[1], out["qd_plus"][0], rtol=0, atol=1e-12 * scale)
+
+
+def test_gradient_through_dependent_rows_is_finite(panda):
+    """jax.grad of the post-impact kinetic energy through the rank-3 four-corner impact."""
+    _, q, qd_minus, J4, _ = _plate_flat_state(panda, 0)
+    robot = jm.load_robot("panda")
+
+    def energy(qd):
+        qd_plus, _ = jm.impact_map(robot, jnp.asarray(q), qd, jnp.asarray(J4))
+        return jm.kinetic_energy(robot, jnp.asarray(q), qd_plus)
+
+    g = jax.jit(jax.grad(energy))(jnp.asarray(qd_minus))
+    assert np.all(np.isfinite(np.asarray(g)))
 
 
 def test_bad_shapes_raise(planar):

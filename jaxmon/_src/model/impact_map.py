@@ -12,8 +12,9 @@ i.e. M_r (qd_plus - qd_minus) = J_N^T Lambda (eq. 2 without friction) and J_N qd
 
 which needs G to be invertible, i.e. the rows of J_N to be linearly independent. That holds
 for the paper's planar case (two plate corners). Four coplanar corners of the full 7-DoF model
-constrain only three directions (rank 3), which eq. (4) cannot handle without the
-regularisation the paper's footnote points to: see ``impact_map``'s docstring for what happens.
+constrain only three directions (rank 3): there the post-impact velocity is still unique, the
+M_r-orthogonal projection of qd_minus onto the constraint set (G's pseudo-inverse in place of
+its inverse), and ``impact_map`` returns it with the minimum-norm impulses.
 """
 
 from __future__ import annotations
@@ -22,7 +23,6 @@ import jax
 import jax.numpy as jnp
 
 from jaxmon._src.model.robot import Robot, check_q, corner_jacobians, corner_positions, mass_matrix
-from jaxmon._src.pytree import is_traced
 
 #: Relative tolerance on the smallest eigenvalue of the normalised G for "independent rows".
 RANK_RTOL = 1e-10
@@ -46,15 +46,23 @@ def impact_map(
     Returns:
         (qd_plus [n], impulses [n_c]): impulses >= 0 for approaching contacts.
 
-    Dependent rows of J_N (G = J_N M_r^-1 J_N^T singular): called with concrete arrays, a
-    ``ValueError`` is raised; inside jit / vmap the result is NaN (both outputs), so that it can
-    never be used silently.
+    Independent rows (G = J_N M_r^-1 J_N^T invertible, e.g. the planar plate's 2 corners):
+    eq. (4) by the Schur complement. Dependent rows (e.g. the 4 coplanar corners of the 7-DoF
+    arm's plate, rank 3): qd_plus is the unique M_r-orthogonal projection of qd_minus onto
+    {J_N qd = 0},
+
+        qd_plus = qd_minus - M_r^-1 J_N^T G^+ J_N qd_minus,
+
+    the same velocity as eq. (4) on any maximal independent subset of the rows; the impulses
+    are then not unique (a rigid impact does not say how the load splits among redundant
+    contacts) and the minimum-norm ones, -G^+ J_N qd_minus, are returned.
     """
     q = check_q(robot, q)
     qd_minus = check_q(robot, qd_minus, "qd_minus")
     J_N = jnp.asarray(J_N)
     if J_N.ndim != 2 or J_N.shape[1] != robot.n:
         raise ValueError(f"J_N has shape {J_N.shape}; needs [n_c, {robot.n}]")
+    n_c = J_N.shape[0]
     B_theta = robot.B if B_theta is None else jnp.asarray(B_theta)
     Mr = mass_matrix(robot, q) + jnp.diag(B_theta)
     MinvJt = jnp.linalg.solve(Mr, J_N.T)  # [n, n_c]
@@ -63,17 +71,22 @@ def impact_map(
     d = jnp.sqrt(jnp.clip(jnp.diagonal(G), 1e-300))
     Gn = G / d[:, None] / d[None, :]
     lam_min = jnp.linalg.eigvalsh(Gn)[0]
-    dependent = lam_min < RANK_RTOL * J_N.shape[0]
-    if not is_traced(lam_min) and bool(dependent):
-        raise ValueError(
-            f"impact_map: the {J_N.shape[0]} contact rows of J_N are linearly dependent "
-            f"(smallest eigenvalue of the normalised Delassus matrix {float(lam_min):.2e}); "
-            "eq. (4) needs independent constraints (e.g. 2 corners in the plane)"
-        )
-    impulses = -jnp.linalg.solve(G, J_N @ qd_minus)
+    dependent = lam_min < RANK_RTOL * n_c
+    b = J_N @ qd_minus
+    # independent rows: eq. (4) (G replaced by I where it is singular, so that neither branch's
+    # value nor its gradient is NaN)
+    eye = jnp.eye(n_c, dtype=G.dtype)
+    lam_full = -jnp.linalg.solve(jnp.where(dependent, eye, G), b)
+    # dependent rows: G^+ from G's eigen-decomposition, eigenvalues below RANK_RTOL n_c of the
+    # largest dropped (G is symmetric positive semi-definite)
+    G_sym = 0.5 * (G + G.T)
+    w, V = jnp.linalg.eigh(G_sym)
+    keep = w > RANK_RTOL * n_c * w[-1]
+    w_inv = jnp.where(keep, 1.0 / jnp.where(keep, w, 1.0), 0.0)
+    lam_pinv = -(V * w_inv[None, :]) @ (V.T @ b)
+    impulses = jnp.where(dependent, lam_pinv, lam_full)
     qd_plus = qd_minus + MinvJt @ impulses
-    nan = jnp.asarray(jnp.nan, qd_plus.dtype)
-    return jnp.where(dependent, nan, qd_plus), jnp.where(dependent, nan, impulses)
+    return qd_plus, impulses
 
 
 def surface_normal(beta: jax.Array) -> jax.Array:
