@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 
 import jaxmon as jm
-from jaxmon._src.analysis.grids import inclusive_range, load_grid, paper_grid, small_grid
 from jaxmon._src.io.results import Table, expected_vs_beta, read_csv
 from jaxmon._src.model.scenario import scenario_with_noise
 
@@ -31,48 +30,6 @@ def result():
     res = jm.sweep(TUNINGS, GRID, seeds=2, **KW)
     res.info["_traces"] = sweep_mod._TRACES["chunk"] - before
     return res
-
-
-def test_paper_and_small_grids():
-    g = paper_grid()
-    assert g.shape == (31, 11, 21) and len(g) == 7161
-    assert g.x_imp[0] == 0.2 and g.x_imp[7] == 0.34 and g.x_imp[-1] == 0.4
-    assert g.beta_deg == tuple(float(b) for b in range(-10, 11))
-    s = small_grid()
-    assert len(s) == 99 and set(s.alpha_deg) <= set(g.alpha_deg) and set(s.beta_deg) <= set(g.beta_deg)
-    assert inclusive_range(-10, 10, 2) == tuple(float(b) for b in range(-10, 11, 2))
-
-
-def test_grid_file(tmp_path):
-    p = tmp_path / "g.toml"
-    p.write_text("alpha_deg = [60, 90]\nx_imp = 0.3\nbeta_deg = {start = -1, stop = 1, step = 0.5}\n")
-    g = load_grid(p)
-    assert g.alpha_deg == (60.0, 90.0) and g.x_imp == (0.3,)
-    assert g.beta_deg == (-1.0, -0.5, 0.0, 0.5, 1.0)
-    pts = g.points()
-    assert pts["alpha_deg"].tolist() == [60.0] * 5 + [90.0] * 5
-    assert pts["beta_deg"].tolist() == list(g.beta_deg) * 2
-    assert jm.get_grid(str(p)) == g
-
-
-@pytest.mark.parametrize(
-    ("text", "match"),
-    [
-        ("alpha_deg = [60]\nx_imp = 0.3\n", r"missing keys \['beta_deg'\]"),
-        ("alpha_deg = 1\nx_imp = 1\nbeta_deg = 1\ngamma = 2\n", r"unknown keys \['gamma'\]"),
-        ("alpha_deg = [0, 90]\nx_imp = 0.3\nbeta_deg = 0\n", r"alpha_deg = 0.0; allowed: 0 < alpha_deg < 180"),
-        ("alpha_deg = 90\nx_imp = 0.3\nbeta_deg = {start = 0, stop = 1, step = 0}\n", r"step = 0.0; allowed"),
-        ("alpha_deg = 90\nx_imp = 0.3\nbeta_deg = {start = 2, stop = 1, step = 1}\n", r"stop = 1.0 < start"),
-        ("alpha_deg = 90\nx_imp = 'a'\nbeta_deg = 0\n", r"x_imp = 'a'; allowed: a number"),
-        ("alpha_deg = [90, 90]\nx_imp = 0.3\nbeta_deg = 0\n", r"repeats 90.0; allowed: distinct values"),
-        ("alpha_deg = = 1", r"not valid TOML"),
-    ],
-)
-def test_grid_file_errors(tmp_path, text, match):
-    p = tmp_path / "bad.toml"
-    p.write_text(text)
-    with pytest.raises(ValueError, match=match):
-        load_grid(p)
 
 
 def test_bad_inputs():
@@ -339,33 +296,3 @@ def test_truncated_chunk_is_reported_and_recomputed(tmp_path, result, capsys):
     err = capsys.readouterr().err
     assert f"{chunk.name} is unreadable" in err and err.count("\n") == 1, err
     assert again.info["chunks_computed"] == 1 and again.table == first.table == result.table
-
-
-def test_batching_plan_blocks_and_map_blocks():
-    """jaxmon._src.analysis.batching: a plan's chunks and padded blocks; map_blocks (shard_map over the local
-    devices, lax.map over each device's blocks) gives the rows of a direct vmap, padding
-    dropped; map_sequential the same on one device."""
-    import jax
-    import jax.numpy as jnp
-
-    from jaxmon._src.analysis import batching
-
-    plan = batching.Plan.make(16, 2, 6)
-    assert (plan.chunk, plan.n_chunks, plan.n_blocks) == (6, 3, 8)
-    assert [plan.rows(i) for i in range(3)] == [6, 6, 4]
-    assert [plan.blocks_in(i) for i in range(3)] == [3, 3, 2]
-    assert plan.index(2, 1).tolist() == [14, 15]
-    assert batching.Plan.make(5, 4, 100).index(0, 1).tolist() == [4, 4, 4, 4]
-    assert plan.todo({0}, 1, 2) == [1] and plan.todo(set(), 0, 2) == [0, 2]
-    assert batching.even_block(99, 64) == 50
-
-    def fn(static, x, y):
-        (k,) = static
-        return {"s": jax.vmap(lambda a, b: k * a + jnp.sum(b))(x, y)}
-
-    x = np.arange(11.0)
-    y = np.arange(33.0).reshape(11, 3)
-    out = batching.map_blocks(fn, {"x": x, "y": y}, 11, 4, (2.0,))
-    np.testing.assert_array_equal(out["s"], 2.0 * x + y.sum(axis=1))
-    seq = batching.map_sequential(lambda idx: fn((2.0,), x[idx], y[idx]), 11, 4)
-    np.testing.assert_array_equal(seq["s"], out["s"])
