@@ -96,7 +96,7 @@ def run(args: argparse.Namespace) -> int:
 
     jax.config.update("jax_enable_x64", True)
     import jaxmon as jm
-    from jaxmon._src.model.scenario import scenario_with_noise
+    from jaxmon._src.model.params import scenario_with_noise
     from jaxmon._src.plant.simulate import STATUS_NAMES, STATUS_OK
 
     _check_args(args)

@@ -11,7 +11,7 @@ import pytest
 
 import jaxmon as jm
 from jaxmon._src.io.results import Table, expected_vs_beta, read_csv
-from jaxmon._src.model.scenario import scenario_with_noise
+from jaxmon._src.model.params import scenario_with_noise
 
 sweep_mod = importlib.import_module("jaxmon._src.analysis.sweep")  # `jaxmon._src.analysis.sweep` the attribute is the function
 
@@ -224,8 +224,7 @@ def test_uncertainty_rows_reproduce_from_their_columns(tmp_path):
     """--uncertainty default: seed 0 nominal (scale 1, offset 0 exactly); seeds >= 1 drawn; a row
     rebuilt from its own columns (params = nominal x scale / + offset, scenario with the noise
     of its seed) gives its verdict and margin; reruns and a resumed run are identical."""
-    from jaxmon._src.model.params import get_leaf, set_leaf
-    from jaxmon._src.model.scenario import scenario_with_noise
+    from jaxmon._src.model.params import get_leaf, scenario_with_noise, set_leaf
 
     grid = jm.Grid((70.0, 100.0), (0.3,), (-2.0, 3.0), name="unc")
     kw = {"config": CONFIG, "uncertainty": "default", "chunk": 4, "block": 2}

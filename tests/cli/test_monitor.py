@@ -43,7 +43,7 @@ R_ATOL = 1e-8  # Nm; observed ~1e-13 with |r| up to ~120 Nm
 @pytest.fixture(scope="module")
 def sims(tmp_path_factory):
     """{name: (csv path, jm.Log)}: each scenario written by ``jaxmon simulate --log``."""
-    from jaxmon._src.model.scenario import scenario_with_noise
+    from jaxmon._src.model.params import scenario_with_noise
 
     d = tmp_path_factory.mktemp("monitor")
     cfg = jm.SimConfig()

@@ -19,7 +19,7 @@ device count (an SPMD ``shard_map`` program is compiled differently for 1 and N 
 showed in the last bits once the physical numbers became traced inputs).
 
 Seeds: seed 0 is the noise-free nominal run; seed s > 0 switches on the sensor noise levels
-(``Params.noise``, see :func:`jaxmon._src.model.scenario.scenario_with_noise`) with PRNG key s.
+(``Params.noise``, see :func:`jaxmon._src.model.params.scenario_with_noise`) with PRNG key s.
 ``seeds=N`` runs seeds 0 .. N-1. With a model uncertainty (:mod:`jaxmon._src.model.uncertainty`), seed s > 0
 also draws the spec'd ``jm.Params`` leaves from its own stream (``fold_in(PRNGKey(s), STREAM)``),
 inside the jitted block: each scenario then simulates its own params (vmapped), and the table

@@ -37,6 +37,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxmon import models
+from jaxmon._src.model.robot import load_robot
+from jaxmon._src.model.scenario import Scenario, SimConfig
 from jaxmon._src.pytree import pytree_dataclass
 
 #: the model files (package data, ``models/``)
@@ -202,8 +204,6 @@ def plate_split(robot_name: str = "panda_planar") -> dict:
         dict of ``mass_rest`` [n], ``d_rest`` [n, 2], ``I_rest`` [n] (the bodies without the
         plate), ``L`` [2], ``plate_mass``, ``plate_inertia`` (the defaults).
     """
-    from jaxmon._src.model.robot import load_robot
-
     with jax.ensure_compile_time_eval():
         flat = load_robot(robot_name, "flat").pp
         bare = load_robot(robot_name, None).pp
@@ -219,7 +219,7 @@ def plate_split(robot_name: str = "panda_planar") -> dict:
             "plate_inertia": float(I_p)}  # fmt: skip
 
 
-def default_params(config: Any = None) -> Params:
+def default_params(config: SimConfig | None = None) -> Params:
     """The defaults from models/*.toml, ``world`` equal to ``believed`` (no model error).
 
     Args:
@@ -229,8 +229,6 @@ def default_params(config: Any = None) -> Params:
         ``Params`` of ``config.dtype`` arrays (float64 needs ``jax_enable_x64``; without it JAX
         keeps float32).
     """
-    from jaxmon._src.model.scenario import SimConfig
-
     config = config or SimConfig()
     return _default_params(config.robot, config.dtype, bool(jax.config.jax_enable_x64))
 
@@ -247,8 +245,6 @@ def numpy_defaults(robot_name: str = "panda_planar") -> Params:
     """The defaults as NumPy float64 arrays (host side; no JAX arrays, no x64 needed)."""
     d = _toml("closed_loop.toml")
     joints = _toml("panda_flexible.toml")["joints"]
-    from jaxmon._src.model.robot import load_robot
-
     names = load_robot(robot_name, "flat").joint_names
     split = plate_split(robot_name)
     a = lambda x: np.asarray(x, np.float64)  # noqa: E731
@@ -282,9 +278,20 @@ def default_t_d() -> float:
     return float(_toml("closed_loop.toml")["task"]["t_d"])
 
 
-def resolve(params: Params | None, config: Any = None) -> Params:
+def resolve(params: Params | None, config: SimConfig | None = None) -> Params:
     """``params``, or the defaults when None."""
     return default_params(config) if params is None else params
+
+
+def scenario_with_noise(
+    scenario: Scenario, config: SimConfig | None = None, on: bool | jax.Array = True,
+    params: Params | None = None,
+) -> Scenario:
+    """The scenario with the default sensor noise levels (``params.noise``, default
+    ``jm.default_params(config)``) switched on (or off)."""
+    nz = resolve(params, config).noise
+    s = jnp.asarray(on, jnp.float64) if not isinstance(on, bool) else float(on)
+    return scenario.replace(noise_q=nz.q * s, noise_qd=nz.qd * s, noise_tau=nz.tau_J * s)
 
 
 def astype(params: Params, dtype: Any) -> Params:

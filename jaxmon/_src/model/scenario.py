@@ -13,7 +13,6 @@ import dataclasses
 import math
 from typing import Any
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -147,19 +146,6 @@ class SimConfig:
     @property
     def jdtype(self) -> Any:
         return jnp.float32 if self.dtype == "float32" else jnp.float64
-
-
-def scenario_with_noise(
-    scenario: Scenario, config: SimConfig | None = None, on: bool | jax.Array = True,
-    params: Any = None,
-) -> Scenario:
-    """The scenario with the default sensor noise levels (``params.noise``, default
-    ``jm.default_params(config)``) switched on (or off)."""
-    from jaxmon._src.model.params import resolve
-
-    nz = resolve(params, config).noise
-    s = jnp.asarray(on, jnp.float64) if not isinstance(on, bool) else float(on)
-    return scenario.replace(noise_q=nz.q * s, noise_qd=nz.qd * s, noise_tau=nz.tau_J * s)
 
 
 DEG = math.pi / 180.0
