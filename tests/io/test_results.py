@@ -1,9 +1,6 @@
 """jaxmon._src.io.results.Table.to_pandas (pandas imported lazily, a clear error without it) and the
-library plots: matplotlib Figures built without pyplot, no backend forced on the caller."""
+expected-vs-beta summary. The figures (Fig. 7's included) are checked in tests/io/test_plots.py."""
 
-import json
-import os
-import subprocess
 import sys
 
 import numpy as np
@@ -71,58 +68,3 @@ def test_expected_vs_beta_summary():
     b = evb.where(evb["tuning"] == "fig7b")
     assert b["n_diverged"].tolist() == [0, 0, 1] and b["n_ok"].tolist() == [2, 2, 1]
     assert b["expected_percent"][2] == 0.0  # the one ok row at beta 2 (seed 0) is Unexpected
-
-
-# Run in a fresh interpreter: a backend chosen or pyplot imported by a library function would be
-# hidden by anything an earlier test imported.
-_NO_PYPLOT = r"""
-import json, sys
-import numpy as np
-import matplotlib
-before = dict.__getitem__(matplotlib.rcParams, "backend")
-from matplotlib.figure import Figure
-from jaxmon._src.io import plots
-from jaxmon._src.io.results import expected_vs_beta_figure, plot_expected_vs_beta, Table
-
-T, n = 400, 3
-t = np.arange(T) * 1e-3
-r = np.zeros((T, n)); r[200:, 0] = np.linspace(0.0, 5.0, T - 200)
-det = np.zeros(T, bool); det[200] = True
-qd = np.zeros((T, n)); qd[200:, 1] = 0.2
-case = {"t": t, "qd": qd, "qd_d": np.zeros((T, n)), "lb": qd - 0.05, "ub": qd + 0.05,
-        "detected": det, "title": "case"}
-evb = Table({"tuning": ["fig7b"] * 3, "beta_deg": [-1.0, 0.0, 1.0],
-             "expected_percent": [50.0, 100.0, 0.0], "n_seeds": [1, 1, 1],
-             "seed_min_percent": [50.0, 100.0, 0.0], "seed_max_percent": [50.0, 100.0, 0.0]})
-figs = [plots.fig4(t, r, 1.0, det, t_d=0.2, title="fig4"),
-        plots.fig6a([case, case], e_m=[0.01, 0.02, 0.03], m_c=5, xi=0.1),
-        expected_vs_beta_figure(evb, title="fig7")]
-out = sys.argv[1]
-sizes = []
-for i, f in enumerate(figs):
-    f.savefig(f"{out}/f{i}.png", dpi=50)
-    sizes.append(len(f.axes))
-plot_expected_vs_beta(evb, f"{out}/fig7.png")
-print(json.dumps({
-    "figures": all(type(f) is Figure for f in figs),
-    "axes": sizes,
-    "pyplot": "matplotlib.pyplot" in sys.modules,
-    "backend_before": before,
-    "backend_after": dict.__getitem__(matplotlib.rcParams, "backend"),
-}))
-"""
-
-
-def test_plots_build_figures_without_pyplot_or_a_backend(tmp_path):
-    env_backend = "svg"  # a user's choice the library must leave alone (Agg was forced before)
-    p = subprocess.run([sys.executable, "-c", _NO_PYPLOT, str(tmp_path)], capture_output=True,
-                       text=True, timeout=300, check=False,
-                       env={**os.environ, "MPLBACKEND": env_backend})
-    assert p.returncode == 0, p.stderr
-    got = json.loads(p.stdout.strip().splitlines()[-1])
-    assert got["figures"] and not got["pyplot"], got
-    assert got["backend_before"] == got["backend_after"] == env_backend, got
-    assert got["axes"] == [2, 3 * 2, 1], got  # fig4: r and dr/dt; fig6a: joints x cases; fig7
-    for name in ("f0.png", "f1.png", "f2.png", "fig7.png"):
-        data = (tmp_path / name).read_bytes()
-        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 2000, name
