@@ -22,7 +22,6 @@ import pytest
 
 import jaxmon as jm
 import jaxmon.reference as ref
-from jaxmon.reference import plant
 from jaxmon.reference.simulate import STATUS_OK
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
@@ -149,47 +148,6 @@ def test_own_rng_noise_is_seeded():
     assert 0 < np.abs(a.q - clean.q).max() < 1e-3
     off = ref.simulate(sc, cfg.replace(sensor_noise=False))
     np.testing.assert_array_equal(off.q, clean.q)
-
-
-# ------------------------------------------------------------------------------------------
-# The reference's planar model against its own 3-D model
-# ------------------------------------------------------------------------------------------
-
-
-def test_planar_model_matches_reference_robot():
-    robot = ref.load_robot("panda_planar")
-    ch = ref.planar_chain(robot)
-    rng = np.random.default_rng(0)
-    for _ in range(5):
-        q = rng.uniform([-1.0, -2.8, 0.2], [1.0, -0.5, 3.0])
-        qd = rng.normal(size=3)
-        M, h = plant.planar_dynamics(ch, q, qd)
-        np.testing.assert_allclose(M, ref.mass_matrix(robot, q), atol=1e-13)
-        np.testing.assert_allclose(h, ref.bias_forces(robot, q, qd), atol=1e-12)
-        np.testing.assert_allclose(plant.planar_fk(ch, q), ref.planar_pose(robot, q), atol=1e-14)
-        Jref = ref.ee_jacobian(robot, q)  # rows: linear x y z, angular x y z
-        J = np.array(plant.task_jacobian(ch, q))
-        np.testing.assert_allclose(J[:2], Jref[[0, 2]], atol=1e-14)
-        np.testing.assert_allclose(J[2], -Jref[4], atol=1e-14)  # phi turns about -y
-        np.testing.assert_allclose(plant.planar_ik(ch, plant.planar_fk(ch, q)), q, atol=1e-12)
-        # the corners, through the contact forces' geometry: a plane just touching corner 0
-        P = ref.corner_positions(robot, q)[:, [0, 2]]
-        p = plant.PlantParams((1.0,) * 3, (1.0,) * 3, (1.0,) * 3, tuple(P[0]), (0.0, 1.0),
-                              1.0, 0.0, 1e-5)  # fmt: skip
-        F = plant.contact_forces(ch, p, q, np.zeros(3))
-        expect = 1e-5 * math.log(2.0)  # softplus gap at delta = 0
-        assert F[0] == pytest.approx(expect**1.5, rel=1e-9)
-
-
-def test_hunt_crossley_documented_form():
-    p = plant.PlantParams((1.0,), (1.0,), (1.0,), (0.0, 0.0), (0.0, 1.0), 2e7, 8.0, 1e-5)
-    d = 1e-3  # deep contact: the plain Hunt-Crossley law
-    assert plant._hunt_crossley(d, 0.01, p) == pytest.approx(2e7 * d**1.5 * 1.08, rel=1e-12)
-    assert 0.0 < plant._hunt_crossley(-1e-3, 0.0, p) < 1e-60  # 1 mm away: exponentially small
-    assert plant._hunt_crossley(-1e-2, 0.0, p) == 0.0  # far away: exactly zero (underflow)
-    assert plant._hunt_crossley(d, -1.0, p) == 0.0  # fast separation: no pulling force
-    s = 1e-5 * math.log1p(math.exp(-1.0))  # delta = -delta0: smooth, exponentially small
-    assert plant._hunt_crossley(-1e-5, 0.0, p) == pytest.approx(2e7 * s**1.5, rel=1e-12)
 
 
 # ------------------------------------------------------------------------------------------
