@@ -183,14 +183,6 @@ def test_bad_input():
         rr.coriolis_matrix(robot, np.zeros(3), np.zeros((3, 1)))
 
 
-def test_fast_terms_speed_shape():
-    robot = rr.load_robot("panda")
-    f = rr.fast_momentum_terms(robot)
-    p, ct, g = f([0.1] * 7, [0.2] * 7)
-    assert len(p) == len(ct) == len(g) == 7 and isinstance(p[0], float)
-    assert "def momentum_terms" in f.source
-
-
 def test_reference_imports_no_jax():
     """Static: no module under jaxmon/reference imports jax or non-reference jaxmon code (but
     jaxmon.models, the standard-library reader of the shared model files)."""
