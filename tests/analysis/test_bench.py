@@ -1,4 +1,5 @@
-"""`jaxmon bench`: a smoke test of --quick (no timing is asserted) and the HLO flop counter."""
+"""`jaxmon bench`'s measurements: a smoke test of --quick (no timing is asserted) and the HLO flop
+counter (the command's arguments and its table: tests/cli/test_bench.py)."""
 
 import json
 import os
@@ -9,7 +10,6 @@ import jax
 import jax.numpy as jnp
 
 from jaxmon._src.analysis.hlo import hlo_flops
-from jaxmon.cli import main
 
 
 def _f(x):
@@ -36,12 +36,6 @@ def test_hlo_flops_matches_xla_once_and_scales_with_trip_counts():
     assert full["flops"] > 6 * once["flops"]
     assert full["unknown_trips"] == 0
     assert sorted(v[0] for v in full["loops"].values()) == [5, 7]
-
-
-def test_bench_bad_input_one_line(capsys):
-    assert main(["bench", "--cpu-devices", "0"]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "--cpu-devices" in err[0]
 
 
 #: bench --quick took 97 s wall (64 s CPU) on 2 cores at load average 6, well under a minute idle

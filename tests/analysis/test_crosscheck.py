@@ -1,6 +1,6 @@
-"""Cross-check against MuJoCo C (fast) and MJX (slow): the scene, the plant, the contact."""
+"""Cross-check against MuJoCo C: the scene, the plant, the contact (the command, its MJX run
+included: tests/cli/test_crosscheck.py)."""
 
-import math
 
 import mujoco
 import numpy as np
@@ -9,7 +9,6 @@ from jaxmon.models import read_toml
 
 from jaxmon._src.analysis import crosscheck as cc
 from jaxmon._src.model.mjcf import SCENE_FILES, SCENE_KINDS, scene_mjmodel, scene_xml
-from jaxmon.cli import main
 
 
 @pytest.mark.parametrize("kind", SCENE_KINDS)
@@ -92,22 +91,3 @@ def test_rollout_rate_runs():
         assert np.abs(d.qvel).max() > 0.05 and not np.allclose(d.qpos, s0[i][1 : 1 + m.nq])
 
 
-@pytest.mark.parametrize(
-    "argv",
-    [["--scenario", "90,0.3"], ["--scenario", "200,0.3,0"], ["--scenario", "a,b,c"]],
-)
-def test_cli_bad_input_exit_2(argv, capsys):
-    assert main(["crosscheck", *argv]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "crosscheck" in err[0]
-
-
-@pytest.mark.slow
-def test_cli_with_mjx(tmp_path, capsys):
-    """Full command incl. MJX (compiles for ~1 min on 2 CPUs)."""
-    rc = main(["crosscheck", "--out", str(tmp_path), "--scenario", "90,0.3,0"])
-    out = capsys.readouterr().out
-    assert rc == 0, out
-    assert (tmp_path / "crosscheck.csv").exists() and list(tmp_path.glob("*.png"))
-    rows = (tmp_path / "crosscheck.csv").read_text().splitlines()
-    assert any("mjx vs C" in r for r in rows) and not math.isnan(len(rows))
