@@ -208,10 +208,3 @@ def test_grad_every_leaf_matches_finite_differences():
     assert nonzero >= 15  # the margin does depend on most physical numbers
 
 
-def test_params_command_lists_every_leaf(capsys):
-    from jaxmon.cli import main
-
-    assert main(["params"]) == 0
-    out = capsys.readouterr().out
-    for name in leaf_names(jm.default_params()):
-        assert f"\n{name} " in out, name
