@@ -8,7 +8,7 @@ scenarios of the paper grid, float64, with the command line's XLA flags
 (:data:`jaxmon.runtime.XLA_CPU_FLAGS`), steady state (minimum of ``--runs`` calls after a
 compile):
 
-- ``block``: the sweep's own block program (``_summarize`` vmapped: simulate, classify with
+- ``block``: the sweep's own block program (``summarize`` vmapped: simulate, classify with
   every tuning, margin from the classifier's envelope);
 - ``closed loop``: the simulation alone (the log fields the monitor reads, reduced so that none
   is dropped);
@@ -55,12 +55,12 @@ def main(argv: list[str] | None = None) -> int:
     sw = importlib.import_module("jaxmon._src.analysis.sweep")
     cfg = sw.run_config(jm.SimConfig(sensor_noise=False), 1)
     named = sw.resolve_tunings(a.tunings)
-    tun = sw._stacked(named, cfg)
+    tun = sw.stacked_tunings(named, cfg)
     par = jm.default_params(cfg)
     mw = max(int(t.m_max) for _, t in named)
     pts = jm.get_grid("paper").points()
     n = min(a.block, len(next(iter(pts.values()))))
-    sc = Scenario(**sw._scenario_arrays(pts, 1, np.arange(n), cfg, par, False))
+    sc = Scenario(**sw.scenario_arrays(pts, 1, np.arange(n), cfg, par, False))
 
     def best(f, *args):
         jax.block_until_ready(f(*args))
@@ -71,7 +71,7 @@ def main(argv: list[str] | None = None) -> int:
             ts.append(time.perf_counter() - t0)
         return min(ts)
 
-    block = jax.jit(jax.vmap(lambda s: sw._summarize(s, tun, par, cfg, mw, None)))
+    block = jax.jit(jax.vmap(lambda s: sw.summarize(s, tun, par, cfg, mw, None)))
 
     def loop_only(s):
         lg = closed_loop(s, cfg, par)

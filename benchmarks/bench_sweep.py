@@ -7,7 +7,7 @@ is ``jaxmon bench`` with the same arguments. Not a test.
 
 import sys
 
-from jaxmon._src.analysis.bench import _main
+from jaxmon.cli import main
 
 if __name__ == "__main__":
-    sys.exit(_main(sys.argv[1:]))
+    sys.exit(main(["bench", *sys.argv[1:]]))

@@ -63,7 +63,7 @@ def _fmt_s(s: float) -> str:
 
 def _short(op_name: str) -> str:
     """A readable name of one of the sweep program's while loops (from its op_name)."""
-    s = op_name.replace("jit(_sweep_block)/", "")
+    s = op_name.replace("jit(sweep_block)/", "")
     names = {"vmap(jit(closed_loop))/while": "closed loop (1 kHz)",
              "vmap(jit(closed_loop))/while/body/closed_call/while": "plant substeps",
              "vmap(vmap(jit(_run_monitor_jit)))/while": "monitor (1 kHz x tunings)"}

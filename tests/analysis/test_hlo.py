@@ -1,6 +1,6 @@
 """The sweep program's compiled size: fusions (XLA kernels) per 1 kHz step must not grow back.
 
-The optimised HLO of the sweep's block program (:func:`jaxmon._src.analysis.sweep._sweep_block`: a block of 8
+The optimised HLO of the sweep's block program (:func:`jaxmon._src.analysis.sweep.sweep_block`: a block of 8
 scenarios, tuning fig7b, float64, compiled with the entry points' XLA flags,
 :data:`jaxmon.runtime.XLA_CPU_FLAGS`, in a fresh process) had four loops of 1 kHz (three now, see below): the
 closed-loop step (sensors, model terms, observer, detector, control, one plant substep), the
@@ -63,11 +63,11 @@ cfg = jm.SimConfig(sensor_noise=False)
 named = sw.resolve_tunings(["fig7b"])
 par = jm.default_params(cfg)
 pts = jm.get_grid("small").points()
-host = Scenario(**sw._scenario_arrays(pts, 1, np.arange(8), cfg, par, False))
-text = sw._sweep_block.lower(host, sw._stacked(named, cfg), par, config=cfg,
+host = Scenario(**sw.scenario_arrays(pts, 1, np.arange(8), cfg, par, False))
+text = sw.sweep_block.lower(host, sw.stacked_tunings(named, cfg), par, config=cfg,
                              max_window=int(named[0][1].m_max)).compile().as_text()
 loops = loop_fusions(text)
-pre = "jit(_sweep_block)/"
+pre = "jit(sweep_block)/"
 print(json.dumps(dict(
     step=loops[pre + "vmap(jit(closed_loop))/while"],
     sub=loops[pre + "vmap(jit(closed_loop))/while/body/closed_call/while"],

@@ -26,9 +26,9 @@ KW = {"config": CONFIG, "chunk": CHUNK, "block": 2}
 
 @pytest.fixture(scope="module")
 def result():
-    before = sweep_mod._TRACES["chunk"]
+    before = sweep_mod.TRACES["chunk"]
     res = jm.sweep(TUNINGS, GRID, seeds=2, **KW)
-    res.info["_traces"] = sweep_mod._TRACES["chunk"] - before
+    res.info["_traces"] = sweep_mod.TRACES["chunk"] - before
     return res
 
 
@@ -68,19 +68,19 @@ def test_one_compile_for_all_chunks(result):
     # the traced program is in it: jaxmon.runtime.lower_cached)
     assert result.info["_traces"] <= 1
     assert sum(result.info["programs"].values()) == result.info["devices"]["used"]
-    before = sweep_mod._TRACES["chunk"]
+    before = sweep_mod.TRACES["chunk"]
     again = jm.sweep(TUNINGS, GRID, seeds=2, **KW)
-    assert sweep_mod._TRACES["chunk"] == before  # same shapes: no retrace
+    assert sweep_mod.TRACES["chunk"] == before  # same shapes: no retrace
     assert again.table == result.table  # reruns are bit-identical
 
 
 def test_chunk_larger_than_the_sweep_is_clamped(result):
     """A chunk larger than the sweep is clamped to it (rounded up to a block): one chunk, the
     same blocks as the chunked run (the same program, no retrace), the same rows bit for bit."""
-    before = sweep_mod._TRACES["chunk"]
+    before = sweep_mod.TRACES["chunk"]
     big = jm.sweep(TUNINGS, GRID, seeds=2, config=CONFIG, chunk=10**9, block=2)
     assert big.info["chunk"] == 16 and big.info["chunks"] == 1
-    assert sweep_mod._TRACES["chunk"] == before
+    assert sweep_mod.TRACES["chunk"] == before
     assert big.table == result.table
 
 

@@ -34,11 +34,11 @@ load average is recorded before and after; measure on an idle machine.
 
 from __future__ import annotations
 
-import importlib
 import json
 import math
 import os
 import pathlib
+import platform
 import re
 import resource
 import subprocess
@@ -47,7 +47,25 @@ import tempfile
 import time
 from typing import Any
 
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxmon import reference as ref
+from jaxmon import runtime
+from jaxmon._src.analysis import batching
+from jaxmon._src.analysis.grids import get_grid
 from jaxmon._src.analysis.hlo import hlo_flops, loop_fusions
+from jaxmon._src.analysis.sweep import (
+    resolve_tunings,
+    run_config,
+    scenario_arrays,
+    stacked_tunings,
+    sweep,
+    sweep_block,
+)
+from jaxmon._src.model.params import default_params
+from jaxmon._src.model.scenario import Scenario, SimConfig
 
 #: tunings of the paper's Fig. 7 (the sweep classifies each scenario with all of them)
 TUNINGS = ("fig7a", "fig7b", "fig7c")
@@ -74,27 +92,14 @@ def _worker(spec: dict) -> dict:
     (analyse the chunk program), hlo_out (write its HLO text) and sensor_noise (False: the
     what-if of a sweep that skips the noise draws of noise-free scenarios).
     """
-    from jaxmon import runtime
-
-    runtime.apply_xla_flags()  # as `jaxmon sweep` (inherited from the bench process already)
-    import jax
-
+    # as `jaxmon sweep` (inherited from the bench process already); before the backend starts
+    runtime.apply_xla_flags()
     jax.config.update("jax_enable_x64", spec["dtype"] == "float64")
-    import numpy as np
-
-    import jaxmon as jm
-    from jaxmon._src.analysis import batching
-
-    # the module (``jaxmon._src.analysis.sweep`` the attribute is the function)
-    sw = importlib.import_module("jaxmon._src.analysis.sweep")
-    from jaxmon._src.analysis.grids import get_grid
-    from jaxmon._src.model.scenario import Scenario, SimConfig
-
     runtime.enable_compilation_cache(spec["cache_dir"])
     config = SimConfig(dtype=spec["dtype"], sensor_noise=spec.get("sensor_noise", True))
     load0 = os.getloadavg()[0]
     t0 = time.perf_counter()
-    res = jm.sweep(list(TUNINGS), spec["grid"], 1, config=config,
+    res = sweep(list(TUNINGS), spec["grid"], 1, config=config,
                    fold_params=spec.get("fold_params", False))
     total = time.perf_counter() - t0
     info = res.info
@@ -117,17 +122,17 @@ def _worker(spec: dict) -> dict:
              tuning=t["tuning"].astype(str), verdict=t["verdict"].astype(str))
     if spec.get("flops"):
         # the same block program again (jit's in-memory cache / the persistent cache: no compile)
-        named = sw.resolve_tunings(list(TUNINGS))
+        named = resolve_tunings(list(TUNINGS))
         plan = batching.Plan.make(info["scenarios"], info["block"], info["chunk"])
         points = get_grid(spec["grid"]).points()
-        host = sw._scenario_arrays(points, 1, plan.index(0, 0), config)
+        host = scenario_arrays(points, 1, plan.index(0, 0), config)
         dev = jax.local_devices()[0]
         blocks = jax.device_put(Scenario(**host), dev)
-        tun = jax.device_put(sw._stacked(named, config), dev)
-        par = jax.device_put(jm.default_params(config), dev)
+        tun = jax.device_put(stacked_tunings(named, config), dev)
+        par = jax.device_put(default_params(config), dev)
         max_window = max(int(tu.m_max) for _, tu in named)
         # the program the sweep ran (one seed: no sensor-noise draws)
-        compiled = sw._sweep_block.lower(blocks, tun, par, config=sw.run_config(config, 1),
+        compiled = sweep_block.lower(blocks, tun, par, config=run_config(config, 1),
                                          max_window=max_window).compile()
         cost = compiled.cost_analysis()
         cost = cost[0] if isinstance(cost, (list, tuple)) else cost
@@ -166,7 +171,7 @@ def _run_worker(spec: dict, n_cpu: int, timeout: float) -> dict:
         json.dump(spec, f)
         spec_path = f.name
     try:
-        r = subprocess.run([sys.executable, "-m", "jaxmon._src.analysis.bench", "--worker", spec_path], env=env,
+        r = subprocess.run([sys.executable, "-m", "jaxmon._src.analysis.bench", spec_path], env=env,
                            capture_output=True, text=True, timeout=timeout, check=False)
         if r.returncode != 0:
             tail = (r.stderr or r.stdout).strip().splitlines()[-5:]
@@ -182,8 +187,6 @@ def _run_worker(spec: dict, n_cpu: int, timeout: float) -> dict:
 
 def reference_rate(n: int) -> dict:
     """NumPy reference: simulate + classify (fig7a/b/c) of ``n`` scenarios, one after another."""
-    import jaxmon.reference as ref
-
     times = []
     for a, x, b in REFERENCE_SCENARIOS[:n]:
         t0 = time.perf_counter()
@@ -200,13 +203,10 @@ def reference_rate(n: int) -> dict:
 def mjx_rate(batch: int, steps: int) -> dict:
     """MJX on the CPU: ``steps`` steps of the rigid scene for ``batch`` copies of a scenario's
     start state, the batch sharded over the local devices; timed after compile and a warm-up."""
-    import jax
-    import jax.numpy as jnp
+    # deferred (MuJoCo, MJX): the sweep workers import this module and measure their peak RSS
     import mujoco
-    import numpy as np
     from mujoco import mjx
 
-    from jaxmon._src.analysis import batching
     from jaxmon._src.analysis.crosscheck import mujoco_rollout_rate
 
     one = mujoco_rollout_rate(1, 1e-4, return_states=True)
@@ -244,10 +244,6 @@ def mjx_rate(batch: int, steps: int) -> dict:
 def verdict_disagreement(a_path: str, b_path: str, subset: str | None) -> dict:
     """Rows (scenario, tuning) whose verdicts differ between two sweeps' tables, overall and
     per tuning (max), optionally on the points of grid ``subset`` only."""
-    import numpy as np
-
-    from jaxmon._src.analysis.grids import get_grid
-
     with np.load(a_path) as za, np.load(b_path) as zb:
         a, b = dict(za), dict(zb)
     keep = np.ones(len(a["verdict"]), bool)
@@ -317,6 +313,7 @@ def measure(grid: str = "paper", n_cpu: int | None = None, quick: bool = False,
                 result["disagreement"][f"{grid} grid"] = verdict_disagreement(a, b, None)
 
     print("jaxmon bench: MuJoCo C rollout ...", file=sys.stderr, flush=True)
+    # deferred (MuJoCo): the sweep workers import this module and measure their peak RSS
     from jaxmon._src.analysis.crosscheck import mujoco_rollout_rate
 
     result["mujoco"] = mujoco_rollout_rate(size["mujoco_n"], size["mujoco_t"], nthread=os.cpu_count())
@@ -348,22 +345,20 @@ def _cpu_name() -> str:
                 return line.split(":", 1)[1].strip()
     except OSError:
         pass
-    import platform
-
     return platform.processor() or platform.machine()
 
 
-def _main(argv: list[str]) -> int:
-    """``python -m jaxmon._src.analysis.bench --worker SPEC.json`` (internal) or the same as ``jaxmon bench``."""
-    if argv[:1] == ["--worker"]:
-        spec = json.loads(pathlib.Path(argv[1]).read_text())
-        out = _worker(spec)
-        pathlib.Path(spec["result"]).write_text(json.dumps(out, default=float))
-        return 0
-    from jaxmon.cli import main
-
-    return main(["bench", *argv])
+def worker_main(spec_path: str) -> int:
+    """One sweep worker: ``python -m jaxmon._src.analysis.bench SPEC.json`` (what
+    :func:`measure` starts; ``jaxmon bench`` is the command line)."""
+    spec = json.loads(pathlib.Path(spec_path).read_text())
+    out = _worker(spec)
+    pathlib.Path(spec["result"]).write_text(json.dumps(out, default=float))
+    return 0
 
 
 if __name__ == "__main__":
-    sys.exit(_main(sys.argv[1:]))
+    if len(sys.argv) != 2:
+        sys.exit("usage: python -m jaxmon._src.analysis.bench SPEC.json (a bench worker; "
+                 "the benchmark is `jaxmon bench`)")
+    sys.exit(worker_main(sys.argv[1]))

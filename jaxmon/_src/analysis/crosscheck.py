@@ -39,14 +39,29 @@ collision pair plane-box.
 from __future__ import annotations
 
 import copy
+import csv
 import dataclasses
 import math
+import os
 import pathlib
-import sys
 import time
 from collections.abc import Sequence
 
+import jax
+import jax.numpy as jnp
+import mujoco
 import numpy as np
+from mujoco import rollout
+
+from jaxmon._src.model import planar
+from jaxmon._src.model.impact_map import impact_map
+from jaxmon._src.model.mjcf import platform_pose, scene_mjmodel, set_platform
+from jaxmon._src.model.params import default_params
+from jaxmon._src.model.robot import load_robot
+from jaxmon._src.model.scenario import Scenario, SimConfig
+from jaxmon._src.plant import rfj
+from jaxmon._src.plant.simulate import initial_state, plant_params
+from jaxmon._src.plant.trajectory import plan, planar_chain, planar_ik, planar_jacobian
 
 #: plant step [s]
 H = 1e-4
@@ -134,15 +149,10 @@ def scenario_label(alpha: float, x_imp: float, beta: float) -> str:
 
 def _setup(alpha: float, x_imp: float, beta: float):
     """(robot, config, plan, plant params, start q0) of a scenario (float64)."""
-    import jax.numpy as jnp
 
-    import jaxmon as jm
-    from jaxmon._src.plant.simulate import plant_params
-    from jaxmon._src.plant.trajectory import plan, planar_chain, planar_ik
-
-    config = jm.SimConfig()
-    robot = jm.load_robot("panda_planar")  # = the believed robot of the default params
-    sc = jm.Scenario(alpha_deg=alpha, x_imp=x_imp, beta_deg=beta)
+    config = SimConfig()
+    robot = load_robot("panda_planar")  # = the believed robot of the default params
+    sc = Scenario(alpha_deg=alpha, x_imp=x_imp, beta_deg=beta)
     pl = plan(robot, sc, config)
     p = plant_params(robot, sc, config)
     q0 = planar_ik(planar_chain(robot), pl.P0)
@@ -151,9 +161,6 @@ def _setup(alpha: float, x_imp: float, beta: float):
 
 def jaxmon_free(p, s0, tau):
     """jaxmon's RFJ plant under motor torques ``tau`` [N, n]: states after each step."""
-    import jax
-
-    from jaxmon._src.plant import rfj
 
     @jax.jit
     def run(p, s0, tau):
@@ -175,11 +182,6 @@ def jaxmon_rigid_impact(p, B_theta, q0, qd0, n: int):
 
     Returns (q [n, 3], qd [n, 3], corner penetrations [n, 2]) after each step.
     """
-    import jax
-    import jax.numpy as jnp
-
-    from jaxmon._src.model import planar
-    from jaxmon._src.plant import rfj
 
     @jax.jit
     def run(p, B_theta, q0, qd0):  # n is baked in (closure)
@@ -201,11 +203,6 @@ def jaxmon_rigid_impact(p, B_theta, q0, qd0, n: int):
 
 def jaxmon_rfj_impact(p, s0, n: int):
     """Flexible plant, zero motor torque: (q, qd, corner penetrations) after each step."""
-    import jax
-    import jax.numpy as jnp
-
-    from jaxmon._src.model import planar
-    from jaxmon._src.plant import rfj
 
     @jax.jit
     def run(p, s0):
@@ -242,8 +239,6 @@ def hunt_crossley_qfrc(model, data, info, point_xz, normal_xz, k_c, c_hc, delta0
     ``mj_kinematics`` / ``mj_jacSite``, the law of ``jaxmon._src.plant.contact`` written in NumPy), applied
     through ``qfrc_applied`` with MuJoCo's own contacts disabled.
     """
-    import mujoco
-
     mujoco.mj_kinematics(model, data)
     mujoco.mj_comPos(model, data)
     n3 = np.array([normal_xz[0], 0.0, normal_xz[1]])
@@ -267,8 +262,6 @@ def mujoco_run(model, info, data, n: int, ctrl: np.ndarray | None = None, hc=Non
     ``hc``: (point_xz, normal_xz, k_c, c_hc, delta0) to use jaxmon's Hunt-Crossley law instead
     of MuJoCo's contacts (disabled then); "in contact" is then a positive penetration.
     """
-    import mujoco
-
     if hc is not None:
         model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
     q, qd, touching = np.zeros((n, 3)), np.zeros((n, 3)), []
@@ -297,7 +290,7 @@ class Mjx:
     """MJX runners with one compilation per (scene, step count)."""
 
     def __init__(self):
-        import jax
+        # deferred: MJX loads only when it runs (``jaxmon crosscheck --no-mjx`` skips it)
         from mujoco import mjx
 
         self.jax, self.mjx = jax, mjx
@@ -349,8 +342,6 @@ def _mjx_q(info, qpos, qvel):
 
 def _mjx_touching(model, info, qpos_before, dist, pos) -> list[int]:
     """Corners in contact from MJX's contact arrays of one step (state before the step)."""
-    import mujoco
-
     d = mujoco.MjData(model)
     d.qpos[:] = qpos_before
     mujoco.mj_kinematics(model, d)
@@ -400,14 +391,6 @@ def check_scenario(
     approach: float | None = None,
 ) -> ScenarioResult:
     """All cross-check quantities of one scenario (see the module docstring)."""
-    import jax.numpy as jnp
-    import mujoco
-
-    from jaxmon._src.model import planar
-    from jaxmon._src.model.impact_map import impact_map
-    from jaxmon._src.model.mjcf import scene_mjmodel, set_platform
-    from jaxmon._src.plant.simulate import initial_state
-    from jaxmon._src.plant.trajectory import planar_chain, planar_ik, planar_jacobian
 
     lab = scenario_label(alpha, x_imp, beta)
     robot, config, pl, p, q0 = _setup(alpha, x_imp, beta)
@@ -487,7 +470,6 @@ def check_scenario(
     P_s = np.asarray(pl.P_imp) - approach * V / np.linalg.norm(V)
     q_s = planar_ik(chain, jnp.asarray(P_s))
     qd_s = jnp.linalg.solve(planar_jacobian(chain, q_s), jnp.asarray(V))
-    from jaxmon._src.model.params import default_params
 
     params = default_params(config)
     t_fly = approach / float(params.task.speed)
@@ -663,14 +645,7 @@ def mujoco_rollout_rate(
         [n_scenarios, nstep, 7] (time, qpos, qvel), models and initial_states (memory: 56 bytes
         per scenario-step).
     """
-    import os
 
-    import jax.numpy as jnp
-    import mujoco
-    from mujoco import rollout
-
-    from jaxmon._src.model.mjcf import platform_pose, scene_mjmodel
-    from jaxmon._src.plant.trajectory import planar_chain, planar_ik, planar_jacobian
 
     if n_scenarios < 1 or duration <= 0:
         raise ValueError("mujoco_rollout_rate: need n_scenarios >= 1 and duration > 0")
@@ -723,7 +698,7 @@ def mujoco_rollout_rate(
 
 
 # --------------------------------------------------------------------------------------------
-# plots, CSV, CLI
+# plots, CSV
 # --------------------------------------------------------------------------------------------
 
 CSV_FIELDS = [f.name for f in dataclasses.fields(Row)]
@@ -731,8 +706,6 @@ CSV_FIELDS = [f.name for f in dataclasses.fields(Row)]
 
 def write_csv(rows: Sequence[Row], path: pathlib.Path) -> None:
     """crosscheck.csv: one row per quantity and scenario."""
-    import csv
-
     with open(path, "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(CSV_FIELDS)
@@ -750,7 +723,8 @@ def write_csv(rows: Sequence[Row], path: pathlib.Path) -> None:
 
 def plot_impact(label: str, traces: dict, path: pathlib.Path) -> None:
     """Joint velocities through the impact: jaxmon (Hunt-Crossley), MuJoCo C, MJX (rigid plant)."""
-    from matplotlib.figure import Figure  # no pyplot: no backend chosen for the caller
+    # deferred: matplotlib only when plotting; no pyplot: no backend chosen for the caller
+    from matplotlib.figure import Figure
 
     tr = traces["impact"]
     t0 = tr["k_contact"] * H
@@ -773,13 +747,3 @@ def plot_impact(label: str, traces: dict, path: pathlib.Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
 
-
-def main(argv: Sequence[str] | None = None) -> int:  # pragma: no cover
-    """``python -m jaxmon._src.analysis.crosscheck``."""
-    from jaxmon.cli import main as cli_main
-
-    return cli_main(["crosscheck", *(sys.argv[1:] if argv is None else argv)])
-
-
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())

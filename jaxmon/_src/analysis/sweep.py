@@ -99,7 +99,9 @@ def default_block(n_scenarios: int) -> int:
     return int(min(BLOCK, max(MIN_BLOCK, b)))
 _FORMAT = 2  # version of the on-disk chunk / manifest layout
 _OUTPUTS = ("results.csv", "expected_vs_beta.csv", "fig7.png", "run.json")
-_TRACES = {"chunk": 0}  # incremented when _sweep_block is traced (once per device and sweep)
+#: incremented when :func:`sweep_block` is traced (once per device and sweep; tests check that
+#: same-shaped sweeps do not retrace)
+TRACES = {"chunk": 0}
 
 
 class SweepInputError(ValueError):
@@ -131,8 +133,8 @@ class Summary(NamedTuple):
     draws: Any
 
 
-def _summarize(scenario: Scenario, tunings: Tuning, params: Params, config: SimConfig,
-               max_window: int, uncertainty: Uncertainty | None) -> Summary:
+def summarize(scenario: Scenario, tunings: Tuning, params: Params, config: SimConfig,
+              max_window: int, uncertainty: Uncertainty | None) -> Summary:
     """One scenario: simulate once, classify with every tuning (vmap), keep the summary only."""
     if uncertainty is not None:
         draws = uncertainty.draw(scenario.seed, config.jdtype)
@@ -165,9 +167,9 @@ class _Folded:
 
 
 @functools.partial(jax.jit, static_argnames=("config", "max_window", "uncertainty", "folded"))
-def _sweep_block(block: Scenario, tunings: Tuning, params: Params | None, config: SimConfig,
-                 max_window: int, uncertainty: Uncertainty | None = None,
-                 folded: _Folded | None = None) -> Summary:
+def sweep_block(block: Scenario, tunings: Tuning, params: Params | None, config: SimConfig,
+                max_window: int, uncertainty: Uncertainty | None = None,
+                folded: _Folded | None = None) -> Summary:
     """One block of ``block`` scenarios on ONE device, vmapped (the unit a sweep dispatches).
 
     The sweep compiles this single-device program once per device it uses and sends each block
@@ -176,10 +178,10 @@ def _sweep_block(block: Scenario, tunings: Tuning, params: Params | None, config
     for 1 and for N devices, which changed the last bits of the results once the physical
     numbers became traced inputs (``jm.Params``).
     """
-    _TRACES["chunk"] += 1
+    TRACES["chunk"] += 1
     if folded is not None:  # concrete arrays: constants of the program
         params = folded.params
-    return jax.vmap(_summarize, in_axes=(0, None, None, None, None, None))(
+    return jax.vmap(summarize, in_axes=(0, None, None, None, None, None))(
         block, tunings, params, config, max_window, uncertainty)
 
 
@@ -267,7 +269,9 @@ def _check_dtype(config: SimConfig) -> None:
         )
 
 
-def _stacked(tunings: list[tuple[str, Tuning]], config: SimConfig) -> Tuning:
+def stacked_tunings(tunings: list[tuple[str, Tuning]], config: SimConfig) -> Tuning:
+    """The named tunings as one batched ``Tuning`` (leading axis: the tunings), float fields of
+    ``config``'s dtype (``m_max`` / ``m_c`` stay integers)."""
     stacked = stack_tunings([t for _, t in tunings])
     fdt = config.jdtype
     return stacked.replace(**{
@@ -275,9 +279,9 @@ def _stacked(tunings: list[tuple[str, Tuning]], config: SimConfig) -> Tuning:
     })
 
 
-def _scenario_arrays(grid_points: dict[str, np.ndarray], seeds: int, idx: np.ndarray,
-                     config: SimConfig, params: Params | None = None,
-                     sensor_noise: bool = True) -> dict[str, np.ndarray]:
+def scenario_arrays(grid_points: dict[str, np.ndarray], seeds: int, idx: np.ndarray,
+                    config: SimConfig, params: Params | None = None,
+                    sensor_noise: bool = True) -> dict[str, np.ndarray]:
     """Host arrays of the scenarios with global indices ``idx`` (seed outermost)."""
     n_grid = len(grid_points["alpha_deg"])
     seed, p = np.divmod(idx, n_grid)
@@ -307,7 +311,7 @@ def grid_scenarios(grid: Grid | str, seeds: int = 1, config: SimConfig | None = 
     the rows a sweep simulates, for scripts that vmap or ``lax.map`` over them themselves."""
     config = config or SimConfig()
     points = get_grid(grid).points()
-    cols = _scenario_arrays(points, seeds, np.arange(seeds * len(points["alpha_deg"])), config,
+    cols = scenario_arrays(points, seeds, np.arange(seeds * len(points["alpha_deg"])), config,
                             params)
     return Scenario(**{k: jnp.asarray(v) for k, v in cols.items()})
 
@@ -554,12 +558,12 @@ def sweep(
             raise SweepInputError(str(exc)) from None
 
     max_window = max(int(t.m_max) for _, t in named)
-    tun_host = _stacked(named, config)
+    tun_host = stacked_tunings(named, config)
     folded = _Folded(params) if fold_params else None
 
     def host_block(idx: np.ndarray) -> Scenario:
         """The scenarios of global row indices ``idx`` on the host."""
-        return Scenario(**_scenario_arrays(points, seeds, idx, config, params, sensor_noise))
+        return Scenario(**scenario_arrays(points, seeds, idx, config, params, sensor_noise))
 
     programs = {"traced": 0, "from_cache": 0}  # block programs traced here / from the cache
 
@@ -571,10 +575,10 @@ def sweep(
         # the traced program from an earlier process where the compilation cache is on (not
         # with the params folded in as constants: the key would not describe them)
         what = None if fold_params else repr((
-            "jaxmon.sweep._sweep_block", config, max_window,
+            "jaxmon.sweep.sweep_block", config, max_window,
             uncertainty.as_dict() if uncertainty is not None else None))
         lowered, hit = lower_cached(
-            lambda b, t, p: _sweep_block(b, t, p, config=config, max_window=max_window,
+            lambda b, t, p: sweep_block(b, t, p, config=config, max_window=max_window,
                                          uncertainty=uncertainty, folded=folded),
             (example_block, tun, par), what)
         programs["from_cache" if hit else "traced"] += 1

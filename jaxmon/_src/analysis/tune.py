@@ -64,6 +64,7 @@ import numpy as np
 
 from jaxmon._src.analysis.bands import band_stats, curve, widest_full_run
 from jaxmon._src.analysis.grids import GRID_NAMES, Grid, get_grid
+from jaxmon._src.analysis.sweep import SweepInputError, resolve_tunings
 from jaxmon._src.analysis.tune_logs import (
     Logs,
     TuneError,
@@ -72,6 +73,7 @@ from jaxmon._src.analysis.tune_logs import (
     compute_needs,
     simulate_logs,
 )
+from jaxmon._src.io.plots import joint_labels
 from jaxmon._src.io.results import Table, plot_expected_vs_beta, write_atomic
 from jaxmon._src.model.scenario import SimConfig
 from jaxmon._src.monitor.tuning import Tuning
@@ -197,8 +199,6 @@ def grid_name(grid: Grid) -> str:
 
 
 def resolve_base(base: str | os.PathLike | Tuning) -> tuple[str, Tuning]:
-    from jaxmon._src.analysis.sweep import SweepInputError, resolve_tunings
-
     try:
         ((name, t),) = resolve_tunings([base] if not isinstance(base, Tuning) else {"base": base})
     except SweepInputError as exc:
@@ -382,8 +382,6 @@ def tune(
 
 
 def _e_m_rows(t: Tuning) -> list[dict[str, Any]]:
-    from jaxmon._src.io.plots import joint_labels
-
     e_m = [float(x) for x in np.atleast_1d(np.asarray(t.e_m, float))]
     return [{"joint": name, "e_m": v} for name, v in zip(joint_labels(len(e_m)), e_m, strict=True)]
 

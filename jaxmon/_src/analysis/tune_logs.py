@@ -37,10 +37,14 @@ from jax import lax
 
 from jaxmon._src.analysis import batching
 from jaxmon._src.analysis.grids import Grid, get_grid
+from jaxmon._src.analysis.sweep import scenario_arrays
+from jaxmon._src.model.params import resolve
 from jaxmon._src.model.scenario import Scenario, SimConfig
 from jaxmon._src.monitor import algorithm1 as A1
+from jaxmon._src.monitor.monitor import run_monitor
 from jaxmon._src.monitor.tuning import Tuning
 from jaxmon._src.plant.simulate import STATUS_OK, closed_loop
+from jaxmon.runtime import check_memory, tune_memory
 
 #: Scenarios per block of the simulation / feature passes (vmapped together on one device).
 BLOCK = 128
@@ -109,8 +113,6 @@ def simulate_logs(grid: str | os.PathLike | Grid = "small", seeds: int = 1, *,
     Raises:
         TuneError: bad grid, seeds or dtype.
     """
-    from jaxmon._src.analysis.sweep import _scenario_arrays
-
     config = config or SimConfig()
     if config.dtype != "float64" or not jax.config.jax_enable_x64:
         raise TuneError("tuning needs float64: jax_enable_x64 on and SimConfig(dtype='float64')")
@@ -129,7 +131,7 @@ def simulate_logs(grid: str | os.PathLike | Grid = "small", seeds: int = 1, *,
     t0 = time.perf_counter()
     if progress:
         print(f"jaxmon tune: simulating {n} scenarios once ...", file=sys.stderr, flush=True)
-    host = _scenario_arrays(grid.points(), seeds, np.arange(n), config)
+    host = scenario_arrays(grid.points(), seeds, np.arange(n), config)
     out = batching.map_blocks(_sim_block, host, n, block, (config,))
     return Logs(
         t=out["t"][0], r=out["r"], q=out["q"], e_vel=out["e_vel"], q_d=out["q_d"],
@@ -255,8 +257,6 @@ def compute_needs(logs: Logs, a: Sequence[float], m_max: Sequence[int], m_c: Seq
 
 
 def _cls_block(static: tuple, **b) -> dict[str, jax.Array]:
-    from jaxmon._src.monitor.monitor import run_monitor
-
     tunings, t, t_d, r_b, mw = static
     tu = Tuning(**{f: jnp.asarray(np.asarray(v)) for f, v in zip(
         ("m_max", "m_c", "a", "epsilon", "zeta", "xi", "e_m", "iota"), tunings, strict=True)})
@@ -319,9 +319,6 @@ def check_tune_memory(n_points: int, seeds: int, config: SimConfig, *, block: in
     Raises:
         TuneError: one line with the request's size and what is allowed.
     """
-    from jaxmon._src.model.params import resolve
-    from jaxmon.runtime import check_memory, tune_memory
-
     n_dev = len(jax.local_devices()) if n_devices is None else int(n_devices)
     n_joints = int(np.shape(resolve(None, config).world.robot.K)[0])
     n = int(n_points) * int(seeds)
