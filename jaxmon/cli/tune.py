@@ -1,5 +1,6 @@
 """``jaxmon tune``: batch-tune the classifier's thresholds to a wanted band of beta -> tuning.toml,
-fig7.png, expected_vs_beta.csv, tune.json (the search and why it is exact: :mod:`jaxmon._src.analysis.tune`)."""
+fig7.png, expected_vs_beta.csv, tune.json (the search and why it is exact: :mod:`jaxmon._src.analysis.tune`);
+with ``--uncertainty``, on model draws and checked on fresh ones (+ tune_report.csv)."""
 
 from __future__ import annotations
 
@@ -12,12 +13,15 @@ from jaxmon._src.analysis.sweep import check_out_dir
 from jaxmon._src.analysis.tune import (
     TuneError,
     check_band,
+    check_quantile,
     check_request,
     grid_name,
+    heldout_text,
     resolve_base,
     tune,
     write_outputs,
 )
+from jaxmon._src.analysis.tune_logs import load_spec
 from jaxmon._src.model.params import default_t_d
 from jaxmon._src.model.scenario import SimConfig
 from jaxmon._src.monitor.tuning import TUNING_NAMES
@@ -30,7 +34,17 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--band", required=True, metavar="B",
                         help="wanted band [deg]: 100 %% Expected for |beta| <= B, 0 %% beyond")
     parser.add_argument("--grid", default="paper", help="paper (default), small or a grid TOML file")
-    parser.add_argument("--seeds", type=int, default=1, help="seeds per grid point (default 1)")
+    parser.add_argument("--seeds", type=int, default=1,
+                        help="seeds per grid point (default 1); with --uncertainty the model "
+                             "draws tuned on (seed 0 nominal), checked on as many fresh ones")
+    parser.add_argument("--uncertainty", metavar="default|none|FILE.toml", default="none",
+                        help="tune on model draws, as jaxmon sweep --uncertainty draws them "
+                             "(default file: models/uncertainty.toml), and check the tuning on "
+                             "--seeds fresh draws (seeds N .. 2N-1) it never saw; writes "
+                             "tune_report.csv too (default none: the nominal model)")
+    parser.add_argument("--quantile", default="1", metavar="Q",
+                        help="with --uncertainty: the band must hold on at least the fraction Q "
+                             "of the draws, 0 < Q <= 1 (default 1: every draw)")
     parser.add_argument("--out", metavar="DIR", help="output folder (default out/tune-B)")
     parser.add_argument("--base", default="fig7b",
                         help=f"starting tuning ({', '.join(TUNING_NAMES)} or a TOML file): its "
@@ -89,6 +103,14 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(str(exc)) from None
     if args.seeds < 1:
         raise UsageError(f"--seeds {args.seeds}; allowed: an integer >= 1")
+    try:
+        quantile = check_quantile(args.quantile)
+    except TuneError as exc:
+        raise UsageError(str(exc).replace("quantile", "--quantile", 1)) from None
+    robust = args.uncertainty != "none"
+    if quantile != 1.0 and not robust:
+        raise UsageError(f"--quantile {args.quantile}: a fraction of the model draws, so only "
+                         "with --uncertainty default|FILE.toml; allowed without: 1")
     config = SimConfig()
     if args.duration is not None:
         t_d = default_t_d()
@@ -101,19 +123,23 @@ def run(args: argparse.Namespace) -> int:
 
     setup_runtime(x64=True, cpu_devices=args.cpu_devices, cache=not args.no_cache)
     try:  # refused before anything is allocated or written (the devices count in the estimate)
+        unc = load_spec(args.uncertainty) if robust else None
         check_request(grid, args.seeds, config, base_t, args.a, args.m_max, args.m_c, args.xi,
-                       args.per_joint_e_m)
+                       args.per_joint_e_m, held_out=args.seeds if robust else 0)
         check_out_dir(out)
     except ValueError as exc:  # TuneError, SweepInputError
         raise UsageError(str(exc)) from None
     try:
         res = tune(band, grid, args.seeds, config=config, base=args.base, a=args.a,
                    m_max=args.m_max, m_c=args.m_c, xi=args.xi, progress=not args.no_progress,
-                   per_joint_e_m=args.per_joint_e_m)
+                   per_joint_e_m=args.per_joint_e_m,
+                   **({"uncertainty": unc, "quantile": quantile} if robust else {}))
     except TuneError as exc:
         raise UsageError(str(exc)) from None
     write_outputs(res, out)
     r = res.report
+    if robust:
+        return _print_robust(r, out, grid)
     ae = r["always_expected_deg"]
     neg, pos = r["strip"]["neg"], r["strip"]["pos"]
 
@@ -130,5 +156,26 @@ def run(args: argparse.Namespace) -> int:
     if "e_m_per_joint" in r:
         print(e_m_table(r["e_m_per_joint"]))
     print(f"wrote {out}/: tuning.toml, fig7.png, expected_vs_beta.csv, tune.json"
+          + (", e_m_per_joint.csv" if "e_m_per_joint" in r else ""))
+    return 0
+
+
+def _print_robust(r: dict[str, Any], out: str, grid: Any) -> int:
+    """What ``jaxmon tune --uncertainty`` prints: what holds, the tuning, tuned-on vs fresh."""
+    f = r["fresh"]["seeds"]
+    t = r["tuned_on"]["seeds"]
+    print(f"band |beta| <= {r['band_deg']:g} deg on grid {grid_name(grid)} under uncertainty "
+          f"{r['uncertainty']['name']}: tuned on {r['seeds']} draws (seeds {t[0]} .. {t[1]}, "
+          f"{r['scenarios']} scenarios; {r['search']['feasible']} of "
+          f"{r['search']['candidates']} candidates feasible), checked on {r['fresh']['draws']} "
+          f"fresh draws (seeds {f[0]} .. {f[1]}); verified ({r['verify_mismatches']} mismatches)")
+    for line in r["statement"]:
+        print(line)
+    print("tuning: " + ", ".join(f"{k} = {_fmt(v)}" for k, v in r["tuning"].items()))
+    if "e_m_per_joint" in r:
+        print(e_m_table(r["e_m_per_joint"]))
+    print("Expected per beta, tuned-on vs fresh draws:")
+    print(heldout_text(r))
+    print(f"wrote {out}/: tuning.toml, fig7.png, expected_vs_beta.csv, tune_report.csv, tune.json"
           + (", e_m_per_joint.csv" if "e_m_per_joint" in r else ""))
     return 0

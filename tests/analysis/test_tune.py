@@ -126,6 +126,31 @@ def test_found_tuning_reclassified_gives_reported_curve(logs, result):
     assert st["neg"]["spill"] + st["pos"]["spill"] == best
 
 
+def test_nominal_tuning_unchanged_by_the_robust_arguments(logs, result):
+    """No uncertainty and quantile 1 is the nominal tuner: the same report (timings aside) and
+    none of a robust tuning's keys; a quantile below 1 needs model draws."""
+    again = tune_mod.tune(1, logs=logs, uncertainty=None, quantile=1.0, **SEARCH)
+    a, b = dict(result.report), dict(again.report)
+    a.pop("timing_s")
+    b.pop("timing_s")
+    assert a == b and again.tuning == result.tuning
+    assert not {"uncertainty", "quantile", "fresh", "tuned_on", "statement"} & set(a)
+    with pytest.raises(tune_mod.TuneError, match="only with an uncertainty"):
+        tune_mod.tune(1, logs=logs, quantile=0.9, **SEARCH)
+    with pytest.raises(tune_mod.TuneError, match="differs from the one the logs were simulated"):
+        tune_mod.tune(1, logs=logs, uncertainty="default", **SEARCH)
+
+
+def test_first_seed_and_held_out_seeds(logs):
+    later = tune_mod.simulate_logs(GRID, 2, config=CONFIG, first_seed=3)
+    assert later.first_seed == 3 and later.seed.tolist() == [3] * 14 + [4] * 14
+    assert not np.array_equal(later.r[:14], logs.r)  # seed 3's sensor noise
+    fresh = tune_mod.simulate_heldout(logs)  # the next seeds: 1 here
+    assert fresh.first_seed == 1 and set(fresh.seed.tolist()) == {1}
+    with pytest.raises(tune_mod.TuneError, match="first_seed = -1"):
+        tune_mod.simulate_logs(GRID, 1, config=CONFIG, first_seed=-1)
+
+
 def test_minimal_thresholds_are_the_in_band_maxima(logs, result):
     tu = result.tuning
     nd = tune_mod.compute_needs(logs, [float(tu.a)], [int(tu.m_max)], [int(tu.m_c)], [float(tu.xi)])
@@ -188,6 +213,7 @@ def test_cli_writes_loadable_tuning_that_sweep_runs(tmp_path, capsys):
     assert "always Expected for beta" in capsys.readouterr().out
     for f in ("tuning.toml", "fig7.png", "tune.json", "expected_vs_beta.csv"):
         assert (out / f).is_file()
+    assert not (out / "tune_report.csv").exists()  # a robust tuning's file only
     tu = jm.load_tuning(out / "tuning.toml")
     rep = json.loads((out / "tune.json").read_text())
     assert rep["tuning"] == tu.as_dict() and rep["band_deg"] == 1.0

@@ -14,6 +14,8 @@
 
 - :func:`classify_logs`: Algorithm 1 itself (:func:`jaxmon.run_monitor`) over every stored log,
   for the verification of a found tuning.
+- :func:`impacts_detected`: the impacts (eq. 9) detected per stored log (why a log never gets a
+  verdict).
 - :func:`check_tune_memory`: a run whose logs and thresholds would not fit is refused before
   anything is allocated; :class:`TuneError`, the error of every tuning input (here so that this
   module and :mod:`jaxmon._src.analysis.tune` raise the same one without a circular import).
@@ -38,8 +40,9 @@ from jax import lax
 from jaxmon._src.analysis import batching
 from jaxmon._src.analysis.grids import Grid, get_grid
 from jaxmon._src.analysis.sweep import scenario_arrays
-from jaxmon._src.model.params import resolve
+from jaxmon._src.model.params import astype, resolve
 from jaxmon._src.model.scenario import Scenario, SimConfig
+from jaxmon._src.model.uncertainty import Uncertainty, load_uncertainty
 from jaxmon._src.monitor import algorithm1 as A1
 from jaxmon._src.monitor.monitor import run_monitor
 from jaxmon._src.monitor.tuning import Tuning
@@ -66,6 +69,9 @@ class Logs(NamedTuple):
         alpha_deg, x_imp, beta_deg: [N] scenario coordinates; seed: [N].
         grid: the :class:`jaxmon.Grid`; seeds: seeds per grid point; config: the closed loop.
         simulate_s: wall time of the simulation [s].
+        uncertainty: the model-uncertainty spec the seeds drew their models from
+            (:class:`jaxmon._src.model.uncertainty.Uncertainty`), or None (the nominal model).
+        first_seed: the first seed (the logs hold seeds first_seed .. first_seed + seeds - 1).
     """
 
     t: np.ndarray
@@ -84,6 +90,8 @@ class Logs(NamedTuple):
     seeds: int
     config: SimConfig
     simulate_s: float
+    uncertainty: Uncertainty | None = None
+    first_seed: int = 0
 
 
 # ---------------------------------------------------------------------------------------------
@@ -91,11 +99,17 @@ class Logs(NamedTuple):
 
 
 def _sim_block(static: tuple, **cols) -> dict[str, jax.Array]:
-    (config,) = static
+    config, uncertainty = static if len(static) == 2 else (*static, None)
+    if uncertainty is not None:
+        params = astype(resolve(None, config), config.jdtype)
 
     def one(cols):
         sc = Scenario(**cols)
-        log = closed_loop(sc, config)
+        if uncertainty is None:
+            log = closed_loop(sc, config)
+        else:  # the seed's own model, drawn as jaxmon sweep --uncertainty draws it
+            drawn = uncertainty.apply(params, uncertainty.draw(sc.seed, config.jdtype))
+            log = closed_loop(sc, config, drawn)
         return {"t": log.t, "r": log.r, "q": log.q, "e_vel": log.qd - log.qd_d,
                 "q_d": log.q_d_impact, "t_d": log.t_d, "r_b": log.r_b, "status": log.status}
 
@@ -104,14 +118,25 @@ def _sim_block(static: tuple, **cols) -> dict[str, jax.Array]:
 
 def simulate_logs(grid: str | os.PathLike | Grid = "small", seeds: int = 1, *,
                   config: SimConfig | None = None, block: int = BLOCK,
-                  progress: bool = False) -> Logs:
+                  progress: bool = False, uncertainty: Any = None,
+                  first_seed: int = 0) -> Logs:
     """Simulate every (grid point, seed) scenario once; keep what classification needs.
 
     Scenarios are built as in :func:`jaxmon._src.analysis.sweep` (seed 0 noise-free, seeds > 0 with the
     config's sensor noise), so the logs are those a sweep classifies.
 
+    Args:
+        grid, seeds, config, block, progress: the grid, seeds per grid point, closed loop,
+            scenarios per block, progress messages on stderr.
+        uncertainty: a model-uncertainty spec (``"default"``, a TOML path, an
+            :class:`jaxmon._src.model.uncertainty.Uncertainty`; None / ``"none"``: the nominal
+            model): seed s >= 1 simulates its own draw of the model, exactly as
+            ``jaxmon sweep --uncertainty`` draws it (seed 0 stays nominal).
+        first_seed: simulate seeds first_seed .. first_seed + seeds - 1 (e.g. draws a tuning
+            never saw: ``first_seed=seeds`` after tuning on seeds 0 .. seeds - 1).
+
     Raises:
-        TuneError: bad grid, seeds or dtype.
+        TuneError: bad grid, seeds, first seed, uncertainty or dtype.
     """
     config = config or SimConfig()
     if config.dtype != "float64" or not jax.config.jax_enable_x64:
@@ -126,20 +151,43 @@ def simulate_logs(grid: str | os.PathLike | Grid = "small", seeds: int = 1, *,
     if isinstance(block, bool) or not isinstance(block, (int, np.integer)) or block < 1:
         raise TuneError(f"block = {block!r}; allowed: an integer >= 1")
     block = int(block)
+    if (isinstance(first_seed, bool) or not isinstance(first_seed, (int, np.integer))
+            or first_seed < 0):
+        raise TuneError(f"first_seed = {first_seed!r}; allowed: an integer >= 0")
+    first_seed = int(first_seed)
+    unc = load_spec(uncertainty)
     n = len(grid) * seeds
     check_tune_memory(len(grid), seeds, config, block=block)  # before anything is allocated
     t0 = time.perf_counter()
     if progress:
-        print(f"jaxmon tune: simulating {n} scenarios once ...", file=sys.stderr, flush=True)
-    host = scenario_arrays(grid.points(), seeds, np.arange(n), config)
-    out = batching.map_blocks(_sim_block, host, n, block, (config,))
+        drawn = "" if unc is None else f" (seeds {first_seed} .. {first_seed + seeds - 1})"
+        print(f"jaxmon tune: simulating {n} scenarios once{drawn} ...", file=sys.stderr,
+              flush=True)
+    n_grid = len(grid)
+    idx = np.arange(first_seed * n_grid, first_seed * n_grid + n)  # seed = idx // n_grid
+    host = scenario_arrays(grid.points(), seeds, idx, config)
+    static = (config,) if unc is None else (config, unc)  # the nominal program unchanged
+    out = batching.map_blocks(_sim_block, host, n, block, static)
     return Logs(
         t=out["t"][0], r=out["r"], q=out["q"], e_vel=out["e_vel"], q_d=out["q_d"],
         t_d=out["t_d"][0], r_b=out["r_b"][0], status=out["status"].astype(np.int32),
         alpha_deg=host["alpha_deg"].astype(np.float64), x_imp=host["x_imp"].astype(np.float64),
         beta_deg=host["beta_deg"].astype(np.float64), seed=host["seed"].astype(np.int64),
         grid=grid, seeds=seeds, config=config, simulate_s=time.perf_counter() - t0,
+        uncertainty=unc, first_seed=first_seed,
     )
+
+
+def load_spec(uncertainty: Any) -> Uncertainty | None:
+    """:func:`jaxmon._src.model.uncertainty.load_uncertainty` of ``uncertainty`` (None,
+    ``"none"``, ``"default"``, a TOML path or an Uncertainty), its errors as :class:`TuneError`."""
+    try:
+        return load_uncertainty(uncertainty)
+    except ValueError as exc:
+        raise TuneError(str(exc)) from None
+    except TypeError:
+        raise TuneError(f"uncertainty {uncertainty!r}; allowed: default, none or a TOML "
+                        "file") from None
 
 
 # ---------------------------------------------------------------------------------------------
@@ -300,13 +348,31 @@ def classify_logs(tunings: Tuning | Sequence[Tuning], logs: Logs, *, block: int 
     return out["verdict"].astype(np.int32)
 
 
+def _impacts_block(static: tuple, **b) -> dict[str, jax.Array]:
+    t, r_b = (jnp.asarray(np.asarray(x)) for x in static)
+    return {"n": jax.vmap(lambda r: jnp.sum(A1.detect_log(t, r, r_b).det))(b["r"])}
+
+
+def impacts_detected(logs: Logs, rows: np.ndarray | None = None, *,
+                     block: int = BLOCK) -> np.ndarray:
+    """[len(rows)] impacts detected (eq. 8-9) in each stored log of ``rows`` (default: all):
+    a log with none can never be classified Expected, whatever the tuning."""
+    rows = np.arange(len(logs.status)) if rows is None else np.asarray(rows, int)
+    if len(rows) == 0:
+        return np.zeros(0, np.int64)
+    out = batching.map_blocks(_impacts_block, {"r": logs.r[rows]}, len(rows), block,
+                              (_freeze(logs.t), _freeze(logs.r_b)))
+    return out["n"].astype(np.int64)
+
+
 # ---------------------------------------------------------------------------------------------
 # memory: a request refused before anything is allocated
 
 
 def check_tune_memory(n_points: int, seeds: int, config: SimConfig, *, block: int = BLOCK,
                       search: Sequence[int] = (0, 0, 0, 0), window: int = 0,
-                      per_joint: bool = False, n_devices: int | None = None) -> None:
+                      per_joint: bool = False, n_devices: int | None = None,
+                      held_out: int = 0) -> None:
     """Refuse a tuning run whose estimated peak memory (:func:`jaxmon.runtime.tune_memory`:
     the whole logs of ``n_points`` x ``seeds`` scenarios and the thresholds of every candidate)
     exceeds the available memory.
@@ -315,6 +381,8 @@ def check_tune_memory(n_points: int, seeds: int, config: SimConfig, *, block: in
         search: the number of search values of (a, m_max, m_c, xi); zeros: the simulation alone.
         window: the largest m_max + 1.
         n_devices: devices the blocks are sharded over (default: the local ones).
+        held_out: seeds per grid point of a second set of logs held beside the first (the
+            fresh draws a robust tuning is checked on): their logs count too.
 
     Raises:
         TuneError: one line with the request's size and what is allowed.
@@ -323,10 +391,16 @@ def check_tune_memory(n_points: int, seeds: int, config: SimConfig, *, block: in
     n_joints = int(np.shape(resolve(None, config).world.robot.K)[0])
     n = int(n_points) * int(seeds)
     n_a, n_m, n_c, n_x = (int(v) for v in search)
+    itemsize = np.dtype(config.jdtype).itemsize
     need = tune_memory(n, config.n_steps, n_joints, block, n_dev, n_a, n_m, n_c, n_x, window,
-                       per_joint, np.dtype(config.jdtype).itemsize)
+                       per_joint, itemsize)
+    n_held = int(n_points) * int(held_out)
+    if n_held:  # the held-out logs beside: what a simulation of them adds to an empty one
+        need += (tune_memory(n_held, config.n_steps, n_joints, block, n_dev, itemsize=itemsize)
+                 - tune_memory(0, config.n_steps, n_joints, block, n_dev, itemsize=itemsize))
     n_cand = n_a * n_m * n_c * n_x
     size = (f"{n_points} grid points x {seeds} seed(s) = {n} scenarios x {config.n_steps} steps"
+            + (f" (and {n_held} held-out scenarios)" if n_held else "")
             + (f", {n_a} x {n_m} x {n_c} x {n_x} (a, m_max, m_c, xi) = {n_cand} candidates"
                + (" per joint" if per_joint else "") if n_cand else "")
             + f", block {block} on {n_dev} device(s)")
