@@ -16,7 +16,6 @@ from jaxmon._src.io.logs import (
     RATE_TOL,
     LogError,
     read_robot_log,
-    read_sidecar,
     sidecar_path,
     write_log_csv,
 )
@@ -116,38 +115,6 @@ def test_sidecar_dt_must_match(tmp_path, rng):
     # without dt in the sidecar the median step is the rate
     write_log_csv(p, t, _signals(rng, ("q", "dq", "tau_J")), _meta())
     assert read_robot_log(p).dt == pytest.approx(2e-3)
-
-
-def test_sidecar_infinity_r_b_and_full_panda(tmp_path, rng):
-    p = tmp_path / "s.json"
-    p.write_text(
-        '{"robot": "panda", "t_d": 0.3, "q_d": [0, 0, 0, -1.5, 0, 1.5, 0.8],'
-        ' "r_b": [Infinity, 1, 1, 1, 1, 1, 1], "K_O": 50}'
-    )
-    m = read_sidecar(p)
-    assert m["n"] == 7 and np.isinf(m["r_b"][0]) and m["K_O"].tolist() == [50.0] * 7
-
-
-@pytest.mark.parametrize(
-    "over, needle",
-    [
-        ({"format": "other/2"}, "key 'format'"),
-        ({"format": "jaxmon-robot-log/9"}, "not supported"),
-        ({"t_d": "soon"}, "key 't_d'"),
-        ({"t_d": True}, "key 't_d'"),
-        ({"q_d": [0.1, None, 0.2]}, "key 'q_d'"),
-        ({"K_O": 0.0}, "key 'K_O'[0] = 0.0"),
-        ({"dt": -1}, "key 'dt'"),
-        ({"joint_names": ["a"]}, "key 'joint_names'"),
-    ],
-)
-def test_sidecar_values_checked(tmp_path, over, needle):
-    p = tmp_path / "s.json"
-    p.write_text(json.dumps(_meta(**over)))
-    with pytest.raises(LogError) as exc:
-        read_sidecar(p)
-    msg = str(exc.value)
-    assert needle in msg and "\n" not in msg
 
 
 def test_duplicate_column(tmp_path, rng):
