@@ -164,6 +164,7 @@ def test_observer_trapezoid_matches_jax_observer():
     q, qd, tau, dtau = (rng.normal(size=(T, 3)) for _ in range(4))
     r = ref.momentum_observer(robot, K_O, t, q, qd, tau, dtau, method="trapezoid")
     st = jm.observer_init(3)
+    step = jax.jit(jm.observer_step)  # one compiled step (op-by-op dispatch compiles every op)
     for k in range(T):
-        st, rj = jm.observer_step(J, K_O, st, t[k], q[k], qd[k], tau[k], dtau[k])
+        st, rj = step(J, K_O, st, t[k], q[k], qd[k], tau[k], dtau[k])
         np.testing.assert_allclose(r[k], np.asarray(rj), rtol=1e-10, atol=1e-10)
