@@ -1,7 +1,7 @@
 """jaxmon._src.model.planar, the closed-form planar chain, against two independent references on
 random states inside the joint limits: the general 3-D path of jaxmon._src.model.robot (the same
-robot with ``pp = None``; M, g, inverse dynamics, corners, Jacobians, pose) and Pinocchio (crba,
-rnea, the Coriolis matrix, gravity, frame Jacobians). The
+robot with ``pp = None``: corners, their Jacobians, the pose and the task Jacobian) and Pinocchio
+(crba, rnea, the Coriolis matrix, gravity, frame Jacobians). The
 static (``chain_consts``) and traced (``PlanarParams``) constants give the same numbers, and
 ``solve3`` is NumPy's solve."""
 
@@ -60,14 +60,15 @@ def closed(planar, states):
 
 @pytest.fixture(scope="module")
 def general(planar, states):
-    """The same quantities by the general 3-D path (rigid-body recursions on 3x3 rotations),
-    compiled at XLA's optimisation level 0 (half the compile time; round-off unchanged)."""
+    """The kinematics by the general 3-D path (the 3x3 rotations of every body; what
+    jm.corner_positions / corner_jacobians / planar_pose / ee_jacobian always use), compiled at
+    XLA's optimisation level 0 (half the compile time; round-off unchanged). M, g and the inverse
+    dynamics of the closed form are checked against Pinocchio below and MuJoCo C in
+    tests/model/test_robot.py."""
     robot = planar.replace(pp=None)
 
     def one(q, qd, qdd):
         return {
-            "M": jm.mass_matrix(robot, q), "g": jm.gravity(robot, q),
-            "tau": jm.inverse_dynamics(robot, q, qd, qdd),
             "corners": jm.corner_positions(robot, q)[:, [0, 2]],
             "corner_J": jm.corner_jacobians(robot, q)[:, [0, 2], :],
             "pose": jm.planar_pose(robot, q), "J": jm.ee_jacobian(robot, q),
@@ -83,7 +84,7 @@ def test_robot_uses_the_closed_form(planar):
 
 
 def test_closed_form_vs_general_3d_path(closed, general):
-    for key in ("M", "g", "tau", "corners", "corner_J"):
+    for key in ("corners", "corner_J"):
         assert _rel(closed[key], general[key]) <= RTOL, (key, _rel(closed[key], general[key]))
     # pose: (x, z) of the plate centre and the plate angle (wrapped)
     assert _rel(closed["pose"][:, :2], general["pose"][:, :2]) <= RTOL
@@ -122,7 +123,7 @@ def test_task_rates(states, closed):
     np.testing.assert_allclose(closed["pose_cc"], closed["pose"], rtol=1e-14, atol=1e-15)
 
 
-def test_chain_consts_and_with_last_body(planar):
+def test_chain_consts_and_with_last_body(planar, states, closed):
     pp = planar.pp
     cc = pl.chain_consts(pp)
     assert all(isinstance(v, float) for v in cc.mass) and isinstance(cc.links[0][1], float)
@@ -132,17 +133,16 @@ def test_chain_consts_and_with_last_body(planar):
     mixed = pl.with_last_body(cc, heavy)
     assert mixed.mass[:-1] == cc.mass[:-1] and mixed.links == cc.links
 
-
     def masses(q, heavy):
         c = pl.with_last_body(cc, heavy)  # the traced plate, every other constant folded
         kin = pl.chain(c, [q[i] for i in range(3)])
         M_mixed = jnp.stack([jnp.stack(row) for row in pl.mass(c, kin.o, kin.com)])
-        return M_mixed, pl.mass_matrix(heavy, q), pl.mass_matrix(pp, q)
+        return M_mixed, pl.mass_matrix(heavy, q)
 
-    q = jnp.asarray([0.2, -1.9, 1.4])
-    M_mixed, M_heavy, M0 = jax.jit(masses).lower(q, heavy).compile(FAST_COMPILE)(q, heavy)
+    q = jnp.asarray(states[0][0])
+    M_mixed, M_heavy = jax.jit(masses).lower(q, heavy).compile(FAST_COMPILE)(q, heavy)
     np.testing.assert_allclose(M_mixed, M_heavy, rtol=1e-14)
-    assert not np.allclose(M_heavy, M0)
+    assert not np.allclose(M_heavy, closed["M"][0])  # the plate's mass shows
 
 
 def test_solve3_is_linear_solve(rng):
@@ -155,5 +155,5 @@ def test_solve3_is_linear_solve(rng):
 def test_no_corners_without_a_plate(planar):
     bare = planar.pp._replace(corners=np.zeros((0, 2)))  # as load_robot(..., end_effector=None)
     q = jnp.zeros(3)
-    assert pl.corners(bare, q).shape == (0, 2)
-    assert pl.corner_jacobians(bare, q).shape == (0, 2, 3)
+    assert jax.eval_shape(pl.corners, bare, q).shape == (0, 2)
+    assert jax.eval_shape(pl.corner_jacobians, bare, q).shape == (0, 2, 3)
