@@ -14,6 +14,9 @@ experiments), never on import: importing jaxmon changes no global state, and the
   request fits in memory (:func:`check_memory`, with the estimates :func:`sweep_memory`,
   :func:`sensitivity_memory` and :func:`tune_memory`);
 - joining several processes into one run (:func:`init_distributed`, :func:`finish_distributed`).
+
+Importing this module loads no JAX: its functions import JAX when they are called, so that an
+entry point sets the XLA flags, x64 and the CPU device count before JAX's backend starts.
 """
 
 from __future__ import annotations
@@ -26,24 +29,21 @@ import pathlib
 import sys
 from collections.abc import Callable, Sequence
 
+from jaxmon._src.io.results import write_atomic
+
 #: Default persistent compilation cache of the command line (``$JAXMON_CACHE_DIR`` overrides).
 DEFAULT_CACHE_DIR = "~/.cache/jaxmon/jax"
 
 #: XLA flags the entry points add to ``XLA_FLAGS`` (a flag already there keeps its value).
-#: ``--xla_cpu_use_fusion_emitters=false``: XLA's older CPU loop emitter for fusions. Measured on
-#: this 2-core machine (issue 14, runs back to back): the paper sweep (3 tunings, float64)
-#: compiles on an empty cache in 20 s instead of 57 s at load 3-5 (13.6 instead of 17.0 s on a
-#: quieter machine), peak RSS 1.35 GB instead of 2.3 GB, and computes 1.1-1.5x faster; every
-#: verdict, inst / post mode, impact count and impact time identical, the margins within 7e-10
-#: (relative 9e-11: the rounding of another instruction order).
+#: ``--xla_cpu_use_fusion_emitters=false``: XLA's older CPU loop emitter for fusions, which
+#: compiles the sweep's block program faster, in less memory, and runs it faster; every verdict,
+#: mode, impact count and impact time is the same as with the default emitters, the margins
+#: agree to ~1e-10 relative (another instruction order rounds differently).
 #: ``XLA_FLAGS=--xla_cpu_use_fusion_emitters=true`` restores XLA's default emitters (and the
 #: bytes of a results.csv computed without this flag).
 #: ``--xla_cpu_prefer_vector_width=512``: LLVM may use 512-bit vectors (8 float64 lanes) where
-#: the CPU has them (AVX-512; elsewhere the widest it has). Measured on this 2-core AVX-512
-#: machine (issue 14, the plant's closed loop of a 512-scenario block on each core at once,
-#: interleaved pairs): 0.28-0.35 s instead of 0.36-0.46 s; the paper sweep ~6 % faster in four
-#: interleaved pairs (the monitor does not gain); its results.csv byte-identical. Earlier, with
-#: libm's sin / cos in the plant (before ``numerics.sin_cos``), it gained nothing.
+#: the CPU has them (AVX-512; elsewhere the widest it has); the plant's vectorised closed loop
+#: gains from it, the results are byte-identical. The measurements: docs/speed.md.
 XLA_CPU_FLAGS: tuple[str, ...] = (
     "--xla_cpu_use_fusion_emitters=false",
     "--xla_cpu_prefer_vector_width=512",
@@ -162,6 +162,7 @@ def source_digest() -> str:
     sources and model files (every ``*.py``, ``*.toml``, ``*.xml``, ``*.urdf`` of the package,
     path and bytes) and the Panda URDF of the installed example-robot-data, whose geometry and
     inertias the closed loop folds in as constants. Any change of these gives other programs."""
+    # deferred: importing jaxmon.runtime loads no JAX (the entry points configure it first)
     from jaxmon._src.model.robot import panda_urdf_path
 
     root = pathlib.Path(__file__).resolve().parent
@@ -225,8 +226,6 @@ def lower_cached(fn: Callable, args: tuple, what: str | None):
         exp = jax.export.export(jax.jit(flat))(*leaves)
         try:
             data = exp.serialize()
-            from jaxmon._src.io.results import write_atomic
-
             path.parent.mkdir(parents=True, exist_ok=True)
             write_atomic(path, bytes(data))
         except (ImportError, OSError):  # no flatbuffers, or an unwritable cache: not kept

@@ -5,7 +5,7 @@
 - :func:`safe_norm`: a 2-norm whose gradient is finite at 0 (optax's ``safe_norm``);
 - :func:`sin_cos`: sin and cos of float64 angles from one range reduction and two polynomials,
   in vectorisable operations (XLA on CPU calls the C library's scalar ``sin`` / ``cos`` once
-  per element: 14 % of a sweep block's run time, measured with ``perf``).
+  per element, a large share of a sweep block's run time; docs/speed.md).
 """
 
 from __future__ import annotations

@@ -9,7 +9,8 @@ from typing import Any
 import numpy as np
 
 
-def _finite(x: np.ndarray, what: str) -> None:
+def check_finite(x: np.ndarray, what: str) -> None:
+    """ValueError naming the first non-finite entry of ``x`` (called ``what``)."""
     bad = ~np.isfinite(x)
     if bad.any():
         idx = tuple(int(i) for i in np.argwhere(bad)[0])
@@ -17,11 +18,12 @@ def _finite(x: np.ndarray, what: str) -> None:
         raise ValueError(f"{what}[{where}] = {float(x[idx])!r}; allowed: finite values only")
 
 
-def _check_time(t: Any, what: str = "t") -> np.ndarray:
+def check_time(t: Any, what: str = "t") -> np.ndarray:
+    """Sample times as a [T] float array: finite and strictly increasing (ValueError otherwise)."""
     t = np.asarray(t, dtype=float)
     if t.ndim != 1 or t.shape[0] < 1:
         raise ValueError(f"{what} has shape {t.shape}; allowed: [T] with T >= 1")
-    _finite(t, what)
+    check_finite(t, what)
     d = np.diff(t)
     if (d <= 0).any():
         k = int(np.argmax(d <= 0)) + 1
@@ -32,15 +34,17 @@ def _check_time(t: Any, what: str = "t") -> np.ndarray:
     return t
 
 
-def _check_signal(x: Any, what: str, shape: tuple) -> np.ndarray:
+def check_signal(x: Any, what: str, shape: tuple) -> np.ndarray:
+    """A signal as a finite float array of ``shape`` (ValueError naming ``what`` otherwise)."""
     x = np.asarray(x, dtype=float)
     if x.shape != shape:
         raise ValueError(f"{what} has shape {x.shape}; allowed: {shape} (like r: [T, n])")
-    _finite(x, what)
+    check_finite(x, what)
     return x
 
 
-def _check_rb(r_b: Any, n: int) -> list[float]:
+def check_rb(r_b: Any, n: int) -> list[float]:
+    """The detection threshold r_b (eq. 9) as n floats > 0 (a scalar broadcast; inf: never)."""
     rb = np.asarray(r_b, dtype=float)
     if rb.ndim == 0:
         rb = np.full(n, float(rb))
@@ -52,7 +56,7 @@ def _check_rb(r_b: Any, n: int) -> list[float]:
     return rb.tolist()
 
 
-def _sample(x: Any, n: int, what: str) -> list[float]:
+def check_sample(x: Any, n: int, what: str) -> list[float]:
     """One sample as a list of n finite floats (ValueError otherwise)."""
     if type(x) is np.ndarray and x.ndim == 1 and x.dtype.kind == "f":
         v = x.tolist()

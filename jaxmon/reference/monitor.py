@@ -5,7 +5,7 @@ eq. (15)-(16) and the classifier eq. (10)-(12), (17)-(18), Algorithm 1, written 
 jaxmon's JAX code (nothing here imports it). A robot's 1 kHz loop would run :class:`Monitor`;
 :func:`run_monitor` runs the very same per-sample step over a recorded log.
 
-Exactly this reading of the paper (issue 3), sample index k = 0, 1, ..., T - 1:
+Exactly this reading of the paper, sample index k = 0, 1, ..., T - 1:
 
 - Detector: dr_k = (r_k - r_{k-1}) / (t_k - t_{k-1}) for k >= 1, dr_0 = 0 (eq. 8). Step k >= 1
   is an impact time iff for some joint i, |dr_{k,i}| >= r_b,i and |dr_{k-1,i}| < r_b,i (eq. 9).
@@ -51,7 +51,7 @@ from typing import Any
 
 import numpy as np
 
-from jaxmon.reference._checks import _check_rb, _check_signal, _check_time, _finite, _sample
+from jaxmon.reference._checks import check_finite, check_rb, check_sample, check_signal, check_time
 from jaxmon.reference.observer import MomentumObserver
 from jaxmon.reference.robot import RobotModel
 from jaxmon.reference.tuning import as_tuning, e_m_per_joint
@@ -91,12 +91,12 @@ def detect_impacts(t: Any, r: Any, r_b: Any) -> np.ndarray:
         r: [T, n] observer residuals.
         r_b: detection bound, scalar or [n], > 0.
     """
-    t = _check_time(t)
+    t = check_time(t)
     r = np.asarray(r, dtype=float)
     if r.ndim != 2 or r.shape[0] != t.shape[0]:
         raise ValueError(f"r has shape {r.shape}; allowed: [T, n] with T = {t.shape[0]}")
-    _finite(r, "r")
-    rb = np.asarray(_check_rb(r_b, r.shape[1]))
+    check_finite(r, "r")
+    rb = np.asarray(check_rb(r_b, r.shape[1]))
     dr = np.zeros_like(r)
     dr[1:] = (r[1:] - r[:-1]) / (t[1:] - t[:-1])[:, None]  # eq. (8)
     over = np.abs(dr) >= rb
@@ -126,7 +126,7 @@ def envelope(x: Any, window: int, decay: float, dt: Any) -> tuple[np.ndarray, np
         x = x[:, None]
     if x.ndim != 2 or x.shape[0] < 1:
         raise ValueError(f"x has shape {x.shape}; allowed: [T, n] or [T] with T >= 1")
-    _finite(x, "x")
+    check_finite(x, "x")
     if int(window) != window or window < 0:
         raise ValueError(f"window = {window!r}; allowed: an integer >= 0")
     window = int(window)
@@ -138,7 +138,7 @@ def envelope(x: Any, window: int, decay: float, dt: Any) -> tuple[np.ndarray, np
     dts = np.full(T, float(dts)) if dts.ndim == 0 else dts
     if dts.shape != (T,):
         raise ValueError(f"dt has shape {dts.shape}; allowed: a scalar or [{T}]")
-    _finite(dts[1:], "dt[1:]")
+    check_finite(dts[1:], "dt[1:]")
     if T > 1 and ((dts[1:] <= 0).any() or (decay * dts[1:] >= 1).any()):
         k = int(np.argmax((dts[1:] <= 0) | (decay * dts[1:] >= 1))) + 1
         raise ValueError(f"dt[{k}] = {float(dts[k])!r}; allowed: dt > 0 with decay * dt < 1")
@@ -197,13 +197,13 @@ class Monitor:
         qd_ = np.asarray(q_d, dtype=float)
         if qd_.ndim != 1 or qd_.shape[0] < 1:
             raise ValueError(f"q_d has shape {qd_.shape}; allowed: [n] with n >= 1")
-        _finite(qd_, "q_d")
+        check_finite(qd_, "q_d")
         self.n = n = qd_.shape[0]
         self.q_d = qd_.tolist()
         self.t_d = float(t_d)
         if not math.isfinite(self.t_d):
             raise ValueError(f"t_d = {t_d!r}; allowed: a finite time")
-        self.r_b = _check_rb(r_b, n)
+        self.r_b = check_rb(r_b, n)
         self.observer = None
         if (robot is None) != (K_O is None):
             raise ValueError("give both robot and K_O (observer included) or neither")
@@ -271,6 +271,11 @@ class Monitor:
         """[n] upper envelope of e_vel at the last sample."""
         return np.array(self._ub)
 
+    @property
+    def e_m(self) -> np.ndarray:
+        """[n] the tuning's e_m per joint (eq. 17) [rad/s]."""
+        return np.array(self._e_m)
+
     def update(self, t: float, r: Any, q: Any, qd: Any, qd_d: Any) -> Mode:
         """Feed one sample (t, r, q, qd, qd_d); returns the Impact verdict.
 
@@ -287,8 +292,8 @@ class Monitor:
                 f"t = {t!r}: dt = {t - self.t_prev!r} gives a * dt >= 1; allowed: a * dt < 1"
             )
         self._step(
-            t, _sample(r, n, "r"), _sample(q, n, "q"), _sample(qd, n, "qd"),
-            _sample(qd_d, n, "qd_d"),
+            t, check_sample(r, n, "r"), check_sample(q, n, "q"), check_sample(qd, n, "qd"),
+            check_sample(qd_d, n, "qd_d"),
         )  # fmt: skip
         return _MODES[self._impact]
 
@@ -302,9 +307,9 @@ class Monitor:
             raise ValueError(f"t = {t!r}; allowed: finite and > the previous t {self.t_prev!r}")
         if self.k and self.tuning.a * (t - self.t_prev) >= 1.0:
             raise ValueError(f"t = {t!r}: a * dt >= 1; allowed: a * dt < 1")
-        q, qd = _sample(q, n, "q"), _sample(qd, n, "qd")
-        tau_J, dtau_J = _sample(tau_J, n, "tau_J"), _sample(dtau_J, n, "dtau_J")
-        qd_d = _sample(qd_d, n, "qd_d")
+        q, qd = check_sample(q, n, "q"), check_sample(qd, n, "qd")
+        tau_J, dtau_J = check_sample(tau_J, n, "tau_J"), check_sample(dtau_J, n, "dtau_J")
+        qd_d = check_sample(qd_d, n, "qd_d")
         r = self.observer.update(t, q, qd, tau_J, dtau_J, check=False)
         self._step(t, r, q, qd, qd_d)
         return _MODES[self._impact]
@@ -453,15 +458,15 @@ def run_monitor(
             invalid tuning, naming the argument and the index.
     """
     tp = as_tuning(tuning)
-    t = _check_time(t)
+    t = check_time(t)
     r = np.asarray(r, dtype=float)
     if r.ndim != 2 or r.shape[0] != t.shape[0] or r.shape[1] < 1:
         raise ValueError(f"r has shape {r.shape}; allowed: [T, n] with T = len(t) = {len(t)}")
     shape = r.shape
-    r = _check_signal(r, "r", shape)
-    q = _check_signal(q, "q", shape)
-    qd = _check_signal(qd, "qd", shape)
-    qd_d = _check_signal(qd_d, "qd_d", shape)
+    r = check_signal(r, "r", shape)
+    q = check_signal(q, "q", shape)
+    qd = check_signal(qd, "qd", shape)
+    qd_d = check_signal(qd_d, "qd_d", shape)
     if np.shape(q_d) != (shape[1],):
         raise ValueError(f"q_d has shape {np.shape(q_d)}; allowed: ({shape[1]},) like r[k]")
     if t.shape[0] > 1:

@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from jaxmon.reference._checks import _check_signal, _check_time, _sample
+from jaxmon.reference._checks import check_sample, check_signal, check_time
 from jaxmon.reference.robot import RobotModel, fast_momentum_terms, load_robot
 
 __all__ = ["MomentumObserver", "momentum_observer"]
@@ -80,8 +80,8 @@ class MomentumObserver:
             t = float(t)
             if not math.isfinite(t) or t <= self.t_prev:
                 raise ValueError(f"t = {t!r}; allowed: finite and > the previous t {self.t_prev}")
-            q, qd = _sample(q, n, "q"), _sample(qd, n, "qd")
-            tau_J, dtau_J = _sample(tau_J, n, "tau_J"), _sample(dtau_J, n, "dtau_J")
+            q, qd = check_sample(q, n, "q"), check_sample(qd, n, "qd")
+            tau_J, dtau_J = check_sample(tau_J, n, "tau_J"), check_sample(dtau_J, n, "dtau_J")
         p, ctqd, g = self._terms(q, qd)
         # f = tau_J + D K^-1 dtau_J + C^T qd - g, eq. (6)
         f = [
@@ -127,10 +127,10 @@ def momentum_observer(
 ) -> np.ndarray:
     """Residuals r [T, n] of the discrete momentum observer (see :class:`MomentumObserver`)."""
     obs = MomentumObserver(robot, K_O, method)
-    t = _check_time(t)
+    t = check_time(t)
     shape = (t.shape[0], obs.n)
     arrs = [
-        _check_signal(x, w, shape).tolist()
+        check_signal(x, w, shape).tolist()
         for x, w in ((q, "q"), (qd, "qd"), (tau_J, "tau_J"), (dtau_J, "dtau_J"))
     ]
     out = np.empty(shape)

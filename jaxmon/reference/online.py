@@ -243,8 +243,8 @@ class OnlineMonitor:
     def _on_envelope(self, t: float) -> None:
         """Record the joints whose envelope excluded 0 by more than e_m (17) (e_m,i per joint)."""
         j = len(self.impact_times)
-        for i, (lo, hi, e_m) in enumerate(zip(self.monitor._lb, self.monitor._ub,
-                                               self.monitor._e_m)):
+        m = self.monitor
+        for i, (lo, hi, e_m) in enumerate(zip(m.lb.tolist(), m.ub.tolist(), m.e_m.tolist())):
             name = self.joint_names[i]
             if lo - e_m > 0.0:
                 v, side = lo - e_m, f"lb - e_m = {lo - e_m:.4g} rad/s > 0"
@@ -379,7 +379,7 @@ def classify_log(log: Any, tuning: Any, record: bool = False) -> tuple[OnlineMon
         except ValueError as exc:
             raise ValueError(f"sample {k}: {exc}") from None
         if record:
-            trace["lb"][k] = mon.monitor._lb
-            trace["ub"][k] = mon.monitor._ub
+            trace["lb"][k] = mon.monitor.lb
+            trace["ub"][k] = mon.monitor.ub
             trace["detected"][k] = mon.monitor.detected
     return mon, trace

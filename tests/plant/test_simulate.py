@@ -22,7 +22,7 @@ from jaxmon._src.plant import rfj
 from jaxmon._src.plant.simulate import (
     STATUS_INVALID,
     STATUS_OK,
-    _robot,
+    config_robot,
     initial_state,
     plant_params,
 )
@@ -97,7 +97,7 @@ def _detections(log) -> np.ndarray:
 @pytest.fixture(scope="module")
 def free_plant():
     """Plant with the surface 1 m below (no contact), damping off, and a moving start state."""
-    robot = _robot(CFG)
+    robot = config_robot(CFG)
     sc = jm.Scenario(z_offset=-1.0)
     p = plant_params(robot, sc, CFG)
     p = p._replace(D=jnp.zeros_like(p.D), k_c=jnp.zeros_like(p.k_c))

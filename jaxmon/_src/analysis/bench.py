@@ -1,6 +1,6 @@
 """``jaxmon bench``: the paper sweep's speed against MuJoCo C, the NumPy reference and MJX.
 
-A benchmark, not a test: it measures, in one run on this machine,
+A benchmark, not a test: it measures, in one run on the machine it runs on,
 
 - jaxmon: :func:`jaxmon._src.analysis.sweep` of the paper grid (7161 scenarios, default) with the tunings
   fig7a, fig7b, fig7c, exactly as ``jaxmon sweep --grid paper --tuning fig7a fig7b fig7c`` runs
@@ -27,9 +27,9 @@ reduced element, a conditional's costliest branch) and multiplies every while bo
 trip count (the 1 kHz scans, the plant substeps). With all trip counts set to 1 it reproduces
 XLA's own number (checked on every run: ``flops_xla`` vs ``flops_once``).
 
-Run ``jaxmon bench`` (about 1.5 minutes on 2 idle cores) or ``jaxmon bench --quick`` (small grid, tiny
-comparisons, well under a minute: a smoke test of the code, not a measurement). The machine's
-load average is recorded before and after; measure on an idle machine.
+Run ``jaxmon bench`` (a few minutes) or ``jaxmon bench --quick`` (small grid, tiny comparisons:
+a smoke test of the code, not a measurement). The machine's load average is recorded before and
+after; measure on an idle machine.
 """
 
 from __future__ import annotations
@@ -69,8 +69,8 @@ from jaxmon._src.model.scenario import Scenario, SimConfig
 
 #: tunings of the paper's Fig. 7 (the sweep classifies each scenario with all of them)
 TUNINGS = ("fig7a", "fig7b", "fig7c")
-#: fp64 peak per core [FLOP/s]: 2 AVX-512 FMA units x 8 doubles x 2 flops x ~2.6 GHz (the issue's
-#: 166 GFLOP/s for this 2-core machine); float32 doubles it
+#: fp64 peak per core [FLOP/s] of an AVX-512 core: 2 FMA units x 8 doubles x 2 flops x ~2.6 GHz;
+#: float32 doubles it
 PEAK_FP64_PER_CORE = 83e9
 #: NumPy reference scenarios (alpha_deg, x_imp, beta_deg) on the paper grid
 REFERENCE_SCENARIOS = ((90.0, 0.30, 0.0), (70.0, 0.24, -6.0), (110.0, 0.36, 8.0))
@@ -301,8 +301,8 @@ def measure(grid: str = "paper", n_cpu: int | None = None, quick: bool = False,
               f"{', float32' if float32 else ''}) ...", file=sys.stderr, flush=True)
         result["jaxmon"]["float64_cold"] = _run_worker(spec("cold", "float64", flops=True), n_cpu, timeout)
         result["jaxmon"]["float64_warm"] = _run_worker(spec("warm", "float64"), n_cpu, timeout)
-        # the same sweep with the default params baked in as constants (the program before
-        # jm.Params): the cost of traced physical parameters
+        # the same sweep with the default params baked in as constants instead of traced
+        # inputs: the cost of traced physical parameters
         result["jaxmon"]["float64_folded"] = _run_worker(
             spec("folded", "float64", fold_params=True), n_cpu, timeout)
         if float32:

@@ -1,4 +1,4 @@
-"""Cross-check of jaxmon's plant and contact dynamics against MuJoCo C and MJX (issue 7).
+"""Cross-check of jaxmon's plant and contact dynamics against MuJoCo C and MJX.
 
 The scenes are ``jaxmon._src.model.mjcf``'s generated MJCF (``models/panda_planar_scene.xml`` rigid,
 ``models/panda_planar_flexible_scene.xml`` RFJ): the same URDF inertias, the plate as a box
@@ -88,7 +88,7 @@ SCENARIOS = (
 
 #: tolerances (absolute) and why
 TOL = {
-    "free": (1e-6, "rad", "same ODE and integrator: round-off (issue 7: ~integration error)"),
+    "free": (1e-6, "rad", "same ODE and integrator: round-off (tolerance ~ integration error)"),
     "free_mjx": (1e-6, "rad", "same ODE and integrator, MJX float64"),
     "t_contact": (H * 1.01, "s", "identical trajectories before contact: one plant step"),
     "corner": (0.0, "-", "same corner"),

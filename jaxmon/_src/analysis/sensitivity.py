@@ -30,6 +30,7 @@ from jaxmon._src.analysis.margin import default_config, margin, max_window_of
 from jaxmon._src.model.params import astype, resolve
 from jaxmon._src.model.scenario import Scenario, SimConfig
 from jaxmon._src.monitor.tuning import TUNING_FIELDS, Tuning
+from jaxmon.runtime import sensitivity_memory
 
 #: Float fields of a scenario (differentiated), in order.
 SCENARIO_FLOAT_FIELDS = tuple(f.name for f in dataclasses.fields(Scenario) if f.name != "seed")
@@ -55,7 +56,9 @@ class MarginGrad(NamedTuple):
     d_params: Any = None
 
 
-def _split(scenario: Scenario, tuning: Tuning, dtype):
+def split_floats(scenario: Scenario, tuning: Tuning, dtype) -> tuple[dict, dict]:
+    """The float fields of ``scenario`` and ``tuning`` as two dicts of ``dtype`` arrays: the
+    arguments a margin is differentiated with respect to (seed, m_max, m_c stay apart)."""
     sf = {f: jnp.asarray(getattr(scenario, f), dtype) for f in SCENARIO_FLOAT_FIELDS}
     tf = {f: jnp.asarray(getattr(tuning, f), dtype) for f in TUNING_FLOAT_FIELDS}
     return sf, tf
@@ -93,7 +96,7 @@ def margin_and_grad(
 
 @functools.partial(jax.jit, static_argnames=("temperature", "config", "max_window"))
 def _value_and_grad(tuning, scenario, params, temperature, config, max_window):
-    sf, tf = _split(scenario, tuning, config.jdtype)
+    sf, tf = split_floats(scenario, tuning, config.jdtype)
     pr = astype(params, config.jdtype)
     f = functools.partial(
         _margin_of, scenario=scenario, tuning=tuning, temperature=temperature, config=config,
@@ -152,8 +155,6 @@ def check_sensitivity_memory(n_points: int, n_tunings: int, block: int, config: 
     Raises:
         ValueError: one line with the request's size (grid points, tunings, block, steps).
     """
-    from jaxmon.runtime import sensitivity_memory
-
     n_steps = config.n_steps
     need = sensitivity_memory(n_points, n_tunings, block, n_steps,
                               np.dtype(config.jdtype).itemsize)

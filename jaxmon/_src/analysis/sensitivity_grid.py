@@ -37,8 +37,9 @@ import numpy as np
 from jaxmon._src.analysis.batching import even_block, map_sequential
 from jaxmon._src.analysis.grids import Grid
 from jaxmon._src.analysis.margin import margin_parts, max_window_of
-from jaxmon._src.analysis.sensitivity import _split, boundary, check_sensitivity_memory
+from jaxmon._src.analysis.sensitivity import boundary, check_sensitivity_memory, split_floats
 from jaxmon._src.io.results import Table, write_atomic
+from jaxmon._src.model.params import astype, leaves, parse_name, resolve
 from jaxmon._src.model.scenario import Scenario, SimConfig
 from jaxmon._src.monitor.tuning import Tuning
 from jaxmon._src.plant.simulate import STATUS_NAMES, simulate
@@ -88,7 +89,7 @@ def _value_grad_aux(tuning: Tuning, scenario: Scenario, params, temperature: flo
                     config: SimConfig, max_window: int):
     """mu, d mu / d(float fields, params), (status, decided) of one scenario (cf.
     ``margin_and_grad``)."""
-    sf, tf = _split(scenario, tuning, config.jdtype)
+    sf, tf = split_floats(scenario, tuning, config.jdtype)
 
     def f(sf, tf, pr):
         s = Scenario(seed=scenario.seed, **sf)
@@ -111,8 +112,6 @@ def _chunk(tuning, scenarios, params, temperature, config, max_window):
 def wrt_columns(names, params) -> list[tuple[str, str, int | None]]:
     """(CSV column, leaf path, index) of every ``--wrt`` name: an array leaf without an index
     gives one column per entry. ValueError naming an unknown leaf and the allowed ones."""
-    from jaxmon._src.model.params import leaves, parse_name
-
     out = []
     lv = leaves(params)
     for name in names:
@@ -173,8 +172,6 @@ def grid_sensitivity(tunings: list[tuple[str, Tuning]], grid: Grid, temperature:
         ValueError: a pass too big for memory (one line with its size), before anything is
             allocated (:func:`jaxmon._src.analysis.sensitivity.check_sensitivity_memory`).
     """
-    from jaxmon._src.model.params import astype, leaves, resolve
-
     params = astype(resolve(params, config), config.jdtype)
     extra = wrt_columns(wrt, params)
     pts = grid.points()

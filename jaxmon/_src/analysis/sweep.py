@@ -15,8 +15,8 @@ program (a vmapped block) is traced once and compiled once per device used (as m
 least :data:`jaxmon.runtime.MIN_BLOCKS_PER_DEVICE` blocks each), and the blocks go to the
 devices round-robin, dispatched asynchronously (:func:`jaxmon._src.analysis.batching.run_chunks`, the batching
 engine of every batched pass). The program, and with it every result bit, is the same for any
-device count (an SPMD ``shard_map`` program is compiled differently for 1 and N devices, which
-showed in the last bits once the physical numbers became traced inputs).
+device count (an SPMD ``shard_map`` program is compiled differently for 1 and N devices, and with
+the physical numbers as traced inputs its results then differ in the last bits).
 
 Seeds: seed 0 is the noise-free nominal run; seed s > 0 switches on the sensor noise levels
 (``Params.noise``, see :func:`jaxmon._src.model.params.scenario_with_noise`) with PRNG key s.
@@ -51,6 +51,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxmon import __version__
 from jaxmon._src.analysis import batching
 from jaxmon._src.analysis.grids import GRID_NAMES, Grid, get_grid
 from jaxmon._src.analysis.margin import margin_parts
@@ -175,8 +176,8 @@ def sweep_block(block: Scenario, tunings: Tuning, params: Params | None, config:
     The sweep compiles this single-device program once per device it uses and sends each block
     to a device round-robin. The program, and with it every result bit, is therefore the same
     for any device count: an SPMD program over a mesh (``shard_map``) is compiled differently
-    for 1 and for N devices, which changed the last bits of the results once the physical
-    numbers became traced inputs (``jm.Params``).
+    for 1 and for N devices, and with the physical numbers as traced inputs (``jm.Params``)
+    its results then differ in the last bits.
     """
     TRACES["chunk"] += 1
     if folded is not None:  # concrete arrays: constants of the program
@@ -628,7 +629,7 @@ def sweep(
         "compile_s": compile_s,
         "programs": dict(programs),
         "scenarios_per_s": None,
-        "jaxmon_version": _version(),
+        "jaxmon_version": __version__,
         "git_commit": _git_commit(),
         "counts": {name: int((status == code).sum()) for code, name in enumerate(STATUS_NAMES)},
         "jax_version": jax.__version__,
@@ -648,12 +649,6 @@ def sweep(
     if out_path is not None and write_outputs and p_idx == 0:
         write_atomic(out_path / "run.json", (json.dumps(info, indent=1) + "\n").encode())
     return result
-
-
-def _version() -> str:
-    from jaxmon import __version__
-
-    return __version__
 
 
 def _title(grid: Grid, seeds: int, config: SimConfig) -> str:

@@ -1,4 +1,4 @@
-"""Batch tuning of the classifier's thresholds to a wanted sensitivity band (issue 6).
+"""Batch tuning of the classifier's thresholds to a wanted sensitivity band.
 
 The paper tunes Algorithm 1 by hand ("there is no systematic approach to tune the classifier").
 :func:`tune` finds a tuning under which a scenario grid is 100 % Expected for |beta| <= band and

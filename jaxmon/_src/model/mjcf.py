@@ -26,7 +26,7 @@ cross-checks against jaxmon's own model rely on):
   Without a plate, site ``ee`` sits at the flange (``panda_link8``), as ``robot.ee_pose``.
 
 The model is built in stages on an ``mujoco.MjSpec`` (``panda_spec``), then compiled
-(``compile_spec``). Later scenes (issue 7: a rotor body per flexible joint, a tiltable impact
+(``compile_spec``). The contact scenes (a rotor body per flexible joint, a tiltable impact
 platform) are further stages that edit the spec before compiling; ``MjInfo`` records the
 addresses that the comparisons need, so they keep working when dofs are added.
 """
@@ -284,7 +284,7 @@ def panda_mjmodel(
 
 
 # --------------------------------------------------------------------------------------------
-# Issue 7: the planar Panda contact scene (flexible or rigid joints, tiltable impact platform)
+# The planar Panda contact scene (flexible or rigid joints, tiltable impact platform)
 # --------------------------------------------------------------------------------------------
 
 #: scene variants: "flexible" (RFJ, eq. 1: a rotor per joint) and "rigid" (M + B / (1 + k_T))

@@ -29,6 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxmon import models
+from jaxmon._src.model import planar
 from jaxmon._src.pytree import pytree_dataclass, static_field
 
 ROBOT_NAMES = ("panda", "panda_planar")
@@ -320,26 +321,24 @@ def _build_robot(name: str, end_effector: str | None) -> Robot:
     for i in range(n):
         R = R @ T_fixed[i][:3, :3]
         world_axes.append(R @ axes[i])
-    planar = bool(all(abs(abs(world_axes[0] @ a) - 1.0) < 1e-12 for a in world_axes))
+    is_planar = bool(all(abs(abs(world_axes[0] @ a) - 1.0) < 1e-12 for a in world_axes))
 
     f64 = lambda x: jnp.asarray(np.asarray(x, float), jnp.float64)  # noqa: E731
     pp = None
-    if planar:
-        from jaxmon._src.model import planar as _planar
-
-        pp_np = _planar.from_robot_arrays(
+    if is_planar:
+        pp_np = planar.from_robot_arrays(
             np.stack(T_fixed), np.stack(axes), [b.mass for b in bodies],
             np.stack([b.com for b in bodies]), np.stack([b.inertia for b in bodies]),
             T_ee, corners, GRAVITY,
         )
-        pp = _planar.PlanarParams(*(f64(x) for x in pp_np))
+        pp = planar.PlanarParams(*(f64(x) for x in pp_np))
     return Robot(
         name=name,
         joint_names=tuple(active),
         locked=tuple(sorted(locked.items())),
         n=n,
         end_effector=end_effector,
-        planar=planar,
+        planar=is_planar,
         T_fixed=f64(np.stack(T_fixed)),
         axis=f64(np.stack(axes)),
         mass=f64([b.mass for b in bodies]),
@@ -457,8 +456,6 @@ def coriolis_transpose_qd(robot: Robot, q: jax.Array, qd: jax.Array) -> jax.Arra
     q = check_q(robot, q)
     qd = check_q(robot, qd, "qd")
     if _use_planar(robot):
-        from jaxmon._src.model import planar
-
         return planar.coriolis_transpose_qd(robot.pp, q, qd)
     return jax.grad(lambda x: 0.5 * qd @ mass_matrix(robot, x) @ qd)(q)
 
@@ -510,8 +507,6 @@ def mass_matrix(robot: Robot, q: jax.Array) -> jax.Array:
     """
     q = check_q(robot, q)
     if _use_planar(robot):
-        from jaxmon._src.model import planar
-
         return planar.mass_matrix(robot.pp, q)
     return mass_matrix_3d(robot, q)
 
@@ -520,8 +515,6 @@ def gravity(robot: Robot, q: jax.Array) -> jax.Array:
     """Gravity torques g(q) [n] (eq. 1: M qdd + C qd + g = tau)."""
     q = check_q(robot, q)
     if _use_planar(robot):
-        from jaxmon._src.model import planar
-
         return planar.gravity(robot.pp, q)
     return gravity_3d(robot, q)
 
@@ -532,8 +525,6 @@ def inverse_dynamics(robot: Robot, q: jax.Array, qd: jax.Array, qdd: jax.Array) 
     qd = check_q(robot, qd, "qd")
     qdd = check_q(robot, qdd, "qdd")
     if _use_planar(robot):
-        from jaxmon._src.model import planar
-
         return planar.inverse_dynamics(robot.pp, q, qd, qdd)
     return inverse_dynamics_3d(robot, q, qd, qdd)
 

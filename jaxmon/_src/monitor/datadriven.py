@@ -40,6 +40,8 @@ from typing import Any
 import numpy as np
 
 from jaxmon._src.io.robot_log import RATE_TOL, LogError, RobotLog
+from jaxmon.reference.monitor import detect_impacts
+from jaxmon.reference.observer import momentum_observer
 
 __all__ = [
     "REFERENCE_FORMAT",
@@ -113,9 +115,6 @@ class Reference:
 
 def first_impact_index(log: RobotLog) -> int | None:
     """Index of the log's first detected impact (eq. 6-9, as ``jaxmon monitor``), or None."""
-    from jaxmon.reference.monitor import detect_impacts
-    from jaxmon.reference.observer import momentum_observer
-
     r = momentum_observer(log.robot, log.K_O, log.t, log.q, log.dq, log.tau_J, log.dtau_J)
     hit = np.flatnonzero(detect_impacts(log.t, r, log.r_b))
     return int(hit[0]) if hit.size else None

@@ -1,6 +1,6 @@
 """Impact detector on the residual's numerical derivative, eq. (8)-(9).
 
-Exactly this reading of the paper (issue 3):
+Exactly this reading of the paper:
 
 - dr_k = (r_k - r_{k-1}) / (t_k - t_{k-1}) for k >= 1 (eq. 8) and dr_0 = 0;
 - step k >= 1 is an impact time iff for some joint i: |dr_{k,i}| >= r_b,i and

@@ -1,6 +1,6 @@
 """Causal signal envelope filter, eq. (15)-(16).
 
-For a signal x_k in R^n, window m and decay rate a (issue 3's reading):
+For a signal x_k in R^n, window m and decay rate a (this reading of the paper):
 
 - lb_0 = ub_0 = x_0;
 - for k >= 1: x_min,k / x_max,k = element-wise min / max over the samples

@@ -6,7 +6,7 @@ be ``jax.vmap``-ed, e.g. to classify one simulation with many tunings or to grid
 ``m_max`` / ``m_c``. Because ``m_max`` may be traced, the envelope's shift register capacity is a
 separate static argument (``max_window`` of :func:`jaxmon.run_monitor`).
 
-Per-joint e_m (issue 15): ``e_m`` is one number for every joint, or ``[n]``, one per joint
+Per-joint e_m: ``e_m`` is one number for every joint, or ``[n]``, one per joint
 (a TOML list ``e_m = [0.1, 0.1, 0.2]``; a Python list or tuple is turned into a float array).
 Eq. (17) then reads lb_k,i - e_m,i <= 0 <= ub_k,i + e_m,i for every joint i. A tuning is
 per-joint when ``e_m`` has one axis more than ``m_max`` (``[n]`` alone, ``[B, n]`` in a batch);

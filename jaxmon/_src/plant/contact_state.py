@@ -9,7 +9,12 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import jax.numpy as jnp
 import numpy as np
+
+from jaxmon._src.model import planar
+from jaxmon._src.model.impact_map import contact_normal_jacobian, impact_map
+from jaxmon._src.plant.trajectory import planar_chain
 
 
 class ContactCompletion(NamedTuple):
@@ -80,12 +85,6 @@ def impact_sequence_error(robot, params, log, beta_deg: float, t_full: float, wi
     ``window`` [s] after ``t_full`` (``ContactCompletion.t_full``); ``robot`` is the plant's (no
     model error: the believed one), ``log`` ONE scenario's noise-free log.
     """
-    import jax.numpy as jnp
-
-    from jaxmon._src.model import planar
-    from jaxmon._src.model.impact_map import contact_normal_jacobian, impact_map
-    from jaxmon._src.plant.simulate import planar_chain
-
     t = np.asarray(log.t)
     F = np.asarray(log.contact_force)
     touching = F.max(axis=1) > 1.0

@@ -28,6 +28,7 @@ from jaxmon._src.model.params import Params, astype, planar_params, resolve, val
 from jaxmon._src.model.robot import Robot, load_robot
 from jaxmon._src.model.scenario import DEG, Scenario, SimConfig
 from jaxmon._src.monitor.detector import detector_init, detector_step
+from jaxmon._src.monitor.monitor import run_monitor
 from jaxmon._src.monitor.observer import observer_init, observer_step
 from jaxmon._src.plant import rfj
 from jaxmon._src.plant.contact import surface_normal_xz
@@ -136,7 +137,9 @@ def initial_state(robot: Robot, p: rfj.PlantParams, q0: jax.Array) -> rfj.PlantS
     return rfj.PlantState(q0, z, q0 + g0 / p.K, z)
 
 
-def _robot(config: SimConfig) -> Robot:
+def config_robot(config: SimConfig) -> Robot:
+    """The robot model of ``config.robot`` in the config's float dtype (the URDF's, before
+    ``Params.believed`` / ``Params.world`` replace its joint model)."""
     return load_robot(config.robot).astype(config.jdtype)
 
 
@@ -159,7 +162,7 @@ def closed_loop(scenario: Scenario, config: SimConfig, params: Params | None = N
     """
     params = resolve(params, config)
     params = astype(params, config.jdtype)
-    robot0 = _robot(config)
+    robot0 = config_robot(config)
     robot = believed_robot(robot0, params, config)  # the nominal model: plan, control, observer
     dtype = config.jdtype
     chain = planar_chain(robot)
@@ -326,8 +329,6 @@ def classify(tuning, log: Log, *, max_window: int | None = None):
     ``verdict``, ``margin`` ...). A log whose ``status`` is not ok should not be classified: a
     sweep reports such scenarios as diverged / invalid instead.
     """
-    from jaxmon._src.monitor.monitor import run_monitor
-
     return run_monitor(
         tuning, log.t, log.r, log.q, log.qd, log.qd_d, log.t_d, log.q_d_impact, log.r_b,
         max_window=max_window,

@@ -34,7 +34,8 @@ import numpy as np
 
 from jaxmon._src.model import planar
 from jaxmon._src.model.impact_map import contact_normal_jacobian, impact_map
-from jaxmon._src.model.robot import Robot
+from jaxmon._src.model.params import resolve
+from jaxmon._src.model.robot import Robot, load_robot
 from jaxmon._src.model.scenario import DEG, Scenario, SimConfig
 
 
@@ -61,8 +62,6 @@ def _xz(v: np.ndarray) -> np.ndarray:
 
 @functools.lru_cache(maxsize=None)
 def _planar_chain_cached(name: str, ee: str | None) -> PlanarChain:
-    from jaxmon._src.model.robot import load_robot
-
     robot = load_robot(name, ee)
     if not robot.planar or robot.n != 3:
         raise ValueError(f"robot {robot.name!r} is not the 3-joint planar model")
@@ -185,8 +184,6 @@ def plan(robot: Robot, scenario: Scenario, config: SimConfig, params: Any = None
         config: dtype.
         params: ``jm.Params`` (its task and control.k_T); None: the defaults.
     """
-    from jaxmon._src.model.params import resolve
-
     params = resolve(params, config)
     task = params.task
     chain = planar_chain(robot)
