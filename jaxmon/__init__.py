@@ -134,7 +134,9 @@ _MODULE_EXPORTS: dict[str, tuple[str, ...]] = {
         "inverse_dynamics", "load_robot", "mass_matrix", "planar_pose",
     ),
     "_src.model.scenario": ("Scenario", "SimConfig"),
-    "_src.analysis.sensitivity": ("Boundary", "MarginGrad", "boundary", "margin_and_grad", "sensitivity"),
+    "_src.analysis.sensitivity": (
+        "Boundary", "MarginGrad", "boundary", "margin_and_grad", "sensitivity",
+    ),
     "_src.plant.simulate": ("STATUS_NAMES", "Log", "classify", "closed_loop", "simulate"),
     "_src.analysis.sweep": ("SweepResult", "sweep"),
     "_src.analysis.tune": ("TuneResult", "tune"),

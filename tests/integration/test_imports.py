@@ -36,7 +36,8 @@ def test_exported_functions_survive_their_submodule_import():
         "import types, jaxmon as jm\n"
         "from jaxmon._src.plant.simulate import closed_loop\n"
         "from jaxmon._src.monitor.tuning import TUNING_NAMES\n"
-        "import jaxmon._src.analysis.margin, jaxmon._src.analysis.sweep, jaxmon._src.monitor.envelope\n"
+        "import jaxmon._src.analysis.margin, jaxmon._src.analysis.sweep\n"
+        "import jaxmon._src.monitor.envelope\n"
         "fs = [jm.simulate, jm.tuning, jm.margin, jm.sweep, jm.envelope, jm.tune, jm.sensitivity]\n"
         "print(all(callable(f) and not isinstance(f, types.ModuleType) for f in fs))"
     )
@@ -213,6 +214,10 @@ def test_no_private_name_is_imported_across_jaxmon_modules():
     assert not bad, bad
 
 
+#: what may stand between a deferred import and its "# deferred: why" comment
+ABOVE = ("import ", "from ", "#")
+
+
 def test_a_deferred_library_import_says_why():
     """A jaxmon import inside a library function (not at the top of its module) has a comment
     ``# deferred: why`` among the comment / import lines right above it."""
@@ -226,7 +231,7 @@ def test_a_deferred_library_import_says_why():
                 continue
             k = node.lineno - 2
             said = False
-            while k >= 0 and (not lines[k].strip() or lines[k].strip().startswith(("import ", "from ", "#"))):
+            while k >= 0 and (not lines[k].strip() or lines[k].lstrip().startswith(ABOVE)):
                 said = said or "# deferred" in lines[k]
                 k -= 1
             if not said:
@@ -238,7 +243,8 @@ def test_type_checking_block_lists_every_export():
     """Editors and type checkers see ``jm.simulate`` & co.: jaxmon/__init__.py's TYPE_CHECKING
     block imports every name of ``jaxmon.__all__`` from the module its lazy map names."""
     tree = ast.parse((ROOT / "__init__.py").read_text())
-    blocks = [n for n in tree.body if isinstance(n, ast.If) and ast.unparse(n.test) == "TYPE_CHECKING"]
+    blocks = [n for n in tree.body
+              if isinstance(n, ast.If) and ast.unparse(n.test) == "TYPE_CHECKING"]
     assert len(blocks) == 1
     seen = {
         a.asname or a.name: node.module
