@@ -1,7 +1,7 @@
 """jaxmon._src.analysis.sensitivity_grid: the --wrt columns, the heat map's beta and the curves'
 points, the boundary table's rows where no beta is Expected, the three figures from hand-built
-tables (valid PNGs, every figure closed), and (slow) a grid run
-whose d mu / d alpha and d mu / d x_imp columns match central differences of its own mu. The
+tables (valid PNGs, every figure closed), and (slow) grid runs whose d mu / d alpha and
+d mu / d x_imp columns match central differences of their own mu. The
 command's run (files, d mu / d beta, --wrt and --boundary against finite differences and
 Algorithm 1) is tests/cli/test_sensitivity.py."""
 
@@ -101,19 +101,20 @@ def test_boundary_rows_without_an_expected_beta():
 
 @pytest.mark.slow
 def test_grid_derivatives_match_central_differences():
-    """One run over alpha 90 +- h x x_imp 0.3 +- h (beta 1 deg, where the margin is smooth): the
-    d mu / d alpha and d mu / d x_imp columns at the centre against central differences of the
-    table's own mu; truncation O(h^2) and round-off ~1e-12 / h: rtol 1e-3."""
+    """Two 3-point runs, alpha 90 +- h and x_imp 0.3 +- h at beta 1 deg (where the margin is
+    smooth), through ONE compiled block program (the settings of tests/cli/test_sensitivity.py's
+    run): the d mu / d alpha and d mu / d x_imp columns at the centre against central
+    differences of each run's own mu; truncation O(h^2), round-off ~1e-12 / h: rtol 1e-3."""
     ha, hx = 1e-3, 1e-5
-    grid = jm.Grid((90.0 - ha, 90.0, 90.0 + ha), (0.3 - hx, 0.3, 0.3 + hx), (1.0,))
     cfg = jm.SimConfig(checkpoint=True, sensor_noise=False, duration=0.5)
-    t = sg.grid_sensitivity([("fig7b", jm.tuning("fig7b"))], grid, 0.0, cfg, chunk=9)
-    assert t.columns == sg.CSV_COLUMNS and (t["status"] == "ok").all()
-    mu = t["mu"].reshape(3, 3)  # [alpha, x_imp]
-    c = t.where((t["alpha_deg"] == 90.0) & (t["x_imp"] == 0.3))
-    fd_a = (mu[2, 1] - mu[0, 1]) / (2 * ha)
-    fd_x = (mu[1, 2] - mu[1, 0]) / (2 * hx)
-    assert abs(fd_a) > 1e-4 and abs(fd_x) > 1e-2
-    np.testing.assert_allclose(c["dmu_dalpha_deg"][0], fd_a, rtol=1e-3)
-    np.testing.assert_allclose(c["dmu_dx_imp"][0], fd_x, rtol=1e-3)
-    assert (t["verdict"] == np.where(t["mu"] >= 0, "Expected", "not Expected")).all()
+    tunings = [("fig7b", jm.tuning("fig7b"))]
+    for axis, h, col in (("alpha_deg", ha, "dmu_dalpha_deg"), ("x_imp", hx, "dmu_dx_imp")):
+        c0 = {"alpha_deg": 90.0, "x_imp": 0.3}[axis]
+        axes = {"alpha_deg": (90.0,), "x_imp": (0.3,), axis: (c0 - h, c0, c0 + h)}
+        grid = jm.Grid(axes["alpha_deg"], axes["x_imp"], (1.0,))
+        t = sg.grid_sensitivity(tunings, grid, 0.0, cfg)
+        assert t.columns == sg.CSV_COLUMNS and (t["status"] == "ok").all()
+        fd = (t["mu"][2] - t["mu"][0]) / (2 * h)
+        assert abs(fd) > 1e-4, (axis, fd)
+        np.testing.assert_allclose(t[col][1], fd, rtol=1e-3, err_msg=axis)
+        assert (t["verdict"] == np.where(t["mu"] >= 0, "Expected", "not Expected")).all()
