@@ -869,7 +869,7 @@ def heldout_figure(report: dict[str, Any]):
     per-draw min / max as a band, the requested band and band + 3 deg marked."""
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(6.4, 3.6))
+    fig = Figure(figsize=(8.4, 3.6))
     ax = fig.subplots()
     b, outer = report["band_deg"], report["outer_target_deg"]
     ax.axvspan(-b - 0.05, b + 0.05, color="#c7e9c0", alpha=0.6, lw=0,
@@ -892,10 +892,11 @@ def heldout_figure(report: dict[str, Any]):
     ax.set_ylabel("classified expected [%]")
     ax.set_ylim(-3, 103)
     ax.grid(True, lw=0.3, alpha=0.6)
-    ax.legend(loc="best", fontsize=7, frameon=False)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7, frameon=False)
     u = report["uncertainty"]["name"]
+    q = f" --quantile {report['quantile']:.4g}" if report["quantile"] != 1.0 else ""
     ax.set_title(f"jaxmon tune --band {b:g} --uncertainty {pathlib.Path(u).name} --seeds "
-                 f"{report['seeds']}: grid {pathlib.Path(report['grid']).name}", fontsize=8)
+                 f"{report['seeds']}{q}: grid {pathlib.Path(report['grid']).name}", fontsize=8)
     fig.tight_layout()
     return fig
 
