@@ -16,6 +16,7 @@ from jaxmon._src.model.params import default_params, get_leaf
 from jaxmon._src.model.uncertainty import DEFAULT_FILE, STREAM, Spread, load_uncertainty
 
 N = 4000  # seeds per statistical check: the standard error of a mean is sigma / 63
+FAST_COMPILE = {"xla_backend_optimization_level": 0, "xla_llvm_disable_expensive_passes": True}
 
 #: every distribution once, an entry leaf, ``uniform`` from a spread, and a ``normal`` wide
 #: enough that its clip at 0.01 is hit (P(1 + 2 z < 0.01) = P(z < -0.495) ~ 31 %)
@@ -37,9 +38,11 @@ def spec():
 
 @pytest.fixture(scope="module")
 def batch(spec):
-    """The jitted, vmapped draw and its [N + 1, n_spreads] draws of seeds 0 .. N."""
-    f = jax.jit(jax.vmap(spec.draw))
-    return f, np.asarray(f(jnp.arange(N + 1, dtype=jnp.uint32)))
+    """The compiled, vmapped draw of N + 1 seeds and its [N + 1, n_spreads] draws of seeds
+    0 .. N (XLA's optimisation level 0: half the compile time of the PRNG; round-off only)."""
+    seeds = jnp.arange(N + 1, dtype=jnp.uint32)
+    f = jax.jit(jax.vmap(spec.draw)).lower(seeds).compile(FAST_COMPILE)
+    return f, np.asarray(f(seeds))
 
 
 def test_default_spec_is_the_file():
@@ -78,13 +81,13 @@ def test_draws_are_reproducible_per_seed(spec, batch):
     # keys; not the sensor noise's stream (PRNGKey(s) itself)
     n = len(spec.spreads)
 
-    @jax.jit
     def normals(s):
         key = jax.random.PRNGKey(s)
         kz = jax.random.split(jax.random.fold_in(key, STREAM))[0]
         return jax.random.normal(kz, (n,)), jax.random.normal(jax.random.split(key)[0], (n,))
 
-    z, z_noise = (np.asarray(v) for v in normals(jnp.uint32(5)))
+    five = jnp.uint32(5)
+    z, z_noise = (np.asarray(v) for v in jax.jit(normals).lower(five).compile(FAST_COMPILE)(five))
     i = [s.dist for s in spec.spreads].index("normal_abs")
     assert d[5, i] == pytest.approx(spec.spreads[i].spread * z[i], rel=1e-12)
     assert not np.allclose(z, z_noise)
