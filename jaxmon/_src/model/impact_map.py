@@ -73,10 +73,11 @@ def impact_map(
     lam_min = jnp.linalg.eigvalsh(Gn)[0]
     dependent = lam_min < RANK_RTOL * n_c
     b = J_N @ qd_minus
-    # independent rows: eq. (4) (G replaced by I where it is singular, so that neither branch's
-    # value nor its gradient is NaN)
+    # independent rows: eq. (4). Where G is singular the unused branch solves G + I (positive
+    # definite) instead, so that neither branch's value nor its gradient is NaN; adding a zero
+    # matrix otherwise leaves G, and eq. (4)'s result, exactly as they are
     eye = jnp.eye(n_c, dtype=G.dtype)
-    lam_full = -jnp.linalg.solve(jnp.where(dependent, eye, G), b)
+    lam_full = -jnp.linalg.solve(G + jnp.where(dependent, 1.0, 0.0) * eye, b)
     # dependent rows: G^+ from G's eigen-decomposition, eigenvalues below RANK_RTOL n_c of the
     # largest dropped (G is symmetric positive semi-definite)
     G_sym = 0.5 * (G + G.T)
@@ -84,9 +85,11 @@ def impact_map(
     keep = w > RANK_RTOL * n_c * w[-1]
     w_inv = jnp.where(keep, 1.0 / jnp.where(keep, w, 1.0), 0.0)
     lam_pinv = -(V * w_inv[None, :]) @ (V.T @ b)
-    impulses = jnp.where(dependent, lam_pinv, lam_full)
-    qd_plus = qd_minus + MinvJt @ impulses
-    return qd_plus, impulses
+    # the velocities are formed per branch and selected last: one select after the products
+    # keeps the independent-row result bit for bit that of eq. (4) alone
+    qd_full = qd_minus + MinvJt @ lam_full
+    qd_pinv = qd_minus + MinvJt @ lam_pinv
+    return jnp.where(dependent, qd_pinv, qd_full), jnp.where(dependent, lam_pinv, lam_full)
 
 
 def surface_normal(beta: jax.Array) -> jax.Array:
