@@ -1,4 +1,4 @@
-"""Where one sweep block's time goes: closed loop, online classifier, exact margin (issue 14).
+"""Where one sweep block's time goes: closed loop, online classifier, exact margin.
 
     python benchmarks/bench_block.py [--block 256] [--runs 5] [--tunings fig7a fig7b fig7c]
 

@@ -1,4 +1,4 @@
-"""Forward vs gradient cost of the verdict margin over a batch of scenarios (issue 6).
+"""Forward vs gradient cost of the verdict margin over a batch of scenarios.
 
     python benchmarks/bench_margin.py [--batch 64] [--no-checkpoint] [--temperature 0.01]
 

@@ -5,7 +5,7 @@ for ``Monitor.update`` (residual given) and ``Monitor.update_raw`` (momentum obs
 eq. 6-7, with the Panda's M qd, C^T qd, g), fed NumPy arrays one sample at a time as a robot loop
 would, over a synthetic log with an impact and post-impact oscillations (so the envelope and
 Algorithm 1 run their full paths). Also ``run_monitor`` over the whole log, per sample.
-Goal (issue 3): <= 50 us per sample in plain NumPy.
+Goal: <= 50 us per sample in plain NumPy.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Calibration of the simulator's free constants against the paper's Fig. 7(b) ONLY (issue 12).
+"""Calibration of the simulator's free constants against the paper's Fig. 7(b) ONLY.
 
     python experiments/calibrate_fig7b.py [--samples N] [--seed S] [--top K] [--out DIR]
         [--local SPREAD [--around JSON] [--only NAME,NAME]] [--candidates FILE.json] [--robust]
@@ -20,24 +20,24 @@ calibration), ``lax.map`` over the scenarios of a grid.
    same way; the best of those is the result (equal scores: the larger worst fig7b margin,
    the smallest mu inside the band or -mu from 5 deg).
 
-Fidelity first: a candidate is ADMISSIBLE only if it keeps issue 12's physics requirements
-(``tests/integration/test_fidelity.py`` and ``tests/plant/test_simulate.py`` check the same on their grids), here
-on alpha 60 / 90 / 120 x x_imp 0.2 / 0.3 x beta -10 .. 10, plus beta +-3 and x_imp 0.4 at
-|beta| 10, with the plant's true corner forces: every run ok; full contact (both corners >= 5 N
-to the end, lift-offs <= 2 ms) within 100 ms of the first detection for |beta| <= 4 and 250 ms
-for any |beta| <= 10 (item 1); at beta 0 one detection (no rebound, and on :data:`FLAT_PAIRS`,
-the paper's whole alpha x x_imp range, no second detection either), the plate never leaves the
-surface, and the mean post-impact velocity over t_d + 0.1 .. 0.3 s is within 5 % of eq. (4)'s
-(carried on by the post-impact reference, or of 10 % of the approach velocity where that
-prediction is smaller: :data:`ITEM3_FLOOR`; item 3, also on FLAT_PAIRS). With ``--robust`` also ROBUST: under two model
-errors of 1-2 sigma of models/uncertainty.toml in the destabilising directions (true joint damping x 0.6 with the
-stiffness x 1.1; and damping x 1.5, stiffness x 0.8, motor inertia x 1.1, a plate 1.5 times
-heavier, a contact 2.7 times softer with half the damping), every run of
-:data:`ROBUST_CASES` stays ok and, where an impact is detected, settles (max |qd - qd_d| over the
-last 0.1 s at most 0.2 rad/s above the same case's without model error, or at most 0.8 times its max
-over the 0.1 s before: decaying, since round 5); a run whose impact the
-detector misses under the model error presses on along the ante-impact reference, a slow drift
-that says nothing about the loop's stability).
+Fidelity first: a candidate is ADMISSIBLE only if it keeps the simulator's physics requirements
+(``tests/integration/test_fidelity.py`` and ``tests/plant/test_simulate.py`` check the same on
+their grids), here on alpha 60 / 90 / 120 x x_imp 0.2 / 0.3 x beta -10 .. 10, plus beta +-3 and
+x_imp 0.4 at |beta| 10, with the plant's true corner forces: every run ok; item 1, full contact
+(both corners >= 5 N to the end, lift-offs <= 2 ms) within 100 ms of the first detection for
+|beta| <= 4 and 250 ms for any |beta| <= 10; item 2, at beta 0 one detection (no rebound, and on
+:data:`FLAT_PAIRS`, the paper's whole alpha x x_imp range, no second detection either) and the
+plate never leaves the surface; item 3, the mean post-impact velocity over t_d + 0.1 .. 0.3 s
+within 5 % of eq. (4)'s (carried on by the post-impact reference, or of 10 % of the approach
+velocity where that prediction is smaller: :data:`ITEM3_FLOOR`), also on FLAT_PAIRS. With
+``--robust`` also ROBUST: under two model errors of 1-2 sigma of models/uncertainty.toml in the
+destabilising directions (true joint damping x 0.6 with the stiffness x 1.1; and damping x 1.5,
+stiffness x 0.8, motor inertia x 1.1, a plate 1.5 times heavier, a contact 2.7 times softer with
+half the damping), every run of :data:`ROBUST_CASES` stays ok and, where an impact is detected,
+settles (max |qd - qd_d| over the last 0.1 s at most 0.2 rad/s above the same case's without
+model error, or at most 0.8 times its max over the 0.1 s before: decaying); a run whose impact
+the detector misses under the model error presses on along the ante-impact reference, a slow
+drift that says nothing about the loop's stability).
 Inadmissible candidates are reported and never chosen.
 
 fig7a and fig7c are classified too and written next to fig7b, never scored: they are the
@@ -60,9 +60,9 @@ import numpy as np
 
 #: the searched leaves: (leaf or group, kind, low, high); "K_xz" / "D_xz" set K_x / D_x's x and
 #: z entries together, "D_joint" scales the joint damping D of world AND believed (no model error).
-#: Not searched since round 6: the interim's control.k_m and control.D_phi_free (searched in
-#: rounds 1-5 in lin 0..8 and log 0.5..30), 0 by design like control.interim_tangential (the
-#: interim leaves the tangential motion and the orientation free; models/closed_loop.toml)
+#: Not searched: the interim's control.k_m and control.D_phi_free, 0 by design like
+#: control.interim_tangential (the interim leaves the tangential motion and the orientation free;
+#: models/closed_loop.toml)
 RANGES = (
     ("K_xz", "log", 1500.0, 15000.0),
     ("D_xz", "log", 60.0, 600.0),
@@ -241,11 +241,11 @@ def make_fidelity_runner(config):
 
 #: beta 0 over the paper's whole (alpha, x_imp) range (step 4 deg x 0.04 m): one detected impact
 #: (at most two consecutive samples of its rising edge) and the plate never leaving the surface.
-#: FIDELITY_PAIRS alone missed a band of second detections 10 ms after the impact (alpha 66-88,
-#: x_imp 0.34-0.40: |dr/dt| over r_b again while the impact force unloads) in round 4's first
-#: winner, so this row is checked on its own. Item 3 (the post-impact velocity within 5 % of eq.
-#: (4)) too: at alpha 100-120 eq. (4)'s prediction is small and a tangential drift of ~1 mm/s
-#: already broke it (round 5), where the FIDELITY_PAIRS' beta-0 rows (alpha 60 / 90 / 120) did not.
+#: FIDELITY_PAIRS alone can miss a band of second detections 10 ms after the impact (e.g. alpha
+#: 66-88, x_imp 0.34-0.40: |dr/dt| over r_b again while the impact force unloads), so this row is
+#: checked on its own. Item 3 (the post-impact velocity within 5 % of eq. (4)) too: at alpha
+#: 100-120 eq. (4)'s prediction is small and a tangential drift of ~1 mm/s already breaks it,
+#: where the FIDELITY_PAIRS' beta-0 rows (alpha 60 / 90 / 120) need not.
 FLAT_PAIRS = [(a, x, 0.0) for a in np.arange(60.0, 120.5, 4.0).tolist()
               for x in (0.2, 0.24, 0.28, 0.32, 0.36, 0.4)]
 
@@ -325,11 +325,10 @@ ROBUST_VARIANTS = (
 ROBUST_TAIL = 0.2
 #: ... or settling all the same: max |qd - qd_d| over the last 0.1 s at most this fraction of its
 #: max over the 0.1 s before (a decaying transient, neither growing nor a sustained oscillation).
-#: Added in round 5: its re-anchoring (t_anchor) settles the runs WITHOUT model error faster
-#: (alpha 90 / x_imp 0.4 / beta -10: tail 0.31 -> 0.12 rad/s), while under model error 2 the
-#: tail stays ~0.3 rad/s and decays (the plate rocking on its corners at ~25 Hz on the 2.7 times
-#: softer contact, its amplitude falling ~0.7 times per 0.1 s), which the growth bound alone
-#: rejected; a sustained oscillation keeps a ratio of ~1, a growing one more
+#: The re-anchoring (t_anchor) settles the runs WITHOUT model error fast, while under model
+#: error 2 the tail stays ~0.3 rad/s and decays (the plate rocking on its corners at ~25 Hz on
+#: the 2.7 times softer contact, its amplitude falling ~0.7 times per 0.1 s), which the growth
+#: bound alone rejects; a sustained oscillation keeps a ratio of ~1, a growing one more
 ROBUST_DECAY = 0.8
 
 
@@ -393,7 +392,7 @@ def robust_violations(rrun, params, cand: dict) -> list[str]:
 
 
 def fidelity_violations(frun, params, cand: dict) -> list[str]:
-    """Issue 12's physics requirements a candidate breaks (empty: admissible)."""
+    """The physics requirements a candidate breaks (empty: admissible)."""
     import jax
 
     from jaxmon._src.plant.contact_state import contact_completion
@@ -405,7 +404,7 @@ def fidelity_violations(frun, params, cand: dict) -> list[str]:
     for i, b, where in _ok_cases(FIDELITY_PAIRS, status, bad):
         F = np.where(loaded[i][:, None], 10.0, 0.0).repeat(2, axis=1)  # loaded <=> both >= 5 N
         c = contact_completion(t, F, det[i])
-        limit = 0.100 if abs(b) <= 4 else 0.250  # issue 12, item 1
+        limit = 0.100 if abs(b) <= 4 else 0.250  # item 1
         if not (np.isfinite(c.delay) and c.delay <= limit + 1e-9 and c.longest_gap <= 2):
             bad.append(f"{where}: full contact after {c.delay:.3f} s (limit {limit:g})")
         if b == 0.0:
@@ -415,9 +414,9 @@ def fidelity_violations(frun, params, cand: dict) -> list[str]:
 
 def edge_grid():
     """With ``--edge``, a second search grid: the paper grid's corner of shallow, far-reaching
-    impacts (alpha 60..72, x_imp 0.32..0.40) at beta -2..2, where after the third round the
-    last fig7b misses of the paper grid were (alpha 60 / x_imp 0.38 and alpha 62 / x_imp 0.40
-    at beta -2), a corner the coarse grid does not sample. Scored like the coarse grid (its
+    impacts (alpha 60..72, x_imp 0.32..0.40) at beta -2..2, a corner the coarse grid does not
+    sample and where a candidate can miss inside the band (e.g. alpha 60 / x_imp 0.38 and alpha
+    62 / x_imp 0.40 at beta -2; docs/calibration.md). Scored like the coarse grid (its
     betas are all inside the band: percentage points below 100)."""
     import jaxmon as jm
 
@@ -488,7 +487,7 @@ def main(argv: list[str] | None = None) -> int:
                         "paper grid (7161, ~5x the time per checked candidate)")
     p.add_argument("--edge", action="store_true",
                    help="also score every candidate on edge_grid(), the paper grid's corner of "
-                        "shallow, far-reaching impacts where the last fig7b misses were "
+                        "shallow, far-reaching impacts that the coarse grid does not sample "
                         "(alpha 60..72 step 2 x x_imp 0.32..0.40 step 0.02 x beta -2..2)")
     p.add_argument("--candidates", default=None,
                    help="JSON list of {leaf: value} objects instead of random candidates")

@@ -1,4 +1,4 @@
-"""Where the calibrated closed loop loses stability under a joint-damping model error (issue 12).
+"""Where the calibrated closed loop loses stability under a joint-damping model error.
 
     python experiments/damping_robustness.py [--out DIR] [--scales S,S,...] [--variants NAME,...]
 
@@ -10,17 +10,14 @@ each isolating one path:
 - ``believed_follows``: the believed damping scaled WITH the world's (no model error, only a
   differently damped joint);
 - ``k_m_post_0``: the post mode's contact-moment feedback off (``control.k_m_post = 0``);
-- ``no_dead_band`` / ``D_phi_post_low`` / ``k_S_0``: one of the third calibration's three
-  robustness devices removed (``rho_post = 0``; the post mode's orientation damping D_phi_post
-  = 2.088 Nms/rad, the interim's D_phi_free until round 6, which made the interim's orientation
-  free; the torque loop's derivative gain k_S = 0);
-- ``without_all_three``: all three removed, the post mode of the second calibration.
+- ``no_dead_band`` / ``D_phi_post_low`` / ``k_S_0``: one of the three robustness devices
+  removed (``rho_post = 0``; the post mode's orientation damping D_phi_post lowered to
+  :data:`D_PHI_POST_LOW`; the torque loop's derivative gain k_S = 0);
+- ``without_all_three``: all three removed.
 
-Measured (see README, "Known limits"; sixth calibration): the defaults stay ok from D x 1.5
-down to 0.4 (tails 0.001 / 0.06 rad/s there; with the fifth calibration's constants 0.11 / 0.21,
-with the fourth's the alpha 60 / beta -4 run diverged at 0.4); ``without_all_three`` oscillates
-at 1.5 (~1.6 rad/s) and diverges at 0.6, as the second calibration's loop did;
-``D_phi_post_low`` oscillates at 0.6 (4.2 rad/s) and diverges at 0.4 (the post mode's
+Measured (see docs/fidelity.md, "Known limits"): the defaults stay ok from D x 1.5 down to 0.4
+(tails 0.001 / 0.06 rad/s there); ``without_all_three`` oscillates at 1.5 (~1.6 rad/s) and
+diverges at 0.6; ``D_phi_post_low`` oscillates at 0.6 (4.2 rad/s) and diverges at 0.4 (the post mode's
 orientation damping is the device that matters), ``k_S_0`` diverges at 0.4.
 The destabilising path is the MODEL ERROR through the observer: its residual r carries
 (D_believed - D_true) (theta_d - q_d), the contact moment estimated from r is fed back with
@@ -40,8 +37,8 @@ import sys
 
 SCALES = (1.5, 1.0, 0.8, 0.6, 0.4)
 SCENARIOS = ((90.0, 0.3, 0.0), (60.0, 0.3, -4.0))
-#: the post mode's orientation damping of the ``D_phi_post_low`` variants [Nms/rad]: round 5's
-#: interim damping D_phi_free (0 since round 6, so no longer a leaf to copy it from)
+#: the post mode's orientation damping of the ``D_phi_post_low`` variants [Nms/rad] (a literal:
+#: no leaf of the defaults holds this value)
 D_PHI_POST_LOW = 2.088
 #: {leaf: value}
 VARIANTS = {

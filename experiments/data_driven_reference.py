@@ -1,4 +1,4 @@
-"""Model-based vs data-driven post-impact reference (issue 15, paper Sec. IV-B and Fig. 8).
+"""Model-based vs data-driven post-impact reference (paper Sec. IV-B and Fig. 8).
 
     python experiments/data_driven_reference.py [--out DIR] [--alpha 90] [--x-imp 0.3]
         [--train 8] [--seeds 10] [--beta-max 10] [--tuning fig7c] [--bias 0.05 ...]

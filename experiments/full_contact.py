@@ -1,6 +1,6 @@
-"""Fidelity of the simulated impact (issue 12): time from the first detected impact to full
-contact (both plate corners >= 5 N until the end of the run), against the surface inclination
-beta, and the post-impact velocity error against eq. (4) at beta = 0.
+"""Fidelity of the simulated impact: time from the first detected impact to full contact (both
+plate corners >= 5 N until the end of the run), against the surface inclination beta, and the
+post-impact velocity error against eq. (4) at beta = 0.
 
     python experiments/full_contact.py [--out DIR]
 

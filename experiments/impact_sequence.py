@@ -1,4 +1,4 @@
-"""The impact sequence on a tilted surface against eq. (4) on the ACTUAL surface (issue 12, round 6).
+"""The impact sequence on a tilted surface against eq. (4) on the ACTUAL surface.
 
     python experiments/impact_sequence.py [--out DIR] [--param NAME=VALUE ...]
 
@@ -13,11 +13,9 @@ contact, against the approach speed) on alpha 60..120 step 15 x x_imp 0.2 / 0.3 
 ``control.interim_tangential=1``). Writes DIR/impact_sequence.csv (default
 out/impact_sequence): alpha, x_imp, beta, error; prints the mean and max per beta.
 
-Measured (README, Measured fidelity, "The impact sequence"), mean per beta: with the free
-interim of round 6 0.010-0.080 at beta -6 .. -1 (max 0.130) and 0.015-0.099 at +1 .. +6 (max
-0.153); with rounds 1-5's interim and round 5's constants (commit 6d7816c, the same script)
-0.057-0.436 at -6 .. -1 (0.338 / 0.436 at -4 / -6, max 0.509) and 0.011-0.121 at +1 .. +6 (max
-0.199): the rear-first side is 6-15 times better, the front-first side up to 2 times worse.
+Measured (docs/fidelity.md, Measured fidelity, "The impact sequence"), mean per beta, with the
+interim mode leaving the tangential motion and the orientation free: 0.010-0.080 at beta -6 ..
+-1 (max 0.130) and 0.015-0.099 at +1 .. +6 (max 0.153).
 """
 
 from __future__ import annotations

@@ -1,30 +1,26 @@
-"""The sweep program's compiled size: fusions (XLA kernels) per 1 kHz step must not grow back.
+"""The sweep program's compiled size: fusions (XLA kernels) per 1 kHz step must not grow.
 
-The optimised HLO of the sweep's block program (:func:`jaxmon._src.analysis.sweep.sweep_block`: a block of 8
-scenarios, tuning fig7b, float64, compiled with the entry points' XLA flags,
-:data:`jaxmon.runtime.XLA_CPU_FLAGS`, in a fresh process) had four loops of 1 kHz (three now, see below): the
-closed-loop step (sensors, model terms, observer, detector, control, one plant substep), the
-plant substeps inside it (``substeps - 1`` trips per step), Algorithm 1 per tuning and the
-margin's envelope. Each fusion is one pass over the block in memory, so their count per step is
-what the speed issue (14) drives down. Counted when this test was written (jax 0.10.2, issue
-14): 113 fusions in the step + 45 in the substep body (x 9) + 30 in the monitor + 4 in the
-margin = 552 per step; 11 sin + 11 cos per substep where the planar chain needs 3 + 3 (the
-paper sweep's block of 256 with 3 tunings: 115 + 45 x 9). Since the fusion barrier moved behind
-jaxmon._src.perf's seam (issue 13), the substep body has 44 (543 per step). Since the planar
-chain's cos / sin are a fusion point of their own (issue 14: XLA had duplicated one angle's sin
-and cos into each of the ten fusions of the joint origins and centres of mass), the substep
-computes 3 sin + 3 cos, the minimum, in 48 fusions, and the step has 128: 594 per step, more but
-cheaper passes (the paper sweep computes ~8 % faster). Since the chain's sin / cos are
-``numerics.sin_cos`` (one range reduction and two polynomials, vectorised; XLA lowers float64
-``sine`` / ``cosine`` to one scalar C-library call per element), the substep has no ``sine`` /
-``cosine`` instruction and 6 range reductions (``round-nearest-even``): the 3 angles, each in
-the fusion of its sin and in that of its cos (both need both polynomials for the quadrant's
-select), and no more copies in the consumers (the barrier after the chain's cos / sin). Since
-the fusion barrier before the plant's linear solve was dropped (issue 14, ~10 % of the plant),
-the substep has 42 fusions and the step 125; since the sweep's exact margin reads the online
-classifier's envelope (``margin_parts(..., envelope=)``, bit-identical), the sweep program has
-no margin loop at all and the monitor's loop 29 fusions (it emits lb / ub): 125 + 42 x 9 + 29 =
-532 per step. Lower counts pass (then lower the numbers here); more than today's + SLACK fail.
+The optimised HLO of the sweep's block program
+(:func:`jaxmon._src.analysis.sweep.sweep_block`: a block of 8 scenarios, tuning fig7b, float64,
+compiled with the entry points' XLA flags, :data:`jaxmon.runtime.XLA_CPU_FLAGS`, in a fresh
+process) has three loops of 1 kHz: the closed-loop step (sensors, model terms, observer,
+detector, control, one plant substep), the plant substeps inside it (``substeps - 1`` trips per
+step) and Algorithm 1 per tuning. Each fusion is one pass over the block in memory, so their
+count per step is what the sweep's speed depends on.
+
+The planar chain's sin / cos are ``numerics.sin_cos`` (one range reduction and two
+polynomials, vectorised; XLA lowers float64 ``sine`` / ``cosine`` to one scalar C-library call
+per element) and a fusion point of their own (otherwise XLA duplicates one angle's sin and cos
+into each of the ten fusions of the joint origins and centres of mass), so the substep has no
+``sine`` / ``cosine`` instruction and 6 range reductions (``round-nearest-even``): the 3 angles,
+each in the fusion of its sin and in that of its cos (both need both polynomials for the
+quadrant's select), and no more copies in the consumers (the barrier after the chain's cos /
+sin). There is no fusion barrier before the plant's linear solve (one costs ~10 % of the
+plant). The sweep's exact margin reads the online classifier's envelope
+(``margin_parts(..., envelope=)``, bit-identical), so the sweep program has no margin loop and
+the monitor's loop emits lb / ub. The counts: 125 fusions in the step, 42 in the substep body
+(x 9) and 29 in the monitor's loop: 125 + 42 x 9 + 29 = 532 per step. Lower counts pass (then
+lower the numbers here); more than today's + SLACK fail.
 """
 
 from __future__ import annotations

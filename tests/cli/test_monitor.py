@@ -1,4 +1,4 @@
-"""``jaxmon monitor`` (issue 8) on simulated logs, bad logs, and the online API's reasons.
+"""``jaxmon monitor`` on simulated logs, bad logs, and the online API's reasons.
 
 The simulated logs are written by ``jaxmon simulate --log`` (in-process, so the closed loop
 compiles once per session); ``jaxmon monitor`` then reruns the momentum observer from the logged

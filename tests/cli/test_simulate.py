@@ -1,4 +1,4 @@
-"""``jaxmon simulate`` (issue 4, 8): verdict output, plots, the robot log, bad input -> exit 2.
+"""``jaxmon simulate``: verdict output, plots, the robot log, bad input -> exit 2.
 
 Runs the CLI in-process (``jaxmon.cli.main``), so the closed loop compiles once per session and is
 shared with ``plant/test_simulate.py``.
@@ -106,7 +106,8 @@ def test_robot_log_format(nominal_run):
 
 
 def test_robot_log_reclassifies_to_same_verdict(nominal_run):
-    """Issue 8's round trip, on the JAX side: r from the log's columns gives the same verdict."""
+    """The robot log's round trip, on the JAX side: r from the log's columns gives the same
+    verdict."""
     _, _, _, path = nominal_run
     data = np.loadtxt(path, delimiter=",", skiprows=1)
     meta = json.loads(path.with_suffix(".json").read_text())

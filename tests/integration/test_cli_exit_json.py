@@ -1,4 +1,4 @@
-"""``jaxmon monitor --exit-code`` and ``jaxmon simulate --json`` (issue 15).
+"""``jaxmon monitor --exit-code`` and ``jaxmon simulate --json``.
 
 --exit-code: 0 Expected, 1 Unexpected, 3 YetUnknown; 2 stays bad input. A YetUnknown log is a
 nominal log cut 30 ms after its impacts (xi = 100 ms not yet elapsed).

@@ -1,11 +1,11 @@
-"""experiments/damping_robustness.py: the loop under a joint-damping model error (issue 12).
+"""experiments/damping_robustness.py: the loop under a joint-damping model error.
 
-Independent reference: none (a characterisation of the calibrated defaults, README "Known
-limits"). It pins the result of the third calibration: at a true joint damping 40 % below the
-believed one the calibrated loop stays ok, as does the same less damped joint WITHOUT the model
-error (believed damping scaled with it) and the loop with the post mode's moment feedback off;
-without the three robustness devices (the post mode's orientation damping D_phi_post, its
-dead band rho_post and the torque loop's k_S) the same model error diverges, as round 2's loop did.
+Independent reference: none (a characterisation of the calibrated defaults, docs/fidelity.md
+"Known limits"). It pins the calibrated loop's robustness: at a true joint damping 40 % below
+the believed one the calibrated loop stays ok, as does the same less damped joint WITHOUT the
+model error (believed damping scaled with it) and the loop with the post mode's moment feedback
+off; without the three robustness devices (the post mode's orientation damping D_phi_post, its
+dead band rho_post and the torque loop's k_S) the same model error diverges.
 """
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
-"""experiments/data_driven_reference.py end to end on a tiny configuration (issue 15): it runs,
-writes its PNG / CSV / JSON, its table has the model-based, data-driven and biased references
+"""experiments/data_driven_reference.py end to end on a tiny configuration: it runs, writes
+its PNG / CSV / JSON, its table has the model-based, data-driven and biased references
 side by side per beta with percentages in [0, 100], and the data-driven reference spans the
 window asked for."""
 

@@ -1,4 +1,4 @@
-"""Fidelity of the simulated task (issue 12): the simultaneous impact completes and stays complete.
+"""Fidelity of the simulated task: the simultaneous impact completes and stays complete.
 
 Independent reference: the plant's TRUE corner forces (not what the controller estimates).
 """
@@ -58,7 +58,8 @@ def test_full_contact_within_100_ms_for_small_tilts(spread):
 
 def test_full_contact_for_all_tilts(spread):
     """|beta| <= 10 deg: full contact within 250 ms of the first detection and held to the end
-    (issue 12, item 1; experiments/full_contact.py reports the times against beta)."""
+    (fidelity item 1 of experiments/calibrate_fig7b.py; experiments/full_contact.py reports the
+    times against beta)."""
     _, comps = spread
     for (a, x, b), c in zip(CASES, comps):
         assert np.isfinite(c.delay), (a, x, b, c)
@@ -108,18 +109,16 @@ def test_one_detection_at_beta_0_over_the_paper_range(flat):
 
 
 def test_post_impact_velocity_within_5_percent_over_the_paper_range(flat):
-    """Item 3 on the whole alpha x x_imp range at beta 0: the mean link velocity over t_d + 0.1
-    .. 0.3 s within 5 % of eq. (4)'s prediction (qd_plus at t_d, carried on by the post-impact
-    reference qd_d), also at alpha 100-120 where that prediction is small.
+    """Fidelity item 3 (experiments/calibrate_fig7b.py) on the whole alpha x x_imp range at
+    beta 0: the mean link velocity over t_d + 0.1 .. 0.3 s within 5 % of eq. (4)'s prediction
+    (qd_plus at t_d, carried on by the post-impact reference qd_d), also at alpha 100-120 where
+    that prediction is small.
 
     Where eq. (4) predicts nearly no motion (its window mean crosses zero near alpha 104-108:
     down to 0.5 % of the approach velocity |qd^-|), the error is taken against 10 % of |qd^-|
     instead (5 % of the prediction itself is below the 2 mrad/s sensor noise there); the same
     criterion as experiments/calibrate_fig7b.py's. Measured on these cases: at most 1.07 %
-    (alpha 100 / x_imp 0.2; round 5's constants: 0.65 % at alpha 110 / x_imp 0.4); with round
-    5's constants re-anchored only once (t_anchor 0, as in rounds 1-4) 6.6 % (alpha 100 / x_imp
-    0.4): the catch-up of the landing's position error, a drift of ~1.5 mm/s towards the base
-    (with round 4's constants 61 % at alpha 110 / x_imp 0.2 by the plain relative error)."""
+    (alpha 100 / x_imp 0.2)."""
     t = np.asarray(flat.t)[0]
     t_d = float(jm.default_params(CFG).task.t_d)
     w = (t >= t_d + 0.1 - 1e-9) & (t < t_d + 0.3 - 1e-9)
@@ -147,11 +146,7 @@ def test_impact_sequence_ends_with_eq4_on_the_actual_surface(spread):
     closed_loop.toml, interim_tangential). ``jm.impact_sequence_error`` measures it: the mean
     over 10..20 ms after full contact against the approach speed |v^-|. On these cases (1 <=
     |beta| <= 4): at most 0.037 for beta
-    < 0 (rear corner first) and 0.153 for beta > 0 (alpha 120 / x_imp 0.2 / beta +4). With
-    rounds 1-5's interim (tracking the post-impact tangential velocity, turning the plate with
-    the amplified contact moment) 0.33-0.40 at every beta -4 case, where the plate reached the
-    front corner's landing spinning at ~1.1 rad/s about its rear corner and that landing turned
-    the spin into sliding, and 0.08 for beta > 0."""
+    < 0 (rear corner first) and 0.153 for beta > 0 (alpha 120 / x_imp 0.2 / beta +4)."""
     from jaxmon._src.model.robot import load_robot
     from jaxmon._src.plant.contact_state import impact_sequence_error
     from jaxmon._src.plant.simulate import believed_robot

@@ -1,4 +1,4 @@
-"""Per-joint e_m (issue 15): a tuning's e_m as n values, through the JAX monitor, the margin,
+"""Per-joint e_m: a tuning's e_m as n values, through the JAX monitor, the margin,
 the sweep, the tuner and the NumPy reference.
 
 - [e, e, e] gives exactly the scalar e's verdicts, codes, envelopes and margins (JAX, margin

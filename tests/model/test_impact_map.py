@@ -195,9 +195,9 @@ def test_face_down_plate_moving_down_gives_nonnegative_impulses(planar):
     """The plate facing down, translating straight down onto a horizontal surface.
 
     Both corners approach at the same speed. eq. (4) is an equality, not a complementarity
-    problem, so lambda >= 0 is not guaranteed by it: with the plate offset from joint 6's axis
-    (the plate of flat_end_effector.toml before it was centred under joint 6), 134 of 183
-    such configurations gave one negative impulse. With the centred plate, none does.
+    problem, so lambda >= 0 is not guaranteed by it: with a plate offset from joint 6's axis,
+    134 of 183 such configurations give one negative impulse. With flat_end_effector.toml's
+    plate, centred under joint 6, none does.
     """
 
     @jax.jit

@@ -1,4 +1,4 @@
-"""The closed loop of issue 4: integrator order and energy, physics of the nominal scenario, bad
+"""The closed loop: integrator order and energy, physics of the nominal scenario, bad
 scenario values, and the verdict API under jit / vmap.
 
 Everything runs in float64 (``conftest.py``). ``closed_loop`` compiles once per ``SimConfig``, so the
@@ -235,9 +235,8 @@ def test_post_impact_velocity_vs_impact_map(nominal):
     The prediction is qd_d: qd_plus of eq. (4) at t_d, carried on by the post-impact reference.
     The velocity still oscillates a little, so it is compared in its mean over the 200 ms after
     the oscillations, t_d + 0.1 .. t_d + 0.3 s. The measured velocity points where eq. (4) says
-    and has its magnitude (measured since calibration round 5: ratio 0.996 over t_d + 0.1 ..
-    0.2 s, 1.001 over 0.15 .. 0.25 s; until round 4 1.12 / 1.07, the catch-up drift of the
-    landing's position error, README "Measured fidelity").
+    and has its magnitude (measured: ratio 0.996 over t_d + 0.1 .. 0.2 s, 1.001 over 0.15 ..
+    0.25 s; docs/fidelity.md "Measured fidelity").
     """
     log, _ = nominal
     t, qd, qd_d = np.asarray(log.t), np.asarray(log.qd), np.asarray(log.qd_d)
@@ -246,8 +245,7 @@ def test_post_impact_velocity_vs_impact_map(nominal):
     mean_qd, mean_ref = qd[w].mean(0), qd_d[w].mean(0)
     rel = np.linalg.norm(mean_qd - mean_ref) / np.linalg.norm(mean_ref)
     cos = mean_qd @ mean_ref / np.linalg.norm(mean_qd) / np.linalg.norm(mean_ref)
-    # measured: rel 0.0004 (issue 12 asks for 5 %; it was 0.075 before the interim mode and
-    # 0.013-0.033 in calibration rounds 2-4)
+    # measured: rel 0.0004 (the fidelity requirement is 5 %)
     assert rel <= 0.05, (rel, mean_qd, mean_ref)
     assert cos >= 0.999, cos
 
