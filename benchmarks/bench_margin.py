@@ -60,7 +60,8 @@ def main() -> None:
     tu = jm.tuning(args.tuning)
     cfg = jm.SimConfig(checkpoint=not args.no_checkpoint)
     T = args.temperature
-    res = {"batch": B, "checkpoint": cfg.checkpoint, "temperature": T, "device": str(jax.devices()[0])}
+    res = {"batch": B, "checkpoint": cfg.checkpoint, "temperature": T,
+           "device": str(jax.devices()[0])}
 
     def timed(fn):
         lowered = jax.jit(fn).lower(scen)

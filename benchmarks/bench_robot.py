@@ -5,8 +5,8 @@ available CPU, for the planar and the full Panda (with the flat plate), it times
 
 - jaxmon: ``mass_matrix`` (M), ``coriolis_matrix`` (C, Christoffel symbols), ``bias_forces``
   (C qd + g, Newton-Euler), ``gravity`` (g), ``corner_jacobians``;
-- MJX on the MuJoCo model of ``jaxmon._src.model.mjcf`` (collision meshes dropped: they do not enter the
-  smooth dynamics but make ``put_model`` slow): M = ``kinematics -> com_pos -> crb -> full_m``,
+- MJX on the MuJoCo model of ``jaxmon._src.model.mjcf`` (collision meshes dropped: they do not enter
+  the smooth dynamics but make ``put_model`` slow): M = ``kinematics -> com_pos -> crb -> full_m``,
   C qd + g = ``kinematics -> com_pos -> com_vel -> rne`` (``qfrc_bias``), g = the same at qd = 0,
   corner Jacobians = ``kinematics -> com_pos -> mjx.jac`` at the corner sites. MJX has no C matrix.
 

@@ -1,4 +1,5 @@
-"""The paper sweep's speed against MuJoCo C, the NumPy reference and MJX (see ``jaxmon._src.analysis.bench``).
+"""The paper sweep's speed against MuJoCo C, the NumPy reference and MJX (see
+``jaxmon._src.analysis.bench``).
 
     python benchmarks/bench_sweep.py [--quick] [--grid paper|small] [--out FILE.json]
 

@@ -114,7 +114,8 @@ def sample(rng: np.random.Generator, around: dict | None = None, spread: float =
                          else math.exp(math.log(lo) + (math.log(hi) - math.log(lo)) * u))
         else:
             z = rng.standard_normal()
-            v = around[name] * math.exp(spread * z) if kind == "log" else around[name] + spread * (hi - lo) * z / 2
+            v = (around[name] * math.exp(spread * z) if kind == "log"
+                 else around[name] + spread * (hi - lo) * z / 2)
             out[name] = float(min(max(v, lo), hi))
     return out
 
@@ -211,7 +212,8 @@ def _post_velocity_error(lg):
 
     w = ((lg.t >= lg.t_d + 0.1 - 1e-9) & (lg.t < lg.t_d + 0.3 - 1e-9))[:, None]
     mean = lambda x: jnp.sum(jnp.where(w, x, 0.0), axis=0) / jnp.sum(w)  # noqa: E731
-    scale = jnp.maximum(jnp.linalg.norm(mean(lg.qd_d)), ITEM3_FLOOR * jnp.linalg.norm(lg.plan.qd_minus))
+    scale = jnp.maximum(jnp.linalg.norm(mean(lg.qd_d)),
+                        ITEM3_FLOOR * jnp.linalg.norm(lg.plan.qd_minus))
     return jnp.linalg.norm(mean(lg.qd) - mean(lg.qd_d)) / scale
 
 
@@ -337,7 +339,8 @@ def settles(err: float, err0: float, err_before: float) -> bool:
     at most ROBUST_TAIL above the same case's without model error ``err0``, or at most
     ROBUST_DECAY times its own max over the 0.1 s before, ``err_before`` (decaying); never for a
     non-finite tail."""
-    return bool(math.isfinite(err) and (err <= ROBUST_TAIL + err0 or err <= ROBUST_DECAY * err_before))
+    return bool(math.isfinite(err)
+                and (err <= ROBUST_TAIL + err0 or err <= ROBUST_DECAY * err_before))
 
 
 def make_robust_runner(config):

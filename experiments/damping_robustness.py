@@ -17,8 +17,8 @@ each isolating one path:
 
 Measured (see docs/fidelity.md, "Known limits"): the defaults stay ok from D x 1.5 down to 0.4
 (tails 0.001 / 0.06 rad/s there); ``without_all_three`` oscillates at 1.5 (~1.6 rad/s) and
-diverges at 0.6; ``D_phi_post_low`` oscillates at 0.6 (4.2 rad/s) and diverges at 0.4 (the post mode's
-orientation damping is the device that matters), ``k_S_0`` diverges at 0.4.
+diverges at 0.6; ``D_phi_post_low`` oscillates at 0.6 (4.2 rad/s) and diverges at 0.4 (the post
+mode's orientation damping is the device that matters), ``k_S_0`` diverges at 0.4.
 The destabilising path is the MODEL ERROR through the observer: its residual r carries
 (D_believed - D_true) (theta_d - q_d), the contact moment estimated from r is fed back with
 k_m_post after the impact, and the joint torque loop amplifies the commanded torque (1 + k_T)
@@ -64,13 +64,15 @@ def main(argv: list[str] | None = None) -> int:
     try:
         scales = [float(s) for s in args.scales.split(",")]
     except ValueError:
-        print(f"damping_robustness: --scales {args.scales!r}: not a list of numbers", file=sys.stderr)
+        print(f"damping_robustness: --scales {args.scales!r}: not a list of numbers",
+              file=sys.stderr)
         return 2
     variants = args.variants.split(",")
     bad = [v for v in variants if v not in VARIANTS]
     if bad or not all(s > 0 for s in scales):
         print(f"damping_robustness: variants {bad} unknown (allowed: {', '.join(VARIANTS)})"
-              if bad else f"damping_robustness: --scales {args.scales}: must be > 0", file=sys.stderr)
+              if bad else f"damping_robustness: --scales {args.scales}: must be > 0",
+              file=sys.stderr)
         return 2
     from jaxmon.runtime import setup_runtime
 
@@ -108,7 +110,8 @@ def main(argv: list[str] | None = None) -> int:
                 status, err = (float(v) for v in run(p, a, x, b))
                 rows.append([name, f"alpha {a:g} x_imp {x:g} beta {b:g}", s, int(status), err])
                 print(f"{name:17s} alpha {a:5g} beta {b:4g}  D x {s:.1f}: "
-                      f"{'ok      ' if status == 0 else 'DIVERGED'} tail |qd - qd_d| {err:.3g} rad/s",
+                      f"{'ok      ' if status == 0 else 'DIVERGED'} "
+                      f"tail |qd - qd_d| {err:.3g} rad/s",
                       flush=True)
     with open(out / "damping_robustness.csv", "w", newline="") as f:
         w = csv.writer(f)

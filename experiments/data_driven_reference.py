@@ -17,10 +17,11 @@ own residual (the detection, hence t_j, is the same for all three):
 
 - **model-based**: qd_d of the log, the reference-spreading post-impact reference (eq. 4);
 - **data-driven**: from the run's first detected impact on, the mean post-impact dq of the
-  training runs aligned at THEIR first detected impacts (``jaxmon._src.monitor.datadriven.build_reference``,
-  what ``jaxmon reference`` builds from logs) over the window [0, ``--window``] (default
-  0.2 s: the verdict is final xi = 0.1 s after the last impact; later, a model draw with a
-  growing post-contact oscillation would dominate the spread), held after it;
+  training runs aligned at THEIR first detected impacts
+  (``jaxmon._src.monitor.datadriven.build_reference``, what ``jaxmon reference`` builds from logs)
+  over the window [0, ``--window``] (default 0.2 s: the verdict is final xi = 0.1 s after the last
+  impact; later, a model draw with a growing post-contact oscillation would dominate the spread),
+  held after it;
 - **data-driven, biased**: the same with the velocity jump scaled by 1 + b for each ``--bias``
   (``jaxmon._src.monitor.datadriven.biased``): a prediction that over- or under-estimates the jump.
 
@@ -120,7 +121,8 @@ def main(argv: list[str] | None = None) -> int:
 
     t_start = time.time()
     config = jm.SimConfig()
-    tuning = jm.tuning(args.tuning) if not args.tuning.endswith(".toml") else jm.load_tuning(args.tuning)
+    tuning = (jm.tuning(args.tuning) if not args.tuning.endswith(".toml")
+              else jm.load_tuning(args.tuning))
     unc = jm.load_uncertainty(args.uncertainty)
     betas = np.arange(-args.beta_max, args.beta_max + 1, dtype=float)
     train_seeds = np.arange(1, args.train + 1)
@@ -179,7 +181,8 @@ def main(argv: list[str] | None = None) -> int:
         w = csv.DictWriter(f, fieldnames=list(rows[0]))
         w.writeheader()
         w.writerows(rows)
-    table = Table({k: np.asarray([r[k] for r in rows]) for k in ("tuning", "beta_deg", "status", "verdict")})
+    table = Table({k: np.asarray([r[k] for r in rows])
+                   for k in ("tuning", "beta_deg", "status", "verdict")})
     evb = expected_vs_beta(table)
     evb.to_csv(out / "expected_vs_beta.csv")
     title = (
@@ -190,7 +193,8 @@ def main(argv: list[str] | None = None) -> int:
     plot_expected_vs_beta(evb, out / "expected_vs_beta.png", title=title)
     _reference_files(plots, ref, logs, good, first, out)
     print(f"{n} runs simulated in {t_sim:.0f} s; total {time.time() - t_start:.0f} s; wrote {out}")
-    print(f"reference: {good.size} runs, window {ref.window:.3f} s, max std {ref.dq_std.max():.3g} rad/s")
+    print(f"reference: {good.size} runs, window {ref.window:.3f} s, "
+          f"max std {ref.dq_std.max():.3g} rad/s")
     for label, _ in refs:
         t = evb.where(evb["tuning"] == label)
         pct = " ".join(f"{p:3.0f}" for p in t["expected_percent"])
@@ -203,9 +207,11 @@ def _reference_files(plots, ref, logs, good, first, out):
     """reference.csv and reference.png: mean +- std against the training runs' model qd_d."""
     K = ref.tau.size
     model = np.stack([logs.qd_d[i, first[i] : first[i] + K] for i in good]).mean(axis=0)
-    cols = ["tau_s"] + [f"{p}_{j + 1}" for p in ("dq_mean", "dq_std", "dq_d_model") for j in range(ref.n)]
+    cols = ["tau_s"] + [f"{p}_{j + 1}" for p in ("dq_mean", "dq_std", "dq_d_model")
+                        for j in range(ref.n)]
     data = np.column_stack([ref.tau, ref.dq, ref.dq_std, model])
-    np.savetxt(out / "reference.csv", data, delimiter=",", header=",".join(cols), comments="", fmt="%.10g")
+    np.savetxt(out / "reference.csv", data, delimiter=",", header=",".join(cols), comments="",
+               fmt="%.10g")
     from matplotlib.figure import Figure
 
     names = plots.joint_labels(ref.n, ref.joint_names)

@@ -1,6 +1,6 @@
 """Fig. 7 with batch-tuned thresholds: tunings for the bands |beta| <= 0, 2, 4 deg found by
-``jaxmon._src.analysis.tune`` over one simulation of the grid, next to what the paper's own Tab. 1 tunings
-(fig7a, fig7b, fig7c) give in our simulator.
+``jaxmon._src.analysis.tune`` over one simulation of the grid, next to what the paper's own Tab. 1
+tunings (fig7a, fig7b, fig7c) give in our simulator.
 
     python experiments/fig7_tuned.py [--grid paper|small|FILE.toml] [--bands 0,2,4] [--out DIR]
 
@@ -117,7 +117,8 @@ def main(argv: list[str] | None = None) -> int:
             r["classifier"], "" if ae is None else f"{ae[0]:g}..{ae[1]:g}",
             n_["first_zero_beta"], n_["strip_width_deg"], p_["first_zero_beta"],
             p_["strip_width_deg"], *(f"{tu[k]:.6g}" for k in
-                                     ("e_m", "epsilon", "zeta", "iota", "a", "m_max", "m_c", "xi")))))
+                                     ("e_m", "epsilon", "zeta", "iota", "a", "m_max", "m_c",
+                                      "xi")))))
     (out / "summary.csv").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
     print(f"wrote {out}/", file=sys.stderr)

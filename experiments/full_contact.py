@@ -50,9 +50,11 @@ def main(argv: list[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     with open(out / "full_contact.csv", "w", newline="") as f:
         w = csv.writer(f)
-        w.writerow(["alpha_deg", "x_imp", "beta_deg", "status", "t_first_detection", "full_contact_delay_s", "n_detections"])
+        w.writerow(["alpha_deg", "x_imp", "beta_deg", "status", "t_first_detection",
+                    "full_contact_delay_s", "n_detections"])
         for i, c in enumerate(comps):
-            w.writerow([A[i], X[i], B[i], int(logs.status[i]), c.t_first_detection, c.delay, c.n_detections])
+            w.writerow([A[i], X[i], B[i], int(logs.status[i]), c.t_first_detection, c.delay,
+                        c.n_detections])
     t = np.asarray(logs.t)[0]
     t_d = float(jm.default_params(cfg).task.t_d)
     win = (t >= t_d + 0.1 - 1e-9) & (t < t_d + 0.3 - 1e-9)
@@ -83,8 +85,8 @@ def main(argv: list[str] | None = None) -> int:
     fig.savefig(out / "full_contact.png", dpi=150)
     never = int(np.isnan(d).sum())
     small = d[np.abs(B) <= 4]
-    print(f"{n} scenarios; full contact never reached in {never}; |beta|<=4: max {np.nanmax(small):.0f} ms; "
-          f"all: max {np.nanmax(d):.0f} ms; wrote {out}/")
+    print(f"{n} scenarios; full contact never reached in {never}; "
+          f"|beta|<=4: max {np.nanmax(small):.0f} ms; all: max {np.nanmax(d):.0f} ms; wrote {out}/")
     return 0
 
 

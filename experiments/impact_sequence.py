@@ -58,7 +58,8 @@ def main(argv: list[str] | None = None) -> int:
     robot = believed_robot(load_robot(cfg.robot), params, cfg)  # the plant (no model error)
     sc = grid_scenarios(jm.Grid(ALPHAS, X_IMPS, BETAS), config=cfg, params=params)
     cases = list(zip(*(np.asarray(v).tolist() for v in (sc.alpha_deg, sc.x_imp, sc.beta_deg))))
-    logs = jax.jit(lambda s: jax.lax.map(lambda one: closed_loop(one, cfg, params), s, batch_size=50))(sc)
+    logs = jax.jit(lambda s: jax.lax.map(lambda one: closed_loop(one, cfg, params), s,
+                                         batch_size=50))(sc)
     comps = jm.contact_completions(logs)
     rows = []
     for i, ((a, x, b), c) in enumerate(zip(cases, comps)):
@@ -78,7 +79,8 @@ def main(argv: list[str] | None = None) -> int:
     for b in BETAS:
         e = err[beta == b]
         ok = np.isfinite(e)
-        print(f"beta {b:+.0f}: mean {np.mean(e[ok]):.3f}  max {np.max(e[ok]):.3f}  ({(~ok).sum()} not ok / not full)")
+        print(f"beta {b:+.0f}: mean {np.mean(e[ok]):.3f}  max {np.max(e[ok]):.3f}  "
+              f"({(~ok).sum()} not ok / not full)")
     print(f"wrote {out}/impact_sequence.csv")
     return 0
 

@@ -130,7 +130,8 @@ def setup_runtime(
             except RuntimeError:  # a backend is already running (e.g. called from Python)
                 pass
     if cache:
-        enable_compilation_cache(cache_dir or os.environ.get("JAXMON_CACHE_DIR") or DEFAULT_CACHE_DIR)
+        enable_compilation_cache(cache_dir or os.environ.get("JAXMON_CACHE_DIR")
+                                 or DEFAULT_CACHE_DIR)
 
 
 def enable_compilation_cache(path: str | os.PathLike = DEFAULT_CACHE_DIR) -> pathlib.Path | None:
@@ -144,7 +145,8 @@ def enable_compilation_cache(path: str | os.PathLike = DEFAULT_CACHE_DIR) -> pat
     try:
         p.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        print(f"jaxmon: warning: no compilation cache ({p}: {exc.strerror or exc})", file=sys.stderr)
+        print(f"jaxmon: warning: no compilation cache ({p}: {exc.strerror or exc})",
+              file=sys.stderr)
         return None
     jax.config.update("jax_compilation_cache_dir", str(p))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
@@ -181,9 +183,10 @@ def lower_cached(fn: Callable, args: tuple, what: str | None):
     ``args`` are pytrees of arrays (committed to the device to compile for); ``fn`` takes them
     positionally and closes over everything else, which ``what`` must describe completely
     (its static arguments, e.g. a config's repr; None: something it closes over cannot be
-    described, e.g. arrays folded in as constants, and the program is never kept). Returns ``(lowered, hit)``: ``lowered``
-    (a ``jax.stages.Lowered``) takes the FLAT leaves of ``args`` and returns the flat leaves of
-    ``fn``'s output as a tuple; ``hit`` says the program came from the cache.
+    described, e.g. arrays folded in as constants, and the program is never kept). Returns
+    ``(lowered, hit)``: ``lowered`` (a ``jax.stages.Lowered``) takes the FLAT leaves of ``args`` and
+    returns the flat leaves of ``fn``'s output as a tuple; ``hit`` says the program came from the
+    cache.
 
     With JAX's persistent compilation cache on (:func:`enable_compilation_cache`), the traced
     program is exported (``jax.export``) into its folder :data:`EXPORT_DIR`, keyed by ``what``,
@@ -268,17 +271,18 @@ GRAD_TEMP_BYTES_PER_STEP = 4000.0
 HOST_BYTES_PER_GRAD_ROW = 4000.0
 
 
-#: ``jaxmon tune``: XLA's temporaries of the simulation block (:func:`jaxmon._src.analysis.tune.simulate_logs`)
-#: per scenario and 1 kHz step [bytes], float64, rounded up from ``compiled.memory_analysis()``
-#: (330 B for a block of 16, 601 steps)
+#: ``jaxmon tune``: XLA's temporaries of the simulation block
+#: (:func:`jaxmon._src.analysis.tune.simulate_logs`) per scenario and 1 kHz step [bytes], float64,
+#: rounded up from ``compiled.memory_analysis()`` (330 B for a block of 16, 601 steps)
 TUNE_SIM_TEMP_BYTES_PER_STEP = 400.0
-#: ``jaxmon tune``: the threshold pass's temporaries (:func:`jaxmon._src.analysis.tune.compute_needs`) per
-#: scenario and step, in floats: about 4 W n (the running min / max over every window age, eq.
-#: 15) + 2 C_m n (each m_max's window) + C_a C_m (n per joint) (the envelope's g, eq. 16-17),
-#: plus a fixed part [bytes]. Rounded up from ``compiled.memory_analysis()`` (601 steps, block
-#: 16, 3 joints: 1385 B for W 16 and 2 x 2 (a, m_max); 3335 B (per joint 4524 B) for W 31 and
-#: 10 x 8; 17255 B (17948 B) for W 201 and 10 x 4), which this gives as 2064, 4400 (5680) and
-#: 20208 (20848) B; per scenario and step the same within 15 % for a block of 64 and 1201 steps.
+#: ``jaxmon tune``: the threshold pass's temporaries
+#: (:func:`jaxmon._src.analysis.tune.compute_needs`) per scenario and step, in floats: about 4 W n
+#: (the running min / max over every window age, eq. 15) + 2 C_m n (each m_max's window) + C_a C_m
+#: (n per joint) (the envelope's g, eq. 16-17), plus a fixed part [bytes]. Rounded up from
+#: ``compiled.memory_analysis()`` (601 steps, block 16, 3 joints: 1385 B for W 16 and 2 x 2 (a,
+#: m_max); 3335 B (per joint 4524 B) for W 31 and 10 x 8; 17255 B (17948 B) for W 201 and 10 x 4),
+#: which this gives as 2064, 4400 (5680) and 20208 (20848) B; per scenario and step the same within
+#: 15 % for a block of 64 and 1201 steps.
 TUNE_NEEDS_TEMP_FLOATS_W = 4.0
 TUNE_NEEDS_TEMP_FLOATS_M = 2.0
 TUNE_NEEDS_TEMP_BYTES = 400.0
@@ -287,11 +291,12 @@ TUNE_NEEDS_TEMP_BYTES = 400.0
 def tune_memory(n_scenarios: int, n_steps: int, n_joints: int, block: int, n_devices: int,
                 n_a: int = 0, n_m_max: int = 0, n_m_c: int = 0, n_xi: int = 0, window: int = 0,
                 per_joint: bool = False, itemsize: int = 8) -> float:
-    """Estimated peak bytes of ``jaxmon tune`` (:func:`jaxmon._src.analysis.tune.tune`; with no search values,
-    of :func:`jaxmon._src.analysis.tune.simulate_logs` alone): BASE_BYTES + the whole logs (r, q, e_vel and
-    t per scenario and step, every row padded to whole blocks per device) twice (the host copy
-    and the device's) + the thresholds of every candidate (:class:`jaxmon._src.analysis.tune_logs.Needs`) twice +
-    the larger of the simulation's and the threshold pass's temporaries of one block per device.
+    """Estimated peak bytes of ``jaxmon tune`` (:func:`jaxmon._src.analysis.tune.tune`; with no
+    search values, of :func:`jaxmon._src.analysis.tune.simulate_logs` alone): BASE_BYTES + the whole
+    logs (r, q, e_vel and t per scenario and step, every row padded to whole blocks per device)
+    twice (the host copy and the device's) + the thresholds of every candidate
+    (:class:`jaxmon._src.analysis.tune_logs.Needs`) twice + the larger of the simulation's and the
+    threshold pass's temporaries of one block per device.
 
     Args:
         n_scenarios: grid points x seeds; n_steps: samples per log; n_joints: n.
@@ -342,9 +347,9 @@ def sweep_memory(n_scenarios: int, n_tunings: int, block: int, chunk: int, n_dev
 
 def sensitivity_memory(n_points: int, n_tunings: int, block: int, n_steps: int,
                        itemsize: int = 8) -> float:
-    """Estimated peak bytes of a gradient pass (:func:`jaxmon._src.analysis.sensitivity.sensitivity`,
-    ``jaxmon sensitivity``): BASE_BYTES + one block's reverse-pass temporaries + every row on
-    the host."""
+    """Estimated peak bytes of a gradient pass
+    (:func:`jaxmon._src.analysis.sensitivity.sensitivity`, ``jaxmon sensitivity``): BASE_BYTES + one
+    block's reverse-pass temporaries + every row on the host."""
     temp = block * n_steps * GRAD_TEMP_BYTES_PER_STEP * itemsize / 8.0
     return BASE_BYTES + temp + float(n_points) * n_tunings * HOST_BYTES_PER_GRAD_ROW
 

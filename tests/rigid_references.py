@@ -1,10 +1,10 @@
 """Independent references (MuJoCo C, Pinocchio) for the rigid-body tests, and tests of ``mjcf``.
 
 The helpers here build, from the same example-robot-data URDF, the MuJoCo model of
-``jaxmon._src.model.mjcf`` and a Pinocchio model (locked joints reduced away, the plate appended as an
-inertia on ``panda_hand``'s parent joint, frames at the corners and the plate centre), and
-evaluate on them what ``jaxmon._src.model.robot`` computes. ``model/model/test_robot.py``, ``model/model/test_impact_map.py`` and ``model/test_mjcf.py``
-import them.
+``jaxmon._src.model.mjcf`` and a Pinocchio model (locked joints reduced away, the plate appended as
+an inertia on ``panda_hand``'s parent joint, frames at the corners and the plate centre), and
+evaluate on them what ``jaxmon._src.model.robot`` computes. ``model/model/test_robot.py``,
+``model/model/test_impact_map.py`` and ``model/test_mjcf.py`` import them.
 """
 
 from __future__ import annotations

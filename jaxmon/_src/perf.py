@@ -56,7 +56,8 @@ def barrier(tree):
     if not stack:
         return tree
     # the false branch is never taken; it differs from the true one so XLA keeps the conditional
-    return jax.lax.cond(stack[-1], lambda t: t, lambda t: jax.tree_util.tree_map(jnp.zeros_like, t), tree)
+    return jax.lax.cond(stack[-1], lambda t: t, lambda t: jax.tree_util.tree_map(jnp.zeros_like, t),
+                        tree)
 
 
 __all__ = ["barrier", "fusion_barriers"]

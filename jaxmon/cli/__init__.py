@@ -19,15 +19,24 @@ from collections.abc import Sequence
 #: subcommand -> (module, one-line help). Modules are imported lazily (fast --help).
 COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("jaxmon.cli.demo", "print the Panda's M(q) and an impact-map result"),
-    "simulate": ("jaxmon.cli.simulate", "simulate one scenario, print its verdict, write plots / a log"),
+    "simulate": ("jaxmon.cli.simulate",
+                 "simulate one scenario, print its verdict, write plots / a log"),
     "monitor": ("jaxmon.cli.monitor", "classify a recorded robot log with Algorithm 1"),
-    "reference": ("jaxmon.cli.reference", "data-driven post-impact reference from nominal logs -> JSON (Sec. IV-B)"),
-    "sweep": ("jaxmon.cli.sweep", "Monte Carlo sweep of scenarios x tunings -> results CSV, Fig. 7 PNG"),
-    "crosscheck": ("jaxmon.cli.crosscheck", "cross-check the plant and contact dynamics against MuJoCo C and MJX"),
-    "bench": ("jaxmon.cli.bench", "benchmark the paper sweep against MuJoCo C, the NumPy reference and MJX"),
-    "tune": ("jaxmon.cli.tune", "batch-tune the classifier's thresholds to a wanted band of beta -> TOML, Fig. 7 PNG"),
-    "params": ("jaxmon.cli.params", "list the physical parameters (jm.Params leaves) with their defaults"),
-    "sensitivity": ("jaxmon.cli.sensitivity", "d margin / d(scenario, tuning) over a grid -> CSV, heat map; --boundary: the beta where mu = 0"),
+    "reference": ("jaxmon.cli.reference",
+                  "data-driven post-impact reference from nominal logs -> JSON (Sec. IV-B)"),
+    "sweep": ("jaxmon.cli.sweep",
+              "Monte Carlo sweep of scenarios x tunings -> results CSV, Fig. 7 PNG"),
+    "crosscheck": ("jaxmon.cli.crosscheck",
+                   "cross-check the plant and contact dynamics against MuJoCo C and MJX"),
+    "bench": ("jaxmon.cli.bench",
+              "benchmark the paper sweep against MuJoCo C, the NumPy reference and MJX"),
+    "tune": ("jaxmon.cli.tune",
+             "batch-tune the classifier's thresholds to a wanted band of beta -> TOML, Fig. 7 PNG"),
+    "params": ("jaxmon.cli.params",
+               "list the physical parameters (jm.Params leaves) with their defaults"),
+    "sensitivity": ("jaxmon.cli.sensitivity",
+                    "d margin / d(scenario, tuning) over a grid -> CSV, heat map; "
+                    "--boundary: the beta where mu = 0"),
 }
 
 

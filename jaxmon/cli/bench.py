@@ -1,5 +1,6 @@
 """``jaxmon bench``: the paper sweep's speed against MuJoCo C, the NumPy reference and MJX, as a
-table on stdout and optionally JSON (what is measured and how: :mod:`jaxmon._src.analysis.bench`)."""
+table on stdout and optionally JSON (what is measured and how:
+:mod:`jaxmon._src.analysis.bench`)."""
 
 from __future__ import annotations
 
@@ -79,7 +80,8 @@ def report(r: dict) -> str:
     f32 = r["jaxmon"].get("float32")
     steps = j["plant_steps"]
     lines = [
-        f"jaxmon bench: grid {j['grid']} ({j['scenarios']} scenarios x {len(j['tunings'])} tunings, "
+        f"jaxmon bench: grid {j['grid']} ({j['scenarios']} scenarios x "
+        f"{len(j['tunings'])} tunings, "
         f"{j['duration_s']:g} s at plant dt {j['plant_dt']:g} s = {steps / 1e6:.1f} M plant "
         f"scenario-steps), {r['machine']['cpus']} CPUs ({r['machine']['cpu']}), "
         f"jax {j['jax_version']}, {j['devices']} XLA CPU devices",
@@ -132,7 +134,8 @@ def report(r: dict) -> str:
     if "flops_total" in j:
         peak = r["machine"]["peak_fp64"]
         lines.append(
-            f"FLOPs (float64 sweep, HLO walk with trip counts): {j['flops_total'] / 1e12:.2f} TFLOP "
+            "FLOPs (float64 sweep, HLO walk with trip counts): "
+            f"{j['flops_total'] / 1e12:.2f} TFLOP "
             f"+ {j['transcendentals_total'] / 1e9:.1f} G transcendentals -> "
             f"{j['flop_rate'] / 1e9:.1f} GFLOP/s = {100 * j['flop_rate'] / peak:.1f} % of "
             f"{peak / 1e9:.0f} GFLOP/s fp64 peak ({j['flops_total'] / steps:.0f} flops per plant "
@@ -141,7 +144,8 @@ def report(r: dict) -> str:
         big = sorted(j["loops"].items(), key=lambda kv: -kv[1][1])[:4]
         lines.append("  share of the flops (loop: trip count): " + "; ".join(
             f"{_short(k)} x{v[0]}: {100 * v[1] / j['flops_total']:.0f} %" for k, v in big))
-        lines.append(f"  transcendentals per plant scenario-step: {j['transcendentals_total'] / steps:.0f}")
+        lines.append("  transcendentals per plant scenario-step: "
+                     f"{j['transcendentals_total'] / steps:.0f}")
         lf = j.get("loop_fusions") or {}
         step = next((v for k, v in lf.items() if k.endswith("vmap(jit(closed_loop))/while")), None)
         sub = next((v for k, v in lf.items()
@@ -155,6 +159,7 @@ def report(r: dict) -> str:
                 f"{j.get('xla_flags') or '(none)'}")
     if f32 and "disagreement" in r:
         for k, d in r["disagreement"].items():
-            lines.append(f"float32 vs float64 verdicts ({k}): {d['differ']} of {d['rows']} rows differ "
-                         f"(max per tuning {d['max_per_tuning']}: {100 * d['max_fraction_per_tuning']:.2f} %)")
+            lines.append(f"float32 vs float64 verdicts ({k}): {d['differ']} of {d['rows']} rows "
+                         f"differ (max per tuning {d['max_per_tuning']}: "
+                         f"{100 * d['max_fraction_per_tuning']:.2f} %)")
     return "\n".join(lines)

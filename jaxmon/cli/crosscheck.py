@@ -1,6 +1,7 @@
 """``jaxmon crosscheck``: jaxmon's plant and contact dynamics against MuJoCo C and MJX over a few
 scenarios -> crosscheck.csv and impact plots (the checks and their tolerances:
-:mod:`jaxmon._src.analysis.crosscheck`). Exit 0 when every quantity is inside its tolerance, else 1."""
+:mod:`jaxmon._src.analysis.crosscheck`). Exit 0 when every quantity is inside its tolerance,
+else 1."""
 
 from __future__ import annotations
 
@@ -49,7 +50,8 @@ def _parse_scenarios(items: Sequence[str] | None) -> list[tuple[float, float, fl
             map(math.isfinite, (a, x, b))
         ):
             raise UsageError(
-                f"--scenario {it!r}: allowed 0 < alpha < 180, 0.15 <= x_imp <= 0.45, -15 <= beta <= 15"
+                f"--scenario {it!r}: allowed 0 < alpha < 180, 0.15 <= x_imp <= 0.45, "
+                "-15 <= beta <= 15"
             )
         out.append((a, x, b))
     return out
@@ -81,13 +83,16 @@ def run(args: argparse.Namespace) -> int:
         rows, key=lambda r: r.abs_err / r.tol if r.tol > 0 else (0.0 if r.passed else math.inf)
     )
     mjx_note = (
-        f", MJX float64 compile {runner.compile_s:.1f} s, {runner.steps / max(runner.run_s, 1e-9):.0f} steps/s"
+        f", MJX float64 compile {runner.compile_s:.1f} s, "
+        f"{runner.steps / max(runner.run_s, 1e-9):.0f} steps/s"
         if runner is not None
         else ", MJX skipped"
     )
     print(
-        f"crosscheck: {n_pass}/{len(rows)} quantities inside tolerance over {len(scenarios)} scenarios "
-        f"(worst: {worst.quantity} [{worst.scenario}] err {worst.abs_err:.2e} / tol {worst.tol:.1e})"
+        f"crosscheck: {n_pass}/{len(rows)} quantities inside tolerance over "
+        f"{len(scenarios)} scenarios "
+        f"(worst: {worst.quantity} [{worst.scenario}] err {worst.abs_err:.2e} "
+        f"/ tol {worst.tol:.1e})"
         f"{mjx_note}; {time.perf_counter() - t0:.0f} s; wrote {out / 'crosscheck.csv'}"
     )
     return 0 if n_pass == len(rows) else 1

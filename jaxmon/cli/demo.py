@@ -41,5 +41,6 @@ def run(args: argparse.Namespace) -> int:
         qd_minus = jnp.linalg.solve(J[rows], v[rows])
         qd_plus, impulses = jm.impact_map(robot, q, qd_minus, J_N)
         print(f"impact map, eq. (4): qd- = {np.asarray(qd_minus)} -> qd+ = {np.asarray(qd_plus)}")
-        print(f"  normal impulses = {np.asarray(impulses)} N s, J_N qd+ = {np.asarray(J_N @ qd_plus)}")
+        print(f"  normal impulses = {np.asarray(impulses)} N s, "
+              f"J_N qd+ = {np.asarray(J_N @ qd_plus)}")
     return 0

@@ -33,7 +33,8 @@ def run(args: argparse.Namespace) -> int:
     for name, v in lv.items():
         a = np.asarray(v)
         shape = "()" if a.ndim == 0 else f"[{', '.join(map(str, a.shape))}]"
-        val = f"{a.item():.6g}" if a.ndim == 0 else "[" + ", ".join(f"{x:.6g}" for x in a.ravel()) + "]"
+        val = f"{a.item():.6g}" if a.ndim == 0 else "[" + ", ".join(
+            f"{x:.6g}" for x in a.ravel()) + "]"
         print(f"{name:<{width}}  {shape:<5}  {val}")
     print("believed.*: the robot's nominal model (planner, controller, observer); world.*: the "
           "true plant and surface (defaults equal: no model error)")

@@ -111,7 +111,8 @@ def run(args: argparse.Namespace) -> int:
     )
     print(
         f"  ante-impact dq = [{', '.join(f'{x:.4g}' for x in ref.dq_minus)}] rad/s; jump after "
-        f"{min(len(ref.tau) - 1, 50) * ref.dt * 1e3:.0f} ms = [{', '.join(f'{x:.4g}' for x in jump)}]"
+        f"{min(len(ref.tau) - 1, 50) * ref.dt * 1e3:.0f} ms = "
+        f"[{', '.join(f'{x:.4g}' for x in jump)}]"
         f" rad/s; max spread over runs {spread:.3g} rad/s"
         + (f"; jump bias {ref.bias:+g}" if ref.bias else "")
     )

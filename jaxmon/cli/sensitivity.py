@@ -1,6 +1,7 @@
 """``jaxmon sensitivity``: d mu / d(scenario, tuning, jm.Params leaves) over a grid ->
 sensitivity.csv, dmu_dbeta.png, mu_vs_beta.png; with ``--boundary`` the beta where mu = 0 ->
-boundary.csv, boundary.png (the computation and the columns: :mod:`jaxmon._src.analysis.sensitivity_grid`)."""
+boundary.csv, boundary.png (the computation and the columns:
+:mod:`jaxmon._src.analysis.sensitivity_grid`)."""
 
 from __future__ import annotations
 

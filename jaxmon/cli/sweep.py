@@ -1,6 +1,7 @@
 """``jaxmon sweep``: a Monte Carlo sweep of scenarios x tunings -> results.csv,
-expected_vs_beta.csv, fig7.png, run.json (the library: :func:`jaxmon._src.analysis.sweep.sweep`); several
-processes with ``--coordinator`` / ``--num-processes`` / ``--process-id`` or ``--distributed``."""
+expected_vs_beta.csv, fig7.png, run.json (the library: :func:`jaxmon._src.analysis.sweep.sweep`);
+several processes with ``--coordinator`` / ``--num-processes`` / ``--process-id`` or
+``--distributed``."""
 
 from __future__ import annotations
 
@@ -47,7 +48,8 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", metavar="DIR", help="output folder (default out/sweep-GRID)")
     parser.add_argument("--chunk", type=int, default=None,
                         help=f"scenarios per chunk (the unit of resume; at most the sweep's), "
-                             f"rounded up to a multiple of the block (default {CHUNK_BLOCKS} blocks)")
+                             "rounded up to a multiple of the block "
+                             f"(default {CHUNK_BLOCKS} blocks)")
     parser.add_argument("--block", type=int, default=None,
                         help=f"scenarios vmapped together per device ({MIN_BLOCK} .. {BLOCK} "
                              "by default, from the sweep's size); results are bit-identical "
@@ -57,14 +59,15 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--uncertainty", metavar="default|none|FILE.toml", default="none",
                         help="model-uncertainty Monte Carlo: seeds >= 1 also draw the Params "
                              "leaves the file names (default file: models/uncertainty.toml; "
-                             "format: jaxmon/_src/model/uncertainty.py); results.csv gets a scale_<leaf> "
-                             "or offset_<leaf> column per drawn leaf (default none)")
+                             "format: jaxmon/_src/model/uncertainty.py); results.csv gets a "
+                             "scale_<leaf> or offset_<leaf> column per drawn leaf (default none)")
     parser.add_argument("--no-sensor-noise", action="store_true",
                         help="seeds >= 1 without sensor noise (model draws only)")
     add_param_flag(parser)
     parser.add_argument("--dtype", choices=("float64", "float32"), default="float64")
     parser.add_argument("--duration", type=float, metavar="S",
-                        help="simulated time per scenario [s] (default from models/closed_loop.toml)")
+                        help="simulated time per scenario [s] "
+                             "(default from models/closed_loop.toml)")
     parser.add_argument("--cpu-devices", type=int, metavar="N",
                         help="split the CPU into N XLA devices to shard over (default: 1 per core "
                              "when no accelerator is used; results are the same for any N)")
@@ -143,7 +146,8 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(str(exc)) from None
     dist = distributed_args(args)
     config = SimConfig(dtype=args.dtype)
-    out = args.out or f"out/sweep-{grid.name if grid.name in GRID_NAMES else pathlib.Path(grid.name).stem}"
+    out = args.out or (
+        f"out/sweep-{grid.name if grid.name in GRID_NAMES else pathlib.Path(grid.name).stem}")
     try:
         check_out_dir(out)
     except SweepInputError as exc:

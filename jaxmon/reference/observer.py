@@ -23,9 +23,9 @@ class MomentumObserver:
     With f_k = tau_J,k + (D / K) * dtau_J,k + C(q_k, qd_k)^T qd_k - g(q_k), p_k = M(q_k) qd_k,
     dt_k = t_k - t_{k-1}, and at k = 0: I_0 = 0, r_0 = 0, p_0 = M(q_0) qd_0. For k >= 1:
 
-    ``method="trapezoid"`` (default; the discretisation of ``jaxmon._src.monitor.observer``, so that the two
-    implementations agree): the trapezoidal rule on the whole integrand, the implicit r_k solved
-    in closed form,
+    ``method="trapezoid"`` (default; the discretisation of ``jaxmon._src.monitor.observer``, so that
+    the two implementations agree): the trapezoidal rule on the whole integrand, the implicit r_k
+    solved in closed form,
 
         J_k = I_{k-1} + dt_k / 2 * (f_k + f_{k-1} + r_{k-1}),
         r_k = K_O * (p_k - J_k - p_0) / (1 + K_O dt_k / 2),   I_k = J_k + dt_k / 2 * r_k,

@@ -1,8 +1,8 @@
 """Plain-NumPy rigid-body model of the Franka Panda: an independent second implementation.
 
-This module shares no code with :mod:`jaxmon._src.model.robot` (the JAX model); it reads the same URDF
-(example-robot-data's ``panda.urdf``, found through the installed cmeel distribution) and the same
-parameter files in ``models/``, and must give the same numbers.
+This module shares no code with :mod:`jaxmon._src.model.robot` (the JAX model); it reads the same
+URDF (example-robot-data's ``panda.urdf``, found through the installed cmeel distribution) and the
+same parameter files in ``models/``, and must give the same numbers.
 
 Model (identical to the JAX model's documented one):
 
@@ -424,7 +424,8 @@ def _vec(robot: RobotModel, x, what: str) -> np.ndarray:
 
 
 def _fk(robot: RobotModel, q: np.ndarray) -> np.ndarray:
-    """World 4x4 poses [n, 4, 4] of the body frames (z column = joint axis, translation = origin)."""
+    """World 4x4 poses [n, 4, 4] of the body frames (z column = joint axis, translation =
+    origin)."""
     c = robot._c
     cq = np.cos(q)[:, None]
     sq = np.sin(q)[:, None]

@@ -1,8 +1,9 @@
 """The closed loop of one scenario (Sec. III-A, IV-A) in plain NumPy / Python, sample by sample.
 
-An independent second implementation of ``jaxmon._src.plant.simulate`` (nothing here imports jaxmon's JAX
-code): a robot-style loop of 1 kHz control / monitor steps, each followed by ``substeps`` fine
-plant steps with the motor torque held. At step k, t_k = k dt (k = 0 .. n_steps - 1):
+An independent second implementation of ``jaxmon._src.plant.simulate`` (nothing here imports
+jaxmon's JAX code): a robot-style loop of 1 kHz control / monitor steps, each followed by
+``substeps`` fine plant steps with the motor torque held. At step k, t_k = k dt (k = 0 ..
+n_steps - 1):
 
 1. sensors of the true plant: q, qd, theta, tau_J = K (theta - q), plus noise (below);
    dtau_J = K (thd - qd) noise-free;
@@ -35,8 +36,8 @@ plant steps with the motor torque held. At step k, t_k = k dt (k = 0 .. n_steps 
    t_anchor s, then held (0 before: the post-impact reference is re-anchored on the measured
    pose during the landing's transient);
 
-   (the law of ``jaxmon._src.plant.control.impedance``: in both contact modes the post-impact reference
-   tangentially to the plate, in INTERIM scaled by g (0 by default: free); in INTERIM the
+   (the law of ``jaxmon._src.plant.control.impedance``: in both contact modes the post-impact
+   reference tangentially to the plate, in INTERIM scaled by g (0 by default: free); in INTERIM the
    ante-impact one along its normal);
 
    tau_cmd = J^T F + M_r J^-1 (a_ref - Jdot qd) + C qd + g with M_r = M + B / (1 + k_T) and
@@ -508,7 +509,8 @@ def _plant_params(robot, sc: Scenario, cfg: SimConfig, surface_dz: float = 0.0) 
 
 
 def _feasible(ch: PlanarChain, pl: Plan, refs, q0: np.ndarray) -> bool:
-    """The references exist and stay inside the joint limits (``jaxmon._src.plant.simulate``'s test)."""
+    """The references exist and stay inside the joint limits (``jaxmon._src.plant.simulate``'s
+    test)."""
     lo, hi = np.array(ch.lower), np.array(ch.upper)
     finite = all(np.isfinite(x).all() for x in (refs.q_d, refs.qd_d, pl.qd_plus))
     inside = bool(((refs.q_d >= lo) & (refs.q_d <= hi)).all() and ((q0 >= lo) & (q0 <= hi)).all())
@@ -676,7 +678,8 @@ def _run(robot, ch, sc, cfg, pl, refs, t, q0, z, true_robot=None, surface_dz=0.0
     phase = Phase.ANTE
     t_first = math.inf  # time of the first detected impact
     t_post = math.inf  # time the controller entered POST
-    shift = [0.0, 0.0]  # re-anchoring of the post-impact reference's (x, z), set in POST's first t_anchor
+    # re-anchoring of the post-impact reference's (x, z), set in POST's first t_anchor
+    shift = [0.0, 0.0]
     r_prev = [0.0] * n
     dr_prev = [0.0] * n
     t_prev = 0.0

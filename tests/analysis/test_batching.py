@@ -64,8 +64,8 @@ def _assert_rows(out):
 
 
 def test_batching_plan_blocks_and_map_blocks():
-    """jaxmon._src.analysis.batching: a plan's chunks and padded blocks; map_blocks (shard_map over the local
-    devices, lax.map over each device's blocks) gives the rows of a direct vmap, padding
+    """jaxmon._src.analysis.batching: a plan's chunks and padded blocks; map_blocks (shard_map over
+    the local devices, lax.map over each device's blocks) gives the rows of a direct vmap, padding
     dropped; map_sequential the same on one device."""
     import jax
     import jax.numpy as jnp

@@ -26,13 +26,15 @@ def test_paper_and_small_grids():
     assert g.x_imp[0] == 0.2 and g.x_imp[7] == 0.34 and g.x_imp[-1] == 0.4
     assert g.beta_deg == tuple(float(b) for b in range(-10, 11))
     s = small_grid()
-    assert len(s) == 99 and set(s.alpha_deg) <= set(g.alpha_deg) and set(s.beta_deg) <= set(g.beta_deg)
+    assert (len(s) == 99 and set(s.alpha_deg) <= set(g.alpha_deg)
+            and set(s.beta_deg) <= set(g.beta_deg))
     assert inclusive_range(-10, 10, 2) == tuple(float(b) for b in range(-10, 11, 2))
 
 
 def test_grid_file(tmp_path):
     p = tmp_path / "g.toml"
-    p.write_text("alpha_deg = [60, 90]\nx_imp = 0.3\nbeta_deg = {start = -1, stop = 1, step = 0.5}\n")
+    p.write_text("alpha_deg = [60, 90]\nx_imp = 0.3\n"
+                 "beta_deg = {start = -1, stop = 1, step = 0.5}\n")
     g = load_grid(p)
     assert g.alpha_deg == (60.0, 90.0) and g.x_imp == (0.3,)
     assert g.beta_deg == (-1.0, -0.5, 0.0, 0.5, 1.0)
@@ -47,11 +49,15 @@ def test_grid_file(tmp_path):
     [
         ("alpha_deg = [60]\nx_imp = 0.3\n", r"missing keys \['beta_deg'\]"),
         ("alpha_deg = 1\nx_imp = 1\nbeta_deg = 1\ngamma = 2\n", r"unknown keys \['gamma'\]"),
-        ("alpha_deg = [0, 90]\nx_imp = 0.3\nbeta_deg = 0\n", r"alpha_deg = 0.0; allowed: 0 < alpha_deg < 180"),
-        ("alpha_deg = 90\nx_imp = 0.3\nbeta_deg = {start = 0, stop = 1, step = 0}\n", r"step = 0.0; allowed"),
-        ("alpha_deg = 90\nx_imp = 0.3\nbeta_deg = {start = 2, stop = 1, step = 1}\n", r"stop = 1.0 < start"),
+        ("alpha_deg = [0, 90]\nx_imp = 0.3\nbeta_deg = 0\n",
+         r"alpha_deg = 0.0; allowed: 0 < alpha_deg < 180"),
+        ("alpha_deg = 90\nx_imp = 0.3\nbeta_deg = {start = 0, stop = 1, step = 0}\n",
+         r"step = 0.0; allowed"),
+        ("alpha_deg = 90\nx_imp = 0.3\nbeta_deg = {start = 2, stop = 1, step = 1}\n",
+         r"stop = 1.0 < start"),
         ("alpha_deg = 90\nx_imp = 'a'\nbeta_deg = 0\n", r"x_imp = 'a'; allowed: a number"),
-        ("alpha_deg = [90, 90]\nx_imp = 0.3\nbeta_deg = 0\n", r"repeats 90.0; allowed: distinct values"),
+        ("alpha_deg = [90, 90]\nx_imp = 0.3\nbeta_deg = 0\n",
+         r"repeats 90.0; allowed: distinct values"),
         ("alpha_deg = = 1", r"not valid TOML"),
     ],
 )
@@ -71,7 +77,8 @@ def test_paper_grid_is_the_papers():
     assert g.x_imp == tuple(float(f"0.{k:02d}") for k in range(20, 41, 2))  # 0.2, 0.22, ..., 0.4
     pts = g.points()
     assert all(v.dtype == np.float64 and v.shape == (7161,) for v in pts.values())
-    assert len({(a, x, b) for a, x, b in zip(pts["alpha_deg"], pts["x_imp"], pts["beta_deg"])}) == 7161
+    assert len({(a, x, b)
+                for a, x, b in zip(pts["alpha_deg"], pts["x_imp"], pts["beta_deg"])}) == 7161
     assert (pts["alpha_deg"][0], pts["x_imp"][0], pts["beta_deg"][0]) == (60.0, 0.2, -10.0)
     assert (pts["alpha_deg"][1], pts["beta_deg"][1]) == (60.0, -9.0)  # beta innermost
     assert (pts["x_imp"][21], pts["beta_deg"][21]) == (0.22, -10.0)
@@ -96,7 +103,8 @@ def test_toml_round_trip(tmp_path, grid):
     p.write_text(tomli_w.dumps({k: v for k, v in d.items() if k != "name"}))
     back = load_grid(p)
     assert back.name == str(p) and back.shape == grid.shape
-    assert (back.alpha_deg, back.x_imp, back.beta_deg) == (grid.alpha_deg, grid.x_imp, grid.beta_deg)
+    assert (back.alpha_deg, back.x_imp, back.beta_deg) == (grid.alpha_deg, grid.x_imp,
+                                                           grid.beta_deg)
     assert get_grid(back) is back
 
 
@@ -113,10 +121,12 @@ def test_grid_values_and_errors():
 
 
 def test_get_grid_errors(tmp_path):
-    with pytest.raises(ValueError, match=r"^unknown grid 'papers'; allowed: paper, small or a grid"):
+    with pytest.raises(ValueError,
+                       match=r"^unknown grid 'papers'; allowed: paper, small or a grid"):
         get_grid("papers")
     missing = tmp_path / "nope.toml"
-    with pytest.raises(ValueError, match=r"grid file '.*nope.toml' not found; allowed: paper, small"):
+    with pytest.raises(ValueError,
+                       match=r"grid file '.*nope.toml' not found; allowed: paper, small"):
         get_grid(missing)
     with pytest.raises(FileNotFoundError, match="nope.toml"):
         load_grid(missing)

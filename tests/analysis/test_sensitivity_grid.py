@@ -70,7 +70,8 @@ def test_figures_written(tmp_path):
     sg.plot_mu_vs_beta(t, grid, tmp_path / "m.png")
     bt = Table({
         "alpha_deg": np.array([80.0, 90.0, 100.0] * 2), "x_imp": np.array([0.25] * 3 + [0.35] * 3),
-        "tuning": np.array(["fig7b"] * 6), "beta_lo": np.array([-3.0, -2.5, -2.0, -3.5, np.nan, -2.0]),
+        "tuning": np.array(["fig7b"] * 6),
+        "beta_lo": np.array([-3.0, -2.5, -2.0, -3.5, np.nan, -2.0]),
         "beta_hi": np.array([3.0, 2.5, 2.0, 3.0, 2.0, np.nan]),
     })  # fmt: skip
     sg.plot_boundary(bt, tmp_path / "b.png")

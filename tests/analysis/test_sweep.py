@@ -1,5 +1,6 @@
-"""jaxmon._src.analysis.sweep: grids, one compile per sweep, simulate-once / classify-with-every-tuning,
-agreement with the single-scenario path, flagged invalid scenarios, reruns, resume on disk."""
+"""jaxmon._src.analysis.sweep: grids, one compile per sweep, simulate-once /
+classify-with-every-tuning, agreement with the single-scenario path, flagged invalid scenarios,
+reruns, resume on disk."""
 
 import importlib
 import json
@@ -13,7 +14,8 @@ import jaxmon as jm
 from jaxmon._src.io.results import Table, expected_vs_beta, read_csv
 from jaxmon._src.model.params import scenario_with_noise
 
-sweep_mod = importlib.import_module("jaxmon._src.analysis.sweep")  # `jaxmon._src.analysis.sweep` the attribute is the function
+# `jaxmon._src.analysis.sweep` the attribute is the function
+sweep_mod = importlib.import_module("jaxmon._src.analysis.sweep")
 
 CONFIG = jm.SimConfig(duration=0.45)
 TUNINGS = ("fig7a", "fig7c")
@@ -33,7 +35,8 @@ def result():
 
 
 def test_bad_inputs():
-    with pytest.raises(sweep_mod.SweepInputError, match="unknown grid 'nope'; allowed: paper, small"):
+    with pytest.raises(sweep_mod.SweepInputError,
+                       match="unknown grid 'nope'; allowed: paper, small"):
         jm.sweep("fig7b", "nope")
     with pytest.raises(sweep_mod.SweepInputError, match="unknown tuning 'fig9'; allowed: fig7a"):
         jm.sweep("fig9", "small")
@@ -116,7 +119,8 @@ def test_rows_match_single_scenario_simulate_and_classify(result):
             assert t["inst"][i] == jm.Mode(int(out.inst[-1])).name
             assert t["post"][i] == jm.Mode(int(out.post[-1])).name
             assert t["n_impacts"][i] == int(out.n_impacts)
-            np.testing.assert_allclose(t["first_impact_t"][i], float(out.first_impact_t), rtol=1e-12)
+            np.testing.assert_allclose(t["first_impact_t"][i], float(out.first_impact_t),
+                                       rtol=1e-12)
             np.testing.assert_allclose(t["margin17"][i], float(out.margin), rtol=1e-7, atol=1e-10)
             mu = float(jm.margins(jm.tuning(name), log))  # the verdict margin, same log
             np.testing.assert_allclose(t["margin"][i], mu, rtol=1e-7, atol=1e-10)
@@ -139,8 +143,8 @@ def test_out_dir_resume_and_settings_check(tmp_path, result):
         assert (out / f).is_file()
     assert read_csv(out / "results.csv") == result.table  # CSV keeps every bit
     info = json.loads((out / "run.json").read_text())
-    for k in ("scenarios", "tunings", "seeds", "plant_dt", "duration_s", "dtype", "devices", "chunk",
-              "wall_s", "compile_s", "jaxmon_version", "git_commit", "counts"):
+    for k in ("scenarios", "tunings", "seeds", "plant_dt", "duration_s", "dtype", "devices",
+              "chunk", "wall_s", "compile_s", "jaxmon_version", "git_commit", "counts"):
         assert k in info
     assert info["counts"]["invalid"] == 8 and info["plant_dt"] == CONFIG.plant_dt
     chunks = sorted((out / "chunks").glob("chunk_*.npz"))
@@ -216,7 +220,8 @@ def test_grid_scenarios_rows():
     np.testing.assert_array_equal(np.asarray(sc.seed), [0] * 6 + [1] * 6)
     for k in ("alpha_deg", "x_imp", "beta_deg"):
         np.testing.assert_array_equal(np.asarray(getattr(sc, k)), np.tile(pts[k], 2))
-    np.testing.assert_array_equal(np.asarray(sc.noise_q), [0.0] * 6 + [float(jm.default_params(cfg).noise.q)] * 6)
+    np.testing.assert_array_equal(np.asarray(sc.noise_q),
+                                  [0.0] * 6 + [float(jm.default_params(cfg).noise.q)] * 6)
     assert (np.asarray(sc.K_scale) == 1.0).all() and (np.asarray(sc.z_offset) == 0.0).all()
 
 

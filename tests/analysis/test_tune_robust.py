@@ -331,7 +331,8 @@ def test_quantile_relaxes_to_the_kept_draws(drawn, tuned, swept):
 @pytest.mark.slow
 def test_cli_robust_run(tmp_path, tuned):
     grid = tmp_path / "g.toml"
-    grid.write_text("alpha_deg = [80, 100]\nx_imp = 0.3\nbeta_deg = {start = -4, stop = 4, step = 1}\n")
+    grid.write_text("alpha_deg = [80, 100]\nx_imp = 0.3\n"
+                    "beta_deg = {start = -4, stop = 4, step = 1}\n")
     out = tmp_path / "robust"
     rc, stdout, err = run_cli(["tune", "--band", "1", "--grid", str(grid), "--out", str(out),
                                "--uncertainty", "default", "--seeds", str(N), "--duration",

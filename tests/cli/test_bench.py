@@ -19,7 +19,8 @@ def test_bench_bad_input_one_line(capsys):
 @pytest.mark.parametrize(
     ("argv", "match"),
     [
-        (["--cpu-devices", "-3"], "jaxmon bench: error: --cpu-devices -3; allowed: an integer >= 1"),
+        (["--cpu-devices", "-3"],
+         "jaxmon bench: error: --cpu-devices -3; allowed: an integer >= 1"),
         (["--grid", "huge"], "argument --grid: invalid choice: 'huge'"),
         (["--cpu-devices", "two"], "argument --cpu-devices: invalid int value: 'two'"),
     ],
@@ -79,7 +80,8 @@ def test_report_table():
     assert ("share of the flops (loop: trip count): plant substeps x6000: 60 %; closed loop "
             "(1 kHz) x600: 30 %; monitor (1 kHz x tunings) x600: 6 %; sensor-noise RNG x4: 4 %"
             ) in text  # fmt: skip
-    assert "peak RSS (ru_maxrss) per sweep process: float64_cold 900 MB, float64_warm 800 MB" in text
+    assert ("peak RSS (ru_maxrss) per sweep process: float64_cold 900 MB, "
+            "float64_warm 800 MB") in text
     assert "float32" not in text  # no float32 sweep: no float32 rows
 
 

@@ -34,7 +34,8 @@ def run_demo():
 def test_planar_demo_against_the_reference(run_demo):
     rc, out, err = run_demo()
     assert rc == 0, err
-    assert out.startswith("robot panda_planar: active joints panda_joint2, panda_joint4, panda_joint6")
+    assert out.startswith("robot panda_planar: active joints panda_joint2, panda_joint4, "
+                          "panda_joint6")
     q, M, g, qd_minus, qd_plus, impulses, JN_qd = _arrays(out)
     robot = ref.load_robot("panda_planar")
     np.testing.assert_array_equal(q, [0.0, -1.5, 1.5])

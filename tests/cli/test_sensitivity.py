@@ -1,4 +1,5 @@
-"""`jaxmon sensitivity`: CSV gradients vs a central finite difference, files, --boundary, bad input."""
+"""`jaxmon sensitivity`: CSV gradients vs a central finite difference, files, --boundary, bad
+input."""
 
 import csv
 
@@ -14,10 +15,12 @@ from jaxmon.cli import main
 
 H = 1e-3  # deg, finite-difference step
 B0 = 1.0  # deg: at beta 0 and 0.5 the active slack is a discrete one (d mu / d beta = 0 there)
-# one (alpha, x_imp), beta = B0 - H, B0, B0 + H: the CSV's own mu at +-H gives the central difference
+# one (alpha, x_imp), beta = B0 - H, B0, B0 + H: the CSV's own mu at +-H gives the central
+# difference
 GRID_TOML = f"alpha_deg = 90.0\nx_imp = 0.3\nbeta_deg = [{B0 - H}, {B0}, {B0 + H}]\n"
 DURATION = "0.5"
-WRT_COLUMNS = ("dmu_dworld.k_c", "dmu_dcontrol.K_x[0]", "dmu_dcontrol.K_x[1]", "dmu_dcontrol.K_x[2]")
+WRT_COLUMNS = ("dmu_dworld.k_c", "dmu_dcontrol.K_x[0]", "dmu_dcontrol.K_x[1]",
+               "dmu_dcontrol.K_x[2]")
 
 
 def _rows(path):
@@ -77,7 +80,8 @@ def test_dmu_dparams_match_central_difference(run_dir):
     p0 = jm.default_params(cfg)
     f = jax.jit(lambda p: jm.margin(tu, sc, 0.0, cfg, params=p, max_window=15))
     np.testing.assert_allclose(float(f(p0)), float(rows[B0]["mu"]), rtol=1e-9)
-    for col, leaf, h in (("dmu_dworld.k_c", "world.k_c", 2.0), ("dmu_dcontrol.K_x[1]", "control.K_x[1]", 3e-3)):
+    for col, leaf, h in (("dmu_dworld.k_c", "world.k_c", 2.0),
+                         ("dmu_dcontrol.K_x[1]", "control.K_x[1]", 3e-3)):
         v = float(get_leaf(p0, leaf))
         fd = (float(f(set_leaf(p0, leaf, v + h))) - float(f(set_leaf(p0, leaf, v - h)))) / (2 * h)
         g = float(rows[B0][col])

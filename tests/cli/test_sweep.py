@@ -23,8 +23,9 @@ N_CHUNKS = 12
 
 def _cmd(grid, out, cache, *extra):
     return [sys.executable, "-m", "jaxmon.cli", "sweep", "--grid", str(grid), "--tuning", "fig7a",
-            "--tuning", "fig7b", "--chunk", "8", "--block", "8", "--duration", "0.45", "--out", str(out),
-            "--cache-dir", str(cache), "--no-progress", "--seeds", "2", "--uncertainty", "default", *extra]
+            "--tuning", "fig7b", "--chunk", "8", "--block", "8", "--duration", "0.45",
+            "--out", str(out), "--cache-dir", str(cache), "--no-progress", "--seeds", "2",
+            "--uncertainty", "default", *extra]
 
 
 def _env(**kw):
@@ -43,7 +44,8 @@ def files(tmp_path_factory):
 @pytest.mark.parametrize(
     ("argv", "match"),
     [
-        (["sweep", "--grid", "nope"], "unknown grid 'nope'; allowed: paper, small or a grid TOML file"),
+        (["sweep", "--grid", "nope"],
+         "unknown grid 'nope'; allowed: paper, small or a grid TOML file"),
         (["sweep", "--grid", "missing.toml"], "grid file 'missing.toml' not found"),
         (["sweep", "--tuning", "fig9"], "unknown tuning 'fig9'; allowed: fig7a, fig7b, fig7c"),
         (["sweep", "--seeds", "-1"], "--seeds -1; allowed: an integer >= 1"),
@@ -83,7 +85,8 @@ def test_bad_tuning_file_and_unwritable_dir(tmp_path, capsys):
 
 
 def test_subprocess_error_has_no_traceback():
-    p = subprocess.run(check=False, args=[sys.executable, "-m", "jaxmon.cli", "sweep", "--grid", "nope"],
+    p = subprocess.run(check=False,
+                       args=[sys.executable, "-m", "jaxmon.cli", "sweep", "--grid", "nope"],
                        capture_output=True, text=True, timeout=120, env=_env())
     assert p.returncode == 2
     assert p.stderr.count("\n") == 1 and "Traceback" not in p.stderr
@@ -113,12 +116,13 @@ def test_kill_resume_and_two_devices(files):
                        capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stderr[-2000:]
     info = json.loads((a / "run.json").read_text())
-    assert info["chunks_resumed"] >= done and info["chunks_computed"] == N_CHUNKS - info["chunks_resumed"]
+    assert info["chunks_resumed"] >= done and info["chunks_computed"] == (
+        N_CHUNKS - info["chunks_resumed"])
     assert info["devices"]["count"] == 1
 
     # B: uninterrupted, 2 forced host devices
-    p = subprocess.run(check=False, args=_cmd(grid, b, cache), capture_output=True, text=True, timeout=300,
-                       env=_env(XLA_FLAGS="--xla_force_host_platform_device_count=2"))
+    p = subprocess.run(check=False, args=_cmd(grid, b, cache), capture_output=True, text=True,
+                       timeout=300, env=_env(XLA_FLAGS="--xla_force_host_platform_device_count=2"))
     assert p.returncode == 0, p.stderr[-2000:]
     info_b = json.loads((b / "run.json").read_text())
     assert info_b["devices"]["count"] == 2 and info_b["chunks_resumed"] == 0
@@ -149,17 +153,20 @@ def test_kill_resume_and_two_devices(files):
     assert (a / "results.csv").read_text() == rows_a
 
     # the same folder with other settings: refused in one line, exit 2
-    p = subprocess.run(check=False, args=_cmd(grid, a, cache, "--seeds", "3"), capture_output=True, text=True,
-                       timeout=120, env=_env())
+    p = subprocess.run(check=False, args=_cmd(grid, a, cache, "--seeds", "3"), capture_output=True,
+                       text=True, timeout=120, env=_env())
     assert p.returncode == 2 and p.stderr.count("\n") == 1
     assert "other settings (seeds)" in p.stderr and "--overwrite" in p.stderr
 
 
 def test_bad_uncertainty_files(tmp_path, capsys):
     cases = {
-        "unknown_leaf.toml": ('["world.kc"]\ndist = "normal"\nspread = 0.1\n', "unknown parameter 'world.kc'"),
-        "bad_dist.toml": ('["world.k_c"]\ndist = "cauchy"\nspread = 0.1\n', "dist = 'cauchy'; allowed: normal"),
-        "zero_nominal.toml": ('["world.surface_dz"]\ndist = "normal"\nspread = 0.1\n', "nominal value 0"),
+        "unknown_leaf.toml": ('["world.kc"]\ndist = "normal"\nspread = 0.1\n',
+                              "unknown parameter 'world.kc'"),
+        "bad_dist.toml": ('["world.k_c"]\ndist = "cauchy"\nspread = 0.1\n',
+                          "dist = 'cauchy'; allowed: normal"),
+        "zero_nominal.toml": ('["world.surface_dz"]\ndist = "normal"\nspread = 0.1\n',
+                              "nominal value 0"),
         "no_spread.toml": ('["world.k_c"]\ndist = "lognormal"\n', "needs spread > 0"),
         "nested.toml": ('[world.k_c]\ndist = "normal"\nspread = 0.1\n', "not a leaf spec"),
         "not_toml.toml": ("[[[", "not readable TOML"),
@@ -182,7 +189,8 @@ def test_traced_program_cache(files):
     def run(out, *extra):
         cmd = [sys.executable, "-m", "jaxmon.cli", "sweep", "--grid", str(grid), *args,
                "--out", str(files / out), "--no-progress", *extra]
-        p = subprocess.run(cmd, env=_env(), capture_output=True, text=True, timeout=300, check=False)
+        p = subprocess.run(cmd, env=_env(), capture_output=True, text=True, timeout=300,
+                           check=False)
         assert p.returncode == 0, p.stderr[-2000:]
         info = json.loads((files / out / "run.json").read_text())
         return (files / out / "results.csv").read_bytes(), info["programs"], p.stderr

@@ -24,7 +24,8 @@ BAD_GRIDS = [
     (_toml(AXES, alpha_deg='"60"'), "alpha_deg = '60'; allowed: a number"),
     (_toml(AXES, alpha_deg="true"), "alpha_deg = True; allowed: a number"),
     (_toml(AXES, alpha_deg="[90, [60]]"), "alpha_deg[1] = [60]; allowed: a number"),
-    (_toml(AXES, alpha_deg="1979-05-27"), "alpha_deg = datetime.date(1979, 5, 27); allowed: a number"),
+    (_toml(AXES, alpha_deg="1979-05-27"),
+     "alpha_deg = datetime.date(1979, 5, 27); allowed: a number"),
     (_toml(AXES, alpha_deg="{start = 60, stop = inf, step = 1}"),
      "alpha_deg.stop = inf; allowed: a finite number"),
     (_toml(AXES, alpha_deg="{start = nan, stop = 120, step = 1}"),
@@ -53,9 +54,12 @@ BAD_GRIDS = [
 BAD_UNCERTAINTY = [
     ("foo = 1\n", "[foo] is not a leaf spec"),
     ('["world.robot.K"]\ndist = 1\nspread = 0.1\n', "dist = 1; allowed: normal, lognormal"),
-    ('["world.robot.K"]\ndist = "normal"\nspread = "0.1"\n', "spread = '0.1'; allowed: a finite number"),
-    ('["world.robot.K"]\ndist = "normal"\nspread = true\n', "spread = True; allowed: a finite number"),
-    ('["world.robot.K"]\ndist = "normal"\nspread = inf\n', "spread = inf; allowed: a finite number"),
+    ('["world.robot.K"]\ndist = "normal"\nspread = "0.1"\n',
+     "spread = '0.1'; allowed: a finite number"),
+    ('["world.robot.K"]\ndist = "normal"\nspread = true\n',
+     "spread = True; allowed: a finite number"),
+    ('["world.robot.K"]\ndist = "normal"\nspread = inf\n',
+     "spread = inf; allowed: a finite number"),
     ('["world.robot.K"]\ndist = "uniform"\nlow = 0.9\n', "low = 0.9, high = None; allowed: both"),
     ('["world.robot.K"]\ndist = "uniform_abs"\nlow = -1e308\nhigh = 1e308\n',
      "allowed: both given, low < high (a finite range)"),
@@ -74,14 +78,18 @@ def _bad_tuning(**over) -> str:
 
 # (file, jaxmon.load_tuning's message, the NumPy reference's message)
 BAD_TUNINGS = [
-    (_bad_tuning(m_max='"10"'), "m_max = '10'; allowed: an integer >= 1", "m_max = '10'; allowed: a number"),
-    (_bad_tuning(m_max="true"), "m_max = True; allowed: an integer >= 1", "m_max = True; allowed: a number"),
-    (_bad_tuning(m_max="[10]"), "m_max = [10]; allowed: an integer >= 1", "m_max = [10]; allowed: a number"),
+    (_bad_tuning(m_max='"10"'), "m_max = '10'; allowed: an integer >= 1",
+     "m_max = '10'; allowed: a number"),
+    (_bad_tuning(m_max="true"), "m_max = True; allowed: an integer >= 1",
+     "m_max = True; allowed: a number"),
+    (_bad_tuning(m_max="[10]"), "m_max = [10]; allowed: an integer >= 1",
+     "m_max = [10]; allowed: a number"),
     (_bad_tuning(m_max="10.5"), "Tuning.m_max = 10.5: must be an integer >= 1",
      "m_max = 10.5; allowed: an integer >= 1"),
     (_bad_tuning(a="1979-05-27"), "a = datetime.date(1979, 5, 27); allowed: a number > 0",
      "a = datetime.date(1979, 5, 27); allowed: a number"),
-    (_bad_tuning(a="nan"), "Tuning.a = nan: must be a number > 0", "a = nan; allowed: a finite value > 0"),
+    (_bad_tuning(a="nan"), "Tuning.a = nan: must be a number > 0",
+     "a = nan; allowed: a finite value > 0"),
     (_bad_tuning(e_m="{x = 1}"), "e_m = {'x': 1}; allowed: a number >= 0",
      "e_m = {'x': 1}; allowed: a number"),
     (_bad_tuning(e_m='["a"]'), "Tuning.e_m = ['a']: must be one number >= 0",
@@ -136,7 +144,8 @@ def test_good_files_still_load(tmp_path):
     assert get_grid(_write(tmp_path, _toml(AXES, beta_deg="{start = -2, stop = 2, step = 2}"))
                     ).beta_deg == (-2.0, 0.0, 2.0)
     t = load_tuning(_write(tmp_path, _bad_tuning(e_m="[0.03, 0.04, 0.05]")))
-    assert t.e_m.tolist() == [0.03, 0.04, 0.05] and ref_load_tuning(str(tmp_path / "bad.toml")).m_max == 10
+    assert t.e_m.tolist() == [0.03, 0.04, 0.05] and ref_load_tuning(
+        str(tmp_path / "bad.toml")).m_max == 10
     u = load_uncertainty(_write(tmp_path, '["world.robot.K"]\ndist = "normal"\nspread = 0.1\n'))
     assert u.columns == ("scale_world.robot.K",)
 

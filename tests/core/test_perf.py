@@ -61,7 +61,8 @@ def test_vmap_keeps_the_conditional_and_the_values():
 def test_gradients_pass_through_the_barrier():
     x0 = 0.7
     g = jax.grad(_looped)(x0)
-    np.testing.assert_allclose(g, jax.grad(_plain)(x0), rtol=1e-12)  # the same ops, maybe fused differently
+    # the same ops, maybe fused differently
+    np.testing.assert_allclose(g, jax.grad(_plain)(x0), rtol=1e-12)
     h = 1e-6  # central difference: truncation O(h^2) ~ 1e-12, roundoff eps |f| / h ~ 1e-10
     fd = (_plain(x0 + h) - _plain(x0 - h)) / (2 * h)
     np.testing.assert_allclose(g, fd, rtol=0, atol=1e-9)

@@ -19,7 +19,8 @@ ROOT = pathlib.Path(__file__).resolve().parents[2]
 
 @pytest.fixture(scope="module")
 def cal():
-    spec = importlib.util.spec_from_file_location("calibrate_fig7b", ROOT / "experiments" / "calibrate_fig7b.py")
+    spec = importlib.util.spec_from_file_location("calibrate_fig7b",
+                                                  ROOT / "experiments" / "calibrate_fig7b.py")
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod

@@ -33,7 +33,8 @@ def sims(tmp_path_factory):
 
 
 @pytest.mark.parametrize(
-    "name, verdict, code", [("b0", "Expected", 0), ("b8", "Unexpected", 1), ("cut", "YetUnknown", 3)]
+    "name, verdict, code",
+    [("b0", "Expected", 0), ("b8", "Unexpected", 1), ("cut", "YetUnknown", 3)]
 )
 def test_exit_code_is_the_verdict(sims, name, verdict, code):
     path = sims[name][0]

@@ -28,12 +28,14 @@ def _load():
 def test_damping_error_path(tmp_path):
     mod = _load()
     variants = ("defaults", "believed_follows", "k_m_post_0", "without_all_three")
-    assert mod.main(["--out", str(tmp_path), "--scales", "1.0,0.6", "--variants", ",".join(variants)]) == 0
+    assert mod.main(["--out", str(tmp_path), "--scales", "1.0,0.6", "--variants",
+                     ",".join(variants)]) == 0
     rows = list(csv.DictReader(open(tmp_path / "damping_robustness.csv")))
     status = {(r["variant"], r["scenario"], float(r["D_scale"])): int(r["status"]) for r in rows}
     for scen in ("alpha 90 x_imp 0.3 beta 0", "alpha 60 x_imp 0.3 beta -4"):
         assert all(status[(v, scen, 1.0)] == 0 for v in variants), scen
-        assert all(status[(v, scen, 0.6)] == 0 for v in ("defaults", "believed_follows", "k_m_post_0")), scen
+        assert all(status[(v, scen, 0.6)] == 0
+                   for v in ("defaults", "believed_follows", "k_m_post_0")), scen
         assert status[("without_all_three", scen, 0.6)] == 1, scen
 
 

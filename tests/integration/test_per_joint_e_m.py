@@ -120,7 +120,8 @@ def test_wrong_length_is_one_line_naming_value_and_allowed():
         tu.validate(n=3)
     with pytest.raises(ValueError, match=r"tuning.e_m = \[0.3, 0.3\]: 2 values for 3 joints"):
         _ref(tu, lg)
-    with pytest.raises(ValueError, match="entry 2 \\(joint 2\\) = -0.1; allowed: finite values >= 0"):
+    with pytest.raises(ValueError,
+                       match="entry 2 \\(joint 2\\) = -0.1; allowed: finite values >= 0"):
         reference.as_tuning({**jm.tuning("fig7b").as_dict(), "e_m": [0.1, -0.1, 0.1]})
     with pytest.raises(ValueError, match="different lengths"):
         jm.stack_tunings([_tuning([0.1, 0.2]), _tuning([0.1, 0.2, 0.3])])
@@ -336,7 +337,8 @@ def test_tune_per_joint_vs_scalar(logs):
         assert rp[k]["n_expected_outside_band"] <= c["n_expected_outside_band"]
     assert (pj.stats["neg"]["spill"] + pj.stats["pos"]["spill"]
             <= sc.stats["neg"]["spill"] + sc.stats["pos"]["spill"])
-    # the per-joint thresholds are the in-band maxima of need_e_m_joint (jaxmon._src.analysis.margin)
+    # the per-joint thresholds are the in-band maxima of need_e_m_joint
+    # (jaxmon._src.analysis.margin)
     tu = pj.tuning
     inb = np.abs(logs.beta_deg) <= 1
     need = []
@@ -351,7 +353,8 @@ def test_tune_per_joint_vs_scalar(logs):
 
 def test_cli_tune_per_joint_writes_n_values_and_a_table(tmp_path, capsys):
     grid = tmp_path / "g.toml"
-    grid.write_text("alpha_deg = [80, 100]\nx_imp = 0.3\nbeta_deg = {start = -3, stop = 3, step = 1}\n")
+    grid.write_text("alpha_deg = [80, 100]\nx_imp = 0.3\n"
+                    "beta_deg = {start = -3, stop = 3, step = 1}\n")
     out = tmp_path / "tuned"
     rc = main(["tune", "--band", "1", "--grid", str(grid), "--out", str(out), "--duration",
                str(DURATION), "--a", "18,100", "--m-max", "5,15", "--m-c", "0,15", "--xi",

@@ -49,7 +49,8 @@ def test_wheel_installs_and_sweeps_from_another_folder(tmp_path):
     for mod in ("jaxmon.cli", "jaxmon.cli.__main__", *(m for m, _ in COMMANDS.values())):
         f = mod.replace(".", "/") + ("/__init__.py" if mod == "jaxmon.cli" else ".py")
         assert f in names, f
-    assert not any(n.startswith(("tests/", "experiments/", "benchmarks/", "models/")) for n in names)
+    assert not any(n.startswith(("tests/", "experiments/", "benchmarks/", "models/"))
+                   for n in names)
 
     _run([sys.executable, "-m", "pip", "install", "--no-deps", "--no-compile", "-q", "--target",
           str(site), str(wheel)], timeout=300)

@@ -98,7 +98,8 @@ def test_fig6a_data_masks_by_hand():
                          e_m=[0.1, 0.3], m_c=m_c, xi=xi)  # fmt: skip
     k = np.arange(400)
     np.testing.assert_array_equal(d["shown"], (k >= 100) & (k <= 300))
-    np.testing.assert_array_equal(d["checked"], ((k >= 105) & (k <= 150)) | ((k >= 255) & (k <= 300)))
+    np.testing.assert_array_equal(d["checked"],
+                                  ((k >= 105) & (k <= 150)) | ((k >= 255) & (k <= 300)))
     # joint 0: lb = 0.25 from k = 260: minus e_m 0.1 > 0 -> fails; joint 1 never
     np.testing.assert_array_equal(d["fails"][:, 0], (k >= 260) & (k <= 300))
     assert not d["fails"][:, 1].any()

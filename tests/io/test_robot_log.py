@@ -117,11 +117,13 @@ def test_short_gaps_bridged_by_linear_interpolation():
 @pytest.mark.parametrize(
     ("drop", "max_gap", "match"),
     [
-        ((50, 51, 52), 2, r"^x.csv: line 52 \(sample 50\), column time: step t_k - t_\(k-1\) = 0.004 s, "
-                          r"a gap longer than max_gap at the rate dt = 0.001 s: 3 sample\(s\) missing"),
+        ((50, 51, 52), 2,
+         r"^x.csv: line 52 \(sample 50\), column time: step t_k - t_\(k-1\) = 0.004 s, "
+         r"a gap longer than max_gap at the rate dt = 0.001 s: 3 sample\(s\) missing"),
         ((50,), 0, r"step t_k - t_\(k-1\) = 0.002 s, not the fixed rate dt = 0.001 s: 1 sample"),
-        (tuple(range(10, 40, 2)), 2, r"^x.csv: 15 of 200 samples missing in 15 gaps \(more than 5%; "
-                                     r"first after line 11\): is dt = 0.001 s the log's rate\?$"),
+        (tuple(range(10, 40, 2)), 2,
+         r"^x.csv: 15 of 200 samples missing in 15 gaps \(more than 5%; "
+         r"first after line 11\): is dt = 0.001 s the log's rate\?$"),
     ],
 )
 def test_gaps_refused(drop, max_gap, match):
@@ -148,9 +150,12 @@ def test_rows_checked(tmp_path):
     assert header == ["time", "q_1"] and lines == [3, 4]
     np.testing.assert_array_equal(parse_rows(p, 2, lines, rows, ["time", "q_1"], [0, 1]),
                                   [[0.0, 1.0], [0.001, 2.5]])  # fmt: skip
-    for text, match in (("time,q_1\n0,1\n0.001\n", r"line 3 \(sample 1\) has 1 fields; the header has 2"),
-                        ("time,q_1\n0,1\n0.001,x\n", r"line 3 \(sample 1\), column q_1: 'x' is not a number"),
-                        ("time,q_1\n0,inf\n", r"line 2 \(sample 0\), column q_1: value inf is not finite")):
+    for text, match in (("time,q_1\n0,1\n0.001\n",
+                         r"line 3 \(sample 1\) has 1 fields; the header has 2"),
+                        ("time,q_1\n0,1\n0.001,x\n",
+                         r"line 3 \(sample 1\), column q_1: 'x' is not a number"),
+                        ("time,q_1\n0,inf\n",
+                         r"line 2 \(sample 0\), column q_1: value inf is not finite")):
         p.write_text(text)
         with pytest.raises(LogError, match=match):
             parse_rows(p, 2, *read_csv_rows(p)[1:], ["time", "q_1"], [0, 1])

@@ -4,8 +4,8 @@ Contact set-up: the surface is parallel to the plate's contact face (normal n = 
 pointing towards the robot), all listed corners touching: the 2 corners of the planar model, 3
 of the 4 corners of the full one (4 coplanar corners constrain only 3 directions: dependent rows,
 whose M_r-orthogonal projection is tested separately against Pinocchio on three independent
-corners and against a closed form). Ante-impact velocity: the plate translating along -n at 0.3 m/s (no
-rotation), plus, for the 7-DoF arm, a random self-motion that leaves the plate's velocity alone.
+corners and against a closed form). Ante-impact velocity: the plate translating along -n at 0.3 m/s
+(no rotation), plus, for the 7-DoF arm, a random self-motion that leaves the plate's velocity alone.
 
 Pinocchio has two impulse APIs. ``impulseDynamics(model, data, q, v, J, r, damping)`` takes an
 arbitrary constraint Jacobian, so J = J_N gives exactly the frictionless normal-only problem of

@@ -35,7 +35,8 @@ def test_defaults_and_names():
     assert names[:2] == ["believed.B", "believed.K"] and "world.k_c" in names
     assert "control.f_press" in names and "monitor.r_b" in names and "task.t_d" in names
     # no model error by default: the world IS what the robot believes
-    for a, b in zip(jax.tree_util.tree_leaves(p.believed), jax.tree_util.tree_leaves(p.world.robot)):
+    for a, b in zip(jax.tree_util.tree_leaves(p.believed),
+                    jax.tree_util.tree_leaves(p.world.robot)):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     robot = jm.load_robot("panda_planar")
     np.testing.assert_array_equal(np.asarray(p.believed.K), np.asarray(robot.K))
@@ -57,7 +58,8 @@ def test_plate_composition_matches_reference_robot():
     p = jm.default_params()
     body = p.believed.replace(plate_mass=jnp.asarray(1.25), plate_inertia=jnp.asarray(2.0e-3))
     pp = planar_params(robot.pp, body)
-    ch = plant.planar_chain(ref_robot("panda_planar", "flat", plate_mass=1.25, plate_inertia=2.0e-3))
+    ch = plant.planar_chain(ref_robot("panda_planar", "flat", plate_mass=1.25,
+                                      plate_inertia=2.0e-3))
     np.testing.assert_allclose(np.asarray(pp.mass), ch.mass, rtol=1e-13)
     np.testing.assert_allclose(np.asarray(pp.d), np.asarray(ch.d), rtol=1e-12, atol=1e-15)
     np.testing.assert_allclose(np.asarray(pp.I), ch.inertia, rtol=1e-12)

@@ -118,7 +118,8 @@ def test_task_rates(states, closed):
     # Jdot qd of the closed form (qdd = 0 acceleration of the frame) against forward-mode AD of J
     assert _rel(closed["Jdot_qd"], closed["Jdot_qd_ad"]) <= RTOL
     # the bias forces are the inverse dynamics at qdd = 0 (Newton-Euler without the M qdd part)
-    assert _rel(closed["h"], closed["tau"] - np.einsum("kij,kj->ki", closed["M"], states[2])) <= RTOL
+    assert _rel(closed["h"],
+                closed["tau"] - np.einsum("kij,kj->ki", closed["M"], states[2])) <= RTOL
     # folded Python-float constants and traced arrays: the same chain
     np.testing.assert_allclose(closed["pose_cc"], closed["pose"], rtol=1e-14, atol=1e-15)
 

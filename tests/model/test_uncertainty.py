@@ -173,7 +173,8 @@ def test_no_draws_and_other_specs(tmp_path):
          r"^uncertainty: \[world.k_c\] low = 0.0; allowed: > 0 \(a relative scale\)$"),
         ({"world.k_c": {"dist": "uniform", "spread": 1.0}},
          r"needs low < high \(or 0 < spread < 1\)$"),
-        ({"world.k_c": {"dist": "lognormal", "spread": 0.0}}, r"dist = 'lognormal' needs spread > 0"),
+        ({"world.k_c": {"dist": "lognormal", "spread": 0.0}},
+         r"dist = 'lognormal' needs spread > 0"),
         ({"world.k_c": {"dist": "uniform", "low": 1.2, "high": 0.8}}, r"allowed: both given, low"),
     ],
 )

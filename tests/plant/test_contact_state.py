@@ -127,4 +127,5 @@ def test_impact_sequence_error_refuses_a_log_without_contact():
     F = np.zeros((10, 2))
     F[3:] = 9.0
     with pytest.raises(ValueError, match="t_full is nan"):
-        jm.impact_sequence_error(None, None, SimpleNamespace(t=t, contact_force=F), 2.0, float("nan"))
+        jm.impact_sequence_error(None, None, SimpleNamespace(t=t, contact_force=F), 2.0,
+                                 float("nan"))

@@ -1,5 +1,5 @@
-"""The controller stage on its own (``jaxmon._src.plant.control``): impedance with reference spreading,
-the contact-wrench estimate, the flat-contact test and the joint torque loop.
+"""The controller stage on its own (``jaxmon._src.plant.control``): impedance with reference
+spreading, the contact-wrench estimate, the flat-contact test and the joint torque loop.
 
 Independent reference: closed forms written here in NumPy from the formulas of the module
 docstring and the paper's reference-spreading control (the NumPy reference controller exists
@@ -133,7 +133,8 @@ def test_interim_tangential_scale(terms, rng, g):
     tau = _tau(terms, jm.Phase.INTERIM, ante, post, m_ext, g=g)
     np.testing.assert_allclose(tau, t["J"].T @ F + _feedforward(t, post[2]), rtol=RTOL)
     for phase in (jm.Phase.ANTE, jm.Phase.POST):
-        np.testing.assert_array_equal(_tau(terms, phase, ante, post, m_ext, g=g), _tau(terms, phase, ante, post, m_ext))
+        np.testing.assert_array_equal(_tau(terms, phase, ante, post, m_ext, g=g),
+                                      _tau(terms, phase, ante, post, m_ext))
 
 
 def test_post_presses_with_constant_force(terms, rng):

@@ -1,8 +1,8 @@
 """The closed loop: integrator order and energy, physics of the nominal scenario, bad
 scenario values, and the verdict API under jit / vmap.
 
-Everything runs in float64 (``conftest.py``). ``closed_loop`` compiles once per ``SimConfig``, so the
-scenarios are simulated ONCE per module: the nominal one concretely (``jm.simulate``) and every
+Everything runs in float64 (``conftest.py``). ``closed_loop`` compiles once per ``SimConfig``, so
+the scenarios are simulated ONCE per module: the nominal one concretely (``jm.simulate``) and every
 other one in one ``jax.vmap`` batch (``batch`` fixture), the invalid ones included.
 """
 
@@ -65,7 +65,8 @@ def nominal():
 
 @pytest.fixture(scope="module")
 def batch():
-    """Every scenario of ``ROWS`` through ``jit(vmap(simulate))`` and ``vmap(classify)``, as NumPy."""
+    """Every scenario of ``ROWS`` through ``jit(vmap(simulate))`` and ``vmap(classify)``, as
+    NumPy."""
     a, x, b = (jnp.asarray(c) for c in np.array(ROWS, float).T)
     sim = jax.jit(
         jax.vmap(lambda a, x, b: jm.simulate(jm.Scenario(alpha_deg=a, x_imp=x, beta_deg=b)))

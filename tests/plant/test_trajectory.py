@@ -1,4 +1,5 @@
-"""Reference-spreading trajectories on their own (``jaxmon._src.plant.trajectory``, Sec. III-A, eq. 4).
+"""Reference-spreading trajectories on their own (``jaxmon._src.plant.trajectory``, Sec. III-A,
+eq. 4).
 
 Independent references:
 

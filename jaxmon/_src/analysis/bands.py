@@ -1,4 +1,5 @@
-"""Expected-vs-beta curves and their figures of merit (what :func:`jaxmon._src.analysis.tune` scores).
+"""Expected-vs-beta curves and their figures of merit (what :func:`jaxmon._src.analysis.tune`
+scores).
 
 - :func:`curve`: the Expected percentage per beta of one set of verdicts over stored logs, as
   :func:`jaxmon._src.io.results.expected_vs_beta` computes it for a sweep (Fig. 7).
@@ -25,8 +26,9 @@ from jaxmon._src.plant.simulate import STATUS_NAMES, STATUS_OK
 
 
 def curve(expected: np.ndarray, logs: Logs, per_seed: bool = False) -> Table:
-    """Expected percentage per beta (ok scenarios only), as :func:`jaxmon._src.io.results.expected_vs_beta`
-    (``per_seed``: its ``seed_*`` columns over the logs' seeds; else one seed)."""
+    """Expected percentage per beta (ok scenarios only), as
+    :func:`jaxmon._src.io.results.expected_vs_beta` (``per_seed``: its ``seed_*`` columns over the
+    logs' seeds; else one seed)."""
     ok = logs.status == STATUS_OK
     table = Table({
         "tuning": np.full(len(ok), "t"),
@@ -38,7 +40,8 @@ def curve(expected: np.ndarray, logs: Logs, per_seed: bool = False) -> Table:
     return expected_vs_beta(table, ["t"])
 
 
-def band_stats(beta: np.ndarray, pct: np.ndarray, band: float | tuple[float, float]) -> dict[str, Any]:
+def band_stats(beta: np.ndarray, pct: np.ndarray,
+               band: float | tuple[float, float]) -> dict[str, Any]:
     """Figures of merit of an expected-vs-beta curve for a band.
 
     Args:

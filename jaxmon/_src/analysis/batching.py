@@ -268,7 +268,8 @@ class ChunkStore:
                 waited += 0.5
                 continue
             if not overwrite or process_index > 0:
-                what = ", ".join(_diff(old, settings)) if "unknown" not in old else "no manifest.json"
+                what = ", ".join(
+                    _diff(old, settings)) if "unknown" not in old else "no manifest.json"
                 raise BatchError(
                     f"output folder {str(self.out_dir)!r} holds a {kind} with other settings "
                     f"({what}); use another folder or --overwrite (overwrite=True) to replace it"

@@ -2,17 +2,18 @@
 
 A benchmark, not a test: it measures, in one run on the machine it runs on,
 
-- jaxmon: :func:`jaxmon._src.analysis.sweep` of the paper grid (7161 scenarios, default) with the tunings
-  fig7a, fig7b, fig7c, exactly as ``jaxmon sweep --grid paper --tuning fig7a fig7b fig7c`` runs
-  it (the real pipeline: closed loop + Algorithm 1 per tuning, the CPU split into one XLA
+- jaxmon: :func:`jaxmon._src.analysis.sweep` of the paper grid (7161 scenarios, default) with the
+  tunings fig7a, fig7b, fig7c, exactly as ``jaxmon sweep --grid paper --tuning fig7a fig7b fig7c``
+  runs it (the real pipeline: closed loop + Algorithm 1 per tuning, the CPU split into one XLA
   device per core), in fresh worker processes: float64 with an EMPTY persistent compilation
   cache (a temporary folder: the cold compile), float64 again on the now filled cache (the warm
   compile), and float32 without x64 (as ``--dtype float32`` runs); each reports the whole
   sweep's wall time, its compile time apart, the plant scenario-steps per second (scenarios x
   duration / plant_dt / compute time) and its peak RSS; float32's verdicts are compared with
   float64's on the small grid (a subset of the paper grid) and on the whole grid;
-- MuJoCo C: :func:`jaxmon._src.analysis.crosscheck.mujoco_rollout_rate`, the rigid planar contact scene stepped
-  by ``mujoco.rollout`` on all cores at the same plant step (a few hundred scenarios x 0.2 s);
+- MuJoCo C: :func:`jaxmon._src.analysis.crosscheck.mujoco_rollout_rate`, the rigid planar contact
+  scene stepped by ``mujoco.rollout`` on all cores at the same plant step (a few hundred scenarios x
+  0.2 s);
 - the NumPy reference: :func:`jaxmon.reference.simulate` + ``classify`` (3 tunings) for a few
   scenarios, sequentially;
 - MJX on the CPU: ``jit(scan(vmap(mjx.step)))`` of the same rigid scene for a small batch
@@ -20,11 +21,11 @@ A benchmark, not a test: it measures, in one run on the machine it runs on,
 
 everything extrapolated linearly to the paper sweep (scenarios x duration / plant_dt plant
 steps), with the ratios to jaxmon's compute rate. FLOP/s: XLA's cost analysis counts a
-while-loop body ONCE, whatever its trip count; :func:`jaxmon._src.analysis.hlo.hlo_flops` therefore walks the
-compiled chunk program's optimised HLO, counts each instruction as XLA's ``HloCostAnalysis``
-does (elementwise 1 per element, transcendentals apart, dot 2 per multiply-add, reduce per
-reduced element, a conditional's costliest branch) and multiplies every while body by its known
-trip count (the 1 kHz scans, the plant substeps). With all trip counts set to 1 it reproduces
+while-loop body ONCE, whatever its trip count; :func:`jaxmon._src.analysis.hlo.hlo_flops` therefore
+walks the compiled chunk program's optimised HLO, counts each instruction as XLA's
+``HloCostAnalysis`` does (elementwise 1 per element, transcendentals apart, dot 2 per multiply-add,
+reduce per reduced element, a conditional's costliest branch) and multiplies every while body by its
+known trip count (the 1 kHz scans, the plant substeps). With all trip counts set to 1 it reproduces
 XLA's own number (checked on every run: ``flops_xla`` vs ``flops_once``).
 
 Run ``jaxmon bench`` (a few minutes) or ``jaxmon bench --quick`` (small grid, tiny comparisons:
@@ -147,10 +148,12 @@ def _worker(spec: dict) -> dict:
             transcendentals_xla=float(cost.get("transcendentals", float("nan"))),
             flops_once=once["flops"], flops_per_call=full["flops"],
             transcendentals_per_call=full["transcendentals"], flops_total=full["flops"] * calls,
-            transcendentals_total=full["transcendentals"] * calls, unknown_trips=full["unknown_trips"],
+            transcendentals_total=full["transcendentals"] * calls,
+            unknown_trips=full["unknown_trips"],
             loops={k: [v[0], v[1] * calls] for k, v in full["loops"].items()},
             hlo_counts={op: len(re.findall(rf"\s{op}\(", text))
-                        for op in ("fusion", "conditional", "while", "sine", "cosine", "custom-call")},
+                        for op in ("fusion", "conditional", "while", "sine", "cosine",
+                                   "custom-call")},
             temp_mb=getattr(mem, "temp_size_in_bytes", 0) / 2**20 if mem else None,
             loop_fusions=loop_fusions(text),
         )
@@ -283,7 +286,8 @@ def measure(grid: str = "paper", n_cpu: int | None = None, quick: bool = False,
         float32: also the float32 sweep and its verdict disagreement with float64.
 
     Returns:
-        The numbers :func:`jaxmon.cli.bench.report` formats (``jaxmon bench --out`` writes them as JSON).
+        The numbers :func:`jaxmon.cli.bench.report` formats (``jaxmon bench --out`` writes them as
+        JSON).
     """
     size = SIZES["quick" if quick else "full"]
     n_cpu = n_cpu or os.cpu_count() or 1
@@ -293,13 +297,15 @@ def measure(grid: str = "paper", n_cpu: int | None = None, quick: bool = False,
         cache = os.path.join(tmp, "cache")
 
         def spec(name: str, dtype: str, **kw: Any) -> dict:
-            return dict(dtype=dtype, grid=grid, cache_dir=cache, result=os.path.join(tmp, name + ".json"),
+            return dict(dtype=dtype, grid=grid, cache_dir=cache,
+                        result=os.path.join(tmp, name + ".json"),
                         verdicts=os.path.join(tmp, name + ".npz"), **kw)
 
         timeout = 900.0
         print(f"jaxmon bench: sweeps of grid {grid} (float64 cold cache, warm cache, params folded"
               f"{', float32' if float32 else ''}) ...", file=sys.stderr, flush=True)
-        result["jaxmon"]["float64_cold"] = _run_worker(spec("cold", "float64", flops=True), n_cpu, timeout)
+        result["jaxmon"]["float64_cold"] = _run_worker(spec("cold", "float64", flops=True), n_cpu,
+                                                       timeout)
         result["jaxmon"]["float64_warm"] = _run_worker(spec("warm", "float64"), n_cpu, timeout)
         # the same sweep with the default params baked in as constants instead of traced
         # inputs: the cost of traced physical parameters
@@ -316,7 +322,8 @@ def measure(grid: str = "paper", n_cpu: int | None = None, quick: bool = False,
     # deferred (MuJoCo): the sweep workers import this module and measure their peak RSS
     from jaxmon._src.analysis.crosscheck import mujoco_rollout_rate
 
-    result["mujoco"] = mujoco_rollout_rate(size["mujoco_n"], size["mujoco_t"], nthread=os.cpu_count())
+    result["mujoco"] = mujoco_rollout_rate(size["mujoco_n"], size["mujoco_t"],
+                                           nthread=os.cpu_count())
     print("jaxmon bench: NumPy reference ...", file=sys.stderr, flush=True)
     result["reference"] = reference_rate(size["reference_n"])
     print("jaxmon bench: MJX ...", file=sys.stderr, flush=True)

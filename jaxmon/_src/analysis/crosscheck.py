@@ -236,8 +236,8 @@ def hunt_crossley_qfrc(model, data, info, point_xz, normal_xz, k_c, c_hc, delta0
     """jaxmon's Hunt-Crossley law evaluated on MuJoCo's kinematics: qfrc [nv] of the corners.
 
     An independent evaluation of ``rfj.contact`` (corner positions and velocities from
-    ``mj_kinematics`` / ``mj_jacSite``, the law of ``jaxmon._src.plant.contact`` written in NumPy), applied
-    through ``qfrc_applied`` with MuJoCo's own contacts disabled.
+    ``mj_kinematics`` / ``mj_jacSite``, the law of ``jaxmon._src.plant.contact`` written in NumPy),
+    applied through ``qfrc_applied`` with MuJoCo's own contacts disabled.
     """
     mujoco.mj_kinematics(model, data)
     mujoco.mj_comPos(model, data)
@@ -568,7 +568,8 @@ def check_scenario(
             rows.append(_finish(r, "qd_map"))
             r.jaxmon = jv
             rows[-1].note = (
-                f"eq. (4) at the pre-contact state (plan's log.plan.qd_plus {float(pl.qd_plus[i]):+.5f}"
+                "eq. (4) at the pre-contact state (plan's log.plan.qd_plus "
+                f"{float(pl.qd_plus[i]):+.5f}"
                 f", qd_minus {float(qdm[km - 1, i]):+.5f}); jaxmon = Hunt-Crossley, not compared: "
                 f"it rebounds, corner normal speeds {vn_in[0]:+.3f},{vn_in[1]:+.3f} -> "
                 f"{vn_out[0]:+.3f},{vn_out[1]:+.3f} m/s; " + rows[-1].note

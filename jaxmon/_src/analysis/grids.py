@@ -1,8 +1,8 @@
 """Scenario grids of a sweep: the paper's grid (Sec. IV-A), a small coarse subset, or a TOML file.
 
 A :class:`Grid` is the Cartesian product of three axes, alpha_deg x x_imp x beta_deg; a sweep
-multiplies it by the noise seeds (see :func:`jaxmon._src.analysis.sweep.sweep`). A grid file is TOML with
-exactly the three axis keys, each given as a list, a single number, or an inclusive range::
+multiplies it by the noise seeds (see :func:`jaxmon._src.analysis.sweep.sweep`). A grid file is TOML
+with exactly the three axis keys, each given as a list, a single number, or an inclusive range::
 
     alpha_deg = [60, 90, 120]
     x_imp = 0.3
@@ -71,7 +71,8 @@ class Grid:
                 raise ValueError(f"grid {self.name}: axis {axis} is empty; allowed: {_AXIS_FORMS}")
             for v in values:
                 if not (math.isfinite(v) and lo < v < hi):
-                    allowed = "a finite number" if math.isinf(lo) else f"{lo:g} < {axis} < {hi:g} {unit}"
+                    allowed = ("a finite number" if math.isinf(lo)
+                               else f"{lo:g} < {axis} < {hi:g} {unit}")
                     raise ValueError(f"grid {self.name}: {axis} = {v!r}; allowed: {allowed}")
             if len(set(values)) != len(values):
                 dup = next(v for i, v in enumerate(values) if v in values[:i])
@@ -87,7 +88,8 @@ class Grid:
         return math.prod(self.shape)
 
     def points(self) -> dict[str, np.ndarray]:
-        """Every grid point as flat float64 arrays {axis: [len(self)]}, alpha outermost, beta innermost."""
+        """Every grid point as flat float64 arrays {axis: [len(self)]}, alpha outermost, beta
+        innermost."""
         mesh = np.meshgrid(*(np.asarray(getattr(self, a)) for a in AXES), indexing="ij")
         return {a: m.reshape(-1) for a, m in zip(AXES, mesh, strict=True)}
 
@@ -189,5 +191,6 @@ def get_grid(grid: str | pathlib.Path | Grid) -> Grid:
         try:
             return load_grid(s)
         except FileNotFoundError as exc:
-            raise ValueError(f"{exc}; allowed: {', '.join(GRID_NAMES)} or a grid TOML file") from None
+            raise ValueError(f"{exc}; allowed: {', '.join(GRID_NAMES)}"
+                             " or a grid TOML file") from None
     raise ValueError(f"unknown grid {s!r}; allowed: {', '.join(GRID_NAMES)} or a grid TOML file")

@@ -232,8 +232,8 @@ def loop_fusions(text: str) -> dict[str, dict[str, int]]:
                 if body not in seen:
                     walk(body, seen | {body})
             elif ins["op"] in ("call", "conditional", "fusion"):
-                for c in re.findall(r"(?:to_apply|calls)=%([\w.\-]+)|branch_computations=\{([^}]*)\}",
-                                    rest):
+                for c in re.findall(r"(?:to_apply|calls)=%([\w.\-]+)"
+                                    r"|branch_computations=\{([^}]*)\}", rest):
                     for name in re.findall(r"[\w.\-]+", " ".join(c)):
                         if name in comps and name not in seen:
                             walk(name, seen | {name})

@@ -1,4 +1,5 @@
-"""Gradients of the verdict margin (:mod:`jaxmon._src.analysis.margin`) and the classification boundary in beta.
+"""Gradients of the verdict margin (:mod:`jaxmon._src.analysis.margin`) and the classification
+boundary in beta.
 
 - :func:`margin_and_grad`: mu and d mu / d(every float field) of ONE scenario and tuning, and
   d mu / d(every leaf of ``jm.Params``: plant, contact, controller, observer, task), by one
@@ -6,8 +7,8 @@
   1 kHz step). The integer fields (``Scenario.seed``, ``Tuning.m_max``, ``m_c``) are held fixed,
   so nothing needs ``allow_int``.
 - :func:`sensitivity`: the same over a batch of scenarios (``jit(vmap(...))`` in fixed-size
-  chunks, one compile: :func:`jaxmon._src.analysis.batching.map_sequential`), refused before anything is
-  allocated if it would not fit in memory (:func:`check_sensitivity_memory`).
+  chunks, one compile: :func:`jaxmon._src.analysis.batching.map_sequential`), refused before
+  anything is allocated if it would not fit in memory (:func:`check_sensitivity_memory`).
 - :func:`boundary`: for one (alpha, x_imp), the beta on each side of an Expected beta at which
   the verdict flips (mu = 0), by a safeguarded Newton iteration on the margin with its gradient,
   falling back to bisection on the SIGN of the exact margin (the verdict), so that the result
@@ -46,8 +47,8 @@ class MarginGrad(NamedTuple):
         d_scenario: {field: d mu / d field} for :data:`SCENARIO_FLOAT_FIELDS` (per deg for the
             angles, per m for x_imp ...).
         d_tuning: {field: d mu / d field} for :data:`TUNING_FLOAT_FIELDS` (d / d xi is 0).
-        d_params: a ``jm.Params`` of d mu / d leaf (same tree; ``jaxmon._src.model.params.get_leaf`` reads
-            one by name). d / d noise.* is 0: a scenario carries its own noise levels.
+        d_params: a ``jm.Params`` of d mu / d leaf (same tree; ``jaxmon._src.model.params.get_leaf``
+            reads one by name). d / d noise.* is 0: a scenario carries its own noise levels.
     """
 
     mu: jax.Array
@@ -82,8 +83,8 @@ def margin_and_grad(
     """mu of one scenario and its gradient w.r.t. every float field of scenario and tuning and
     every leaf of ``params``.
 
-    Args: as :func:`jaxmon._src.analysis.margin` (default config ``SimConfig(checkpoint=True)``; ``params``
-        None: ``jm.default_params``).
+    Args: as :func:`jaxmon._src.analysis.margin` (default config ``SimConfig(checkpoint=True)``;
+        ``params`` None: ``jm.default_params``).
 
     Returns:
         :class:`MarginGrad`.
@@ -238,7 +239,8 @@ def boundary(
     def ev(beta):
         count[0] += 1
         h, s, g = _boundary_val_grad(
-            tuning, base, params, jnp.asarray(alpha_deg, config.jdtype), jnp.asarray(x_imp, config.jdtype),
+            tuning, base, params, jnp.asarray(alpha_deg, config.jdtype),
+            jnp.asarray(x_imp, config.jdtype),
             jnp.asarray(beta, config.jdtype), float(temperature), config, mw,
         )
         return float(h), float(s), float(g)

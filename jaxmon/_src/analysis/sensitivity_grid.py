@@ -1,16 +1,17 @@
 """Gradients of the verdict margin mu over a grid, and the beta boundary (``jaxmon sensitivity``).
 
 For every (grid point, tuning) one reverse pass through the closed loop gives mu
-(:func:`jaxmon._src.analysis.margin`, ``mu >= 0`` iff Algorithm 1 says Expected) and its derivatives with
-respect to the scenario's beta, alpha, x_imp, K (``Scenario.K_scale``) and contact stiffness
+(:func:`jaxmon._src.analysis.margin`, ``mu >= 0`` iff Algorithm 1 says Expected) and its derivatives
+with respect to the scenario's beta, alpha, x_imp, K (``Scenario.K_scale``) and contact stiffness
 (``Scenario.k_contact_scale``) and the tuning's e_m, epsilon and a, and with ``--wrt NAME``
 (repeatable) with respect to any ``jm.Params`` leaf by its dotted name (``world.robot.K[1]``,
 ``control.f_press``, ``world.k_c`` ...; an array leaf without an index gives one column per
 entry), written as ``dmu_d<NAME>`` columns in the leaf's own unit. ``--param NAME=VALUE`` sets
 a leaf for the whole run. Scenarios are batched as in
-:func:`jaxmon._src.analysis.sensitivity.sensitivity` (``jit(vmap(value_and_grad))`` over fixed-size chunks, the
-last one padded, so one program is compiled per tuning window size); the simulation status and
-whether an impact was decided ride along as auxiliary outputs, so each row carries a status.
+:func:`jaxmon._src.analysis.sensitivity.sensitivity` (``jit(vmap(value_and_grad))`` over fixed-size
+chunks, the last one padded, so one program is compiled per tuning window size); the simulation
+status and whether an impact was decided ride along as auxiliary outputs, so each row carries a
+status.
 
 The outputs of ``jaxmon sensitivity`` in ``DIR`` (the command: :mod:`jaxmon.cli.sensitivity`):
 
@@ -157,7 +158,8 @@ def grid_sensitivity(tunings: list[tuple[str, Tuning]], grid: Grid, temperature:
     Args:
         tunings: (name, tuning) pairs.
         grid: the scenario grid (noise-free scenarios; other fields nominal).
-        temperature: 0 (exact margin) or > 0 (smooth margin, see :mod:`jaxmon._src.analysis.margin`).
+        temperature: 0 (exact margin) or > 0 (smooth margin, see
+            :mod:`jaxmon._src.analysis.margin`).
         config: closed-loop settings (``checkpoint=True`` keeps reverse-mode memory small).
         chunk: most scenarios vmapped together (the grid is split into equal chunks <= chunk,
             :func:`jaxmon._src.analysis.batching.even_block`).
@@ -234,9 +236,9 @@ def grid_boundary(tunings: list[tuple[str, Tuning]], grid: Grid, table: Table, t
                 betas = table["beta_deg"][sel]
                 b0 = float(betas[np.argmin(np.abs(betas))])
                 try:
-                    b = boundary(tu, a, x, beta_start=b0, beta_range=(lo_r, hi_r), step=BOUNDARY_STEP,
-                                 temperature=temperature, tol=BOUNDARY_TOL, config=config,
-                                 params=params)
+                    b = boundary(tu, a, x, beta_start=b0, beta_range=(lo_r, hi_r),
+                                 step=BOUNDARY_STEP, temperature=temperature, tol=BOUNDARY_TOL,
+                                 config=config, params=params)
                 except ValueError as exc:  # the start no longer Expected (should not happen)
                     row.update(beta_start=b0, status=f"error: {exc}")
                     rows.append(row)
@@ -287,7 +289,8 @@ def plot_heatmap(table: Table, grid: Grid, path: pathlib.Path, title: str = "") 
     names = list(dict.fromkeys(table["tuning"].tolist()))
     beta0 = heat_beta(grid)
     A, X = np.asarray(grid.alpha_deg), np.asarray(grid.x_imp)
-    fig, axes = plt.subplots(1, len(names), figsize=(max(5.0, 4.4 * len(names)), 3.8), squeeze=False)
+    fig, axes = plt.subplots(1, len(names), figsize=(max(5.0, 4.4 * len(names)), 3.8),
+                             squeeze=False)
     for ax, name in zip(axes[0], names, strict=True):
         t = table.where((table["tuning"] == name) & (table["beta_deg"] == beta0))
         val = np.full((len(X), len(A)), np.nan)
@@ -349,14 +352,16 @@ def plot_mu_vs_beta(table: Table, grid: Grid, path: pathlib.Path, title: str = "
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     for ax, name in zip(axes[0], names, strict=True):
         for c, (a, x) in zip(colours, pts, strict=False):
-            t = table.where((table["tuning"] == name) & (table["alpha_deg"] == a) & (table["x_imp"] == x))
+            t = table.where((table["tuning"] == name) & (table["alpha_deg"] == a)
+                            & (table["x_imp"] == x))
             ok = t["status"] == "ok"
             fin = np.isfinite(t["mu"])
             ax.plot(t["beta_deg"][fin], t["mu"][fin], "o-", ms=3, lw=1, color=c,
                     label=f"α {a:g}°, x {x:g} m")
-            for bb, mm, g in zip(t["beta_deg"][ok], t["mu"][ok], t["dmu_dbeta_deg"][ok], strict=True):
-                ax.plot([bb - half, bb + half], [mm - g * half, mm + g * half], "-", lw=2, alpha=0.5,
-                        color=c)
+            for bb, mm, g in zip(t["beta_deg"][ok], t["mu"][ok], t["dmu_dbeta_deg"][ok],
+                                 strict=True):
+                ax.plot([bb - half, bb + half], [mm - g * half, mm + g * half], "-", lw=2,
+                        alpha=0.5, color=c)
             bad = ~ok
             if np.any(bad):
                 ax.plot(t["beta_deg"][bad], np.zeros(int(bad.sum())), "x", color=c, ms=6)

@@ -13,25 +13,26 @@ a chunk is split into blocks of ``block`` scenarios, the last chunk into as many
 its last block padded (with copies of its last scenario, dropped afterwards). ONE single-device
 program (a vmapped block) is traced once and compiled once per device used (as many as get at
 least :data:`jaxmon.runtime.MIN_BLOCKS_PER_DEVICE` blocks each), and the blocks go to the
-devices round-robin, dispatched asynchronously (:func:`jaxmon._src.analysis.batching.run_chunks`, the batching
-engine of every batched pass). The program, and with it every result bit, is the same for any
-device count (an SPMD ``shard_map`` program is compiled differently for 1 and N devices, and with
-the physical numbers as traced inputs its results then differ in the last bits).
+devices round-robin, dispatched asynchronously (:func:`jaxmon._src.analysis.batching.run_chunks`,
+the batching engine of every batched pass). The program, and with it every result bit, is the same
+for any device count (an SPMD ``shard_map`` program is compiled differently for 1 and N devices, and
+with the physical numbers as traced inputs its results then differ in the last bits).
 
 Seeds: seed 0 is the noise-free nominal run; seed s > 0 switches on the sensor noise levels
 (``Params.noise``, see :func:`jaxmon._src.model.params.scenario_with_noise`) with PRNG key s.
-``seeds=N`` runs seeds 0 .. N-1. With a model uncertainty (:mod:`jaxmon._src.model.uncertainty`), seed s > 0
-also draws the spec'd ``jm.Params`` leaves from its own stream (``fold_in(PRNGKey(s), STREAM)``),
-inside the jitted block: each scenario then simulates its own params (vmapped), and the table
-gets a ``scale_<leaf>`` / ``offset_<leaf>`` column per drawn leaf (1 / 0 at seed 0).
+``seeds=N`` runs seeds 0 .. N-1. With a model uncertainty (:mod:`jaxmon._src.model.uncertainty`),
+seed s > 0 also draws the spec'd ``jm.Params`` leaves from its own stream (``fold_in(PRNGKey(s),
+STREAM)``), inside the jitted block: each scenario then simulates its own params (vmapped), and the
+table gets a ``scale_<leaf>`` / ``offset_<leaf>`` column per drawn leaf (1 / 0 at seed 0).
 
 With ``out_dir``, each finished chunk is written atomically to ``out_dir/chunks/`` next to a
 ``manifest.json`` of the run's settings; calling again with the same settings computes only the
 missing chunks (resume after a crash or ``kill -9``), and different settings are refused unless
-``overwrite=True`` (:class:`jaxmon._src.analysis.batching.ChunkStore`). Several processes (``jax.distributed``:
-``jaxmon sweep --coordinator HOST:PORT --num-processes N --process-id K`` or ``--distributed``)
-share one ``out_dir`` on a shared file system: process p computes chunks p, p + P, p + 2P, ...
-on its local devices, waits for the others' chunks, and process 0 writes the outputs.
+``overwrite=True`` (:class:`jaxmon._src.analysis.batching.ChunkStore`). Several processes
+(``jax.distributed``: ``jaxmon sweep --coordinator HOST:PORT --num-processes N --process-id K`` or
+``--distributed``) share one ``out_dir`` on a shared file system: process p computes chunks p,
+p + P, p + 2P, ... on its local devices, waits for the others' chunks, and process 0 writes the
+outputs.
 """
 
 from __future__ import annotations
@@ -191,7 +192,8 @@ class SweepResult:
     """What :func:`sweep` returns.
 
     Attributes:
-        table: one row per (scenario, tuning), columns :data:`jaxmon._src.io.results.RESULT_COLUMNS`.
+        table: one row per (scenario, tuning), columns
+            :data:`jaxmon._src.io.results.RESULT_COLUMNS`.
         info: the run's description (what ``run.json`` holds).
         tunings: the tunings' names, in order.
     """
@@ -224,12 +226,14 @@ def resolve_tunings(
     else:
         items = [(None, t) for t in tunings]
     if not items:
-        raise SweepInputError("no tuning given; allowed: " + ", ".join(TUNING_NAMES) + " or a TOML file")
+        raise SweepInputError("no tuning given; allowed: " + ", ".join(TUNING_NAMES)
+                              + " or a TOML file")
     out = []
     for i, (name, t) in enumerate(items):
         if isinstance(t, Tuning):
             if t.batch_shape != ():
-                raise SweepInputError(f"tuning {name or i}: pass single tunings, not a stacked batch")
+                raise SweepInputError(f"tuning {name or i}: pass single tunings, "
+                                      "not a stacked batch")
             out.append((name or f"tuning{i}", t))
             continue
         s = os.fspath(t)
@@ -369,7 +373,8 @@ def _shapes(plan: batching.Plan, n_tunings: int, n_draws: int):
 
 def _git_commit() -> str | None:
     try:
-        r = subprocess.run(["git", "rev-parse", "HEAD"], check=False, cwd=pathlib.Path(__file__).parent,
+        r = subprocess.run(["git", "rev-parse", "HEAD"], check=False,
+                           cwd=pathlib.Path(__file__).parent,
                            capture_output=True, text=True, timeout=5)
         return r.stdout.strip() or None if r.returncode == 0 else None
     except (OSError, subprocess.SubprocessError):
@@ -441,8 +446,8 @@ def sweep(
     Args:
         tunings: paper tuning names (``jaxmon.TUNING_NAMES``), tuning TOML paths, ``Tuning``
             objects, or a ``{name: Tuning}`` mapping.
-        grid: "paper" (7161 points), "small" (99), a grid TOML path (see :mod:`jaxmon._src.analysis.grids`) or
-            a :class:`jaxmon._src.analysis.grids.Grid`.
+        grid: "paper" (7161 points), "small" (99), a grid TOML path (see
+            :mod:`jaxmon._src.analysis.grids`) or a :class:`jaxmon._src.analysis.grids.Grid`.
         seeds: number of seeds N >= 1: seed 0 noise-free and nominal, seeds 1 .. N-1 with the
             sensor noise levels of ``params.noise`` (PRNG key = seed) and, with
             ``uncertainty``, their own draw of the model.
@@ -532,7 +537,8 @@ def sweep(
     chunk = plan.chunk
     try:  # refused before anything is allocated (the grid's points, the chunks, the compile)
         check_sweep_memory(len(grid), int(seeds), len(named), block, chunk,
-                           n_dev if explicit_devices else len(sweep_devices(devices, plan.n_blocks)),
+                           n_dev if explicit_devices
+                           else len(sweep_devices(devices, plan.n_blocks)),
                            config.n_steps, np.dtype(config.jdtype).itemsize)
     except ValueError as exc:
         raise SweepInputError(str(exc)) from None
@@ -547,7 +553,8 @@ def sweep(
     seeds = int(seeds)
     points = grid.points()
     n_chunks = plan.n_chunks
-    settings = _settings(grid, seeds, named, config, chunk, block, params, uncertainty, sensor_noise)
+    settings = _settings(grid, seeds, named, config, chunk, block, params, uncertainty,
+                         sensor_noise)
     out_path = pathlib.Path(out_dir) if out_dir is not None else None
     store = None
     if out_path is not None:

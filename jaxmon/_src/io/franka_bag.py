@@ -12,10 +12,11 @@ Unlike libfranka's CSV, the message carries the measured ``dtau_J`` and the moto
 The controller publishes at its ``publish_rate`` parameter (30 Hz by default): for the monitor,
 record at 1 kHz (``publish_rate: 1000``). Its realtime publisher skips a message when the
 previous one is still being sent; those show as gaps, handled by the gap policy of
-:func:`jaxmon._src.io.robot_log.bridge_gaps` (up to ``max_gap`` consecutive messages bridged, a note each).
+:func:`jaxmon._src.io.robot_log.bridge_gaps` (up to ``max_gap`` consecutive messages bridged, a note
+each).
 
-The sidecar (FILE.bag -> FILE.json) has the keys of :mod:`jaxmon._src.io.franka_log` (``t_d``, ``q_d``,
-``r_b``, ``K_O``, ``robot``; optional ``joints``, ``t0``, ``dt``, ``dq_d_source`` =
+The sidecar (FILE.bag -> FILE.json) has the keys of :mod:`jaxmon._src.io.franka_log` (``t_d``,
+``q_d``, ``r_b``, ``K_O``, ``robot``; optional ``joints``, ``t0``, ``dt``, ``dq_d_source`` =
 ``"state.dq_d"`` for the message's dq_d) and ``topic`` when the bag holds several FrankaState
 topics. Messages are read in the bag's order.
 

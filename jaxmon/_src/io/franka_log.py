@@ -36,11 +36,13 @@ for ``panda``), ``t0`` (robot clock time [s] that is t = 0; default the first sa
 ``dq_d_source``, ``dt`` [s] (default the median step, 1 ms at libfranka's 1 kHz),
 ``joint_names``.
 
-Dropped packets show as a step of 2, 3 ... ms: the gap policy of :func:`jaxmon._src.io.robot_log.bridge_gaps`
-bridges up to ``max_gap`` consecutive missing samples by linear interpolation (a note each) and
-refuses longer gaps with one line naming the lines and the time.
+Dropped packets show as a step of 2, 3 ... ms: the gap policy of
+:func:`jaxmon._src.io.robot_log.bridge_gaps` bridges up to ``max_gap`` consecutive missing samples
+by linear interpolation (a note each) and refuses longer gaps with one line naming the lines and the
+time.
 
-NumPy only; errors are :class:`jaxmon._src.io.robot_log.LogError` with one line naming file, line and column.
+NumPy only; errors are :class:`jaxmon._src.io.robot_log.LogError` with one line naming file, line
+and column.
 """
 
 from __future__ import annotations
@@ -64,7 +66,8 @@ from jaxmon._src.io.robot_log import (
     sidecar_path,
 )
 
-__all__ = ["FRANKA_FORMAT", "PANDA_JOINTS", "assemble", "franka_header", "read_franka_log", "read_sidecar_franka"]
+__all__ = ["FRANKA_FORMAT", "PANDA_JOINTS", "assemble", "franka_header", "read_franka_log",
+           "read_sidecar_franka"]
 
 #: sidecar ``format`` of a libfranka log
 FRANKA_FORMAT = "libfranka-csv/1"
@@ -121,7 +124,8 @@ def read_sidecar_franka(path: pathlib.Path, sidecar) -> tuple[dict, tuple[int, .
     if not (
         isinstance(joints, list)
         and len(joints) == n
-        and all(isinstance(j, int) and not isinstance(j, bool) and 1 <= j <= N_PANDA for j in joints)
+        and all(isinstance(j, int) and not isinstance(j, bool) and 1 <= j <= N_PANDA
+                for j in joints)
         and len(set(joints)) == n
     ):
         raise LogError(
@@ -151,8 +155,8 @@ def read_franka_log(
 
     Picks the model's joints by name (``state.q[j - 1]`` ... for the sidecar's Panda joints j),
     converts ms -> s relative to ``t0``, bridges dropped packets (gap policy of
-    :func:`jaxmon._src.io.robot_log.bridge_gaps`), estimates dtau_J by backward differences and takes dq_d from
-    ``dq_d_source`` (else 0); each of these is a note of the returned log.
+    :func:`jaxmon._src.io.robot_log.bridge_gaps`), estimates dtau_J by backward differences and
+    takes dq_d from ``dq_d_source`` (else 0); each of these is a note of the returned log.
 
     Args:
         path: the CSV file.
@@ -174,7 +178,8 @@ def read_franka_log(
     for j, name in enumerate(header):
         if name in seen and name:
             raise LogError(
-                f"{path}: column {raw_header[j]!r} appears twice (columns {seen[name] + 1}, {j + 1})"
+                f"{path}: column {raw_header[j]!r} appears twice "
+                f"(columns {seen[name] + 1}, {j + 1})"
             )
         seen[name] = j
 
@@ -263,7 +268,8 @@ def assemble(
         dtau_J = block("dtau_J", groups)
     else:
         dtau_J = backward_difference(t, tau_J)
-        notes.append(f"no dtau_J in the {source}: dtau_J estimated by backward differences of tau_J")
+        notes.append(f"no dtau_J in the {source}: "
+                     "dtau_J estimated by backward differences of tau_J")
     if "dq_d" in groups:
         dq_d = block("dq_d", groups)
         notes.append(f"dq_d (eq. 14) read from the {src}[i] columns (sidecar dq_d_source)")

@@ -275,8 +275,8 @@ def read_log(
 ) -> RobotLog:
     """Read a robot log of any format: jaxmon's (:func:`read_robot_log`), libfranka's CSV
     (:func:`jaxmon._src.io.franka_log.read_franka_log`) or a franka_ros bag of FrankaState messages
-    (:func:`jaxmon._src.io.franka_bag.read_franka_bag`, needs ``rosbags``); ``fmt="auto"`` tells them by
-    the suffix ``.bag`` and the CSV header.
+    (:func:`jaxmon._src.io.franka_bag.read_franka_bag`, needs ``rosbags``); ``fmt="auto"`` tells
+    them by the suffix ``.bag`` and the CSV header.
 
     Args:
         path: the CSV file.
@@ -362,7 +362,8 @@ def write_robot_log(
         "t_d": float(log.t_d),
         "q_d": np.asarray(log.q_d_impact, float).tolist(),
         "r_b": np.broadcast_to(np.asarray(log.r_b, float), (n,)).tolist(),
-        "K_O": float(np.asarray((params if params is not None else default_params(config)).monitor.K_O)),
+        "K_O": float(np.asarray((params if params is not None
+                                 else default_params(config)).monitor.K_O)),
         "columns": None,  # filled in by write_log_csv
         "status": STATUS_NAMES[int(log.status)],
     }

@@ -102,7 +102,8 @@ class Table:
                 "Table.to_pandas needs pandas, which jaxmon does not install: "
                 "pip install pandas (or read the columns as NumPy arrays: table[name])"
             ) from exc
-        return pd.DataFrame({k: v.copy() for k, v in self._data.items()}, columns=list(self.columns))
+        return pd.DataFrame({k: v.copy() for k, v in self._data.items()},
+                            columns=list(self.columns))
 
     def to_csv(self, path: str | pathlib.Path | None = None) -> str:
         """The table as CSV text (NaN as blank, floats as their shortest exact repr); written
@@ -125,7 +126,8 @@ def _csv_strings(v: np.ndarray) -> list[str]:
 
 
 def read_csv(path: str | pathlib.Path) -> Table:
-    """Read a CSV written by :meth:`Table.to_csv`: ints, floats (blank = NaN) or strings per column."""
+    """Read a CSV written by :meth:`Table.to_csv`: ints, floats (blank = NaN) or strings per
+    column."""
     with open(path, newline="") as f:
         rows = list(csv.reader(f))
     header, body = rows[0], rows[1:]

@@ -8,7 +8,8 @@ eq. (4) solves the KKT system
 i.e. M_r (qd_plus - qd_minus) = J_N^T Lambda (eq. 2 without friction) and J_N qd_plus = 0
 (eq. 3 with mu_N = 0). We solve it by the Schur complement
 
-    G = J_N M_r^{-1} J_N^T,   Lambda = -G^{-1} J_N qd_minus,   qd_plus = qd_minus + M_r^{-1} J_N^T Lambda,
+    G = J_N M_r^{-1} J_N^T,   Lambda = -G^{-1} J_N qd_minus,
+    qd_plus = qd_minus + M_r^{-1} J_N^T Lambda,
 
 which needs G to be invertible, i.e. the rows of J_N to be linearly independent. That holds
 for the paper's planar case (two plate corners). Four coplanar corners of the full 7-DoF model
@@ -29,7 +30,8 @@ RANK_RTOL = 1e-10
 
 
 def impact_map(
-    robot: Robot, q: jax.Array, qd_minus: jax.Array, J_N: jax.Array, B_theta: jax.Array | None = None
+    robot: Robot, q: jax.Array, qd_minus: jax.Array, J_N: jax.Array,
+    B_theta: jax.Array | None = None
 ) -> tuple[jax.Array, jax.Array]:
     """Post-impact velocity and normal impulses of a simultaneous inelastic impact, eq. (4).
 
@@ -122,7 +124,8 @@ def kinetic_energy(
 
 
 def corner_gaps(robot: Robot, q: jax.Array, point: jax.Array, beta: jax.Array) -> jax.Array:
-    """Signed distances [n_c] of the corners to the plane through ``point`` [3], inclination beta."""
+    """Signed distances [n_c] of the corners to the plane through ``point`` [3], inclination
+    beta."""
     nrm = surface_normal(beta).astype(jnp.asarray(q).dtype)
     return (corner_positions(robot, q) - jnp.asarray(point)) @ nrm
 

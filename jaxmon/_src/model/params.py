@@ -91,7 +91,8 @@ class Control:
 
     Attributes: ``K_x`` [3], ``D_x`` [3], ``f_press``, ``k_T``, ``t_interim``, ``t_interim_min``,
     ``D_int``, ``rho_flat``, ``f_flat``, ``k_m``, ``k_m_post``, ``rho_post``, ``D_phi_post``,
-    ``D_phi_free``, ``D_t_post``, ``t_anchor``, ``interim_tangential``, ``k_S``: see models/closed_loop.toml [control].
+    ``D_phi_free``, ``D_t_post``, ``t_anchor``, ``interim_tangential``, ``k_S``: see
+    models/closed_loop.toml [control].
     """
 
     K_x: Any

@@ -83,7 +83,8 @@ class ChainConsts(NamedTuple):
     g: float
 
 
-def from_robot_arrays(T_fixed, axis, mass, com, inertia, T_ee, corners, gravity_vec) -> PlanarParams:
+def from_robot_arrays(T_fixed, axis, mass, com, inertia, T_ee, corners,
+                      gravity_vec) -> PlanarParams:
     """Planar constants from the folded 3-D model's NumPy arrays (evaluated at q = 0)."""
     n = len(mass)
     R = np.eye(3)
@@ -271,7 +272,8 @@ def corner(c: Any, kin: Chain, e) -> tuple:
 def point_jacobian(c: Any, o: list, P: tuple) -> list:
     """Linear Jacobian [2][n] of a point ``P`` of the last body: column j is s_j perp(P - o_j)."""
     n = len(c.mass)
-    return [[c.s[j] * -(P[1] - o[j][1]) for j in range(n)], [c.s[j] * (P[0] - o[j][0]) for j in range(n)]]
+    return [[c.s[j] * -(P[1] - o[j][1]) for j in range(n)],
+            [c.s[j] * (P[0] - o[j][0]) for j in range(n)]]
 
 
 def task(c: Any, kin: Chain, q: list, qd: list, phi0) -> tuple[list, list, list, list]:

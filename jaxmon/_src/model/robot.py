@@ -172,7 +172,8 @@ class Robot:
         B, K, D: [n] reflected motor inertia, joint stiffness, joint damping (eq. 1).
         gravity_vec: [3] gravity in the base frame.
         lower, upper: [n] URDF joint position limits.
-        pp: closed-form planar constants (``jaxmon._src.model.planar.PlanarParams``) of a planar robot.
+        pp: closed-form planar constants (``jaxmon._src.model.planar.PlanarParams``) of a planar
+            robot.
     """
 
     name: str = static_field()
@@ -194,7 +195,8 @@ class Robot:
     gravity_vec: jax.Array = None
     lower: jax.Array = None
     upper: jax.Array = None
-    pp: Any = None  # jaxmon._src.model.planar.PlanarParams for planar robots (closed-form fast path)
+    # jaxmon._src.model.planar.PlanarParams for planar robots (closed-form fast path)
+    pp: Any = None
 
     @property
     def locked_dict(self) -> dict[str, float]:
@@ -272,7 +274,8 @@ def _build_robot(name: str, end_effector: str | None) -> Robot:
             jname, jtype = j.get("name"), j.get("type")
             To = T @ _origin(j.find("origin"))
             ax_el = j.find("axis")
-            ax = np.array([float(v) for v in (ax_el.get("xyz") if ax_el is not None else "1 0 0").split()])
+            ax = np.array([float(v)
+                           for v in (ax_el.get("xyz") if ax_el is not None else "1 0 0").split()])
             child = j.find("child").get("link")
             if jname in active:
                 i = active.index(jname)
@@ -290,7 +293,8 @@ def _build_robot(name: str, end_effector: str | None) -> Robot:
     for j in joints:
         lim = j.find("limit")
         if lim is not None:
-            limits[j.get("name")] = (float(lim.get("lower", "-inf")), float(lim.get("upper", "inf")))
+            limits[j.get("name")] = (float(lim.get("lower", "-inf")),
+                                     float(lim.get("upper", "inf")))
 
     # End effector.
     if end_effector == "flat":
@@ -503,7 +507,8 @@ def _use_planar(robot: Robot) -> bool:
 def mass_matrix(robot: Robot, q: jax.Array) -> jax.Array:
     """Joint-space inertia matrix M(q) [n, n] of the rigid links (eq. 1; no motor inertia).
 
-    Planar robots use the exact closed-form planar chain (``jaxmon._src.model.planar``), others the 3-D path.
+    Planar robots use the exact closed-form planar chain (``jaxmon._src.model.planar``), others the
+    3-D path.
     """
     q = check_q(robot, q)
     if _use_planar(robot):

@@ -58,7 +58,8 @@ class Scenario:
         for f in dataclasses.fields(self):
             v = np.asarray(getattr(self, f.name))
             if v.ndim != 0:
-                raise ValueError(f"Scenario.{f.name} must be a scalar (vmap for batches), got shape {v.shape}")
+                raise ValueError(f"Scenario.{f.name} must be a scalar (vmap for batches), "
+                                 f"got shape {v.shape}")
             if not np.isfinite(v):
                 raise ValueError(f"Scenario.{f.name} = {v} is not finite")
         if not 0.0 < float(self.alpha_deg) < 180.0:

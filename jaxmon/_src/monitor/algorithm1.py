@@ -5,7 +5,8 @@ Three users read the same equations:
 - the online monitor, one sample at a time (:func:`jaxmon.envelope_step`,
   :func:`jaxmon.classifier_step`, composed by :func:`jaxmon.run_monitor`);
 - the signed verdict margin of a whole log, exact or smooth (:mod:`jaxmon._src.analysis.margin`);
-- the tuner's per-log thresholds for many structural tunings at once (:mod:`jaxmon._src.analysis.tune`).
+- the tuner's per-log thresholds for many structural tunings at once
+  (:mod:`jaxmon._src.analysis.tune`).
 
 Each equation is one function here, and every min / max that Algorithm 1 takes goes through a
 :class:`Reading`: :data:`EXACT` (``jnp.minimum`` / ``jnp.maximum``, Algorithm 1 itself) or
@@ -17,18 +18,19 @@ What is not one formulation, and why:
 
 - The window min / max of eq. (15) is one function, :func:`window_bounds`, over a window axis;
   the windows it is given come in three shapes. Online, only the last ``max_window + 1``
-  samples exist (a shift register, :func:`jaxmon._src.monitor.envelope.envelope_window_minmax`); over a whole log
-  the margin takes every step's window from the log (:func:`window_bounds_log`, [T, W, n], read exactly or
-  smoothly); the tuner needs the windows of MANY m_max at once and takes them from the running
-  min / max over ages 0 .. L for every L (:func:`window_bounds_by_age`, computed once and indexed
-  per m_max: O(W T n) instead of O(C_m W T n) memory; exact only, which is all the tuner needs).
+  samples exist (a shift register, :func:`jaxmon._src.monitor.envelope.envelope_window_minmax`);
+  over a whole log the margin takes every step's window from the log (:func:`window_bounds_log`, [T,
+  W, n], read exactly or smoothly); the tuner needs the windows of MANY m_max at once and takes them
+  from the running min / max over ages 0 .. L for every L (:func:`window_bounds_by_age`, computed
+  once and indexed per m_max: O(W T n) instead of O(C_m W T n) memory; exact only, which is all the
+  tuner needs).
 - Algorithm 1's bookkeeping (which impact is the last one, which steps are in its window) is a
   state machine online (:func:`jaxmon.classifier_step`) and closed-form masks over a whole log
   (:func:`detect_log`, :func:`last_decided`); both evaluate (10)-(12), (17), (18) and the xi
   timeout with the functions below. The whole-log masks are checked against the online
   classifier by the margin's and the tuner's tests (the verdict's sign, the thresholds' flips).
-- The detector (eq. 8-9) is :mod:`jaxmon._src.monitor.detector`'s formulas, applied one step at a time
-  online and over a leading time axis here (:func:`detect_log`).
+- The detector (eq. 8-9) is :mod:`jaxmon._src.monitor.detector`'s formulas, applied one step at a
+  time online and over a leading time axis here (:func:`detect_log`).
 
 Bit-level: products that feed a sum are passed through :func:`jaxmon._src.numerics.rounded`, which
 keeps XLA from contracting them into fused multiply-adds (the NumPy reference rounds twice).
@@ -188,7 +190,8 @@ def holds17(lb: jax.Array, ub: jax.Array, e_m: jax.Array) -> jax.Array:
 
 
 def sides17(lb: jax.Array, ub: jax.Array, e_m: jax.Array) -> tuple[jax.Array, jax.Array]:
-    """The slacks of (17)'s two sides per joint, ``(ub + e_m, e_m - lb)``: (17) holds iff all >= 0."""
+    """The slacks of (17)'s two sides per joint, ``(ub + e_m, e_m - lb)``: (17) holds iff all >=
+    0."""
     return ub + e_m, e_m - lb
 
 
@@ -253,9 +256,10 @@ class Detection(NamedTuple):
 
 
 def detect_log(t: jax.Array, r: jax.Array, r_b: jax.Array) -> Detection:
-    """Eq. (8)-(9) over a log, t [T] and r [T, n], with :func:`jaxmon._src.monitor.detector.detector_step`'s
-    formulas (:func:`jaxmon._src.monitor.detector.derivative`, :func:`jaxmon._src.monitor.detector.rising_edge`); r_b a
-    scalar or [n]."""
+    """Eq. (8)-(9) over a log, t [T] and r [T, n], with
+    :func:`jaxmon._src.monitor.detector.detector_step`'s formulas
+    (:func:`jaxmon._src.monitor.detector.derivative`,
+    :func:`jaxmon._src.monitor.detector.rising_edge`); r_b a scalar or [n]."""
     k = jnp.arange(t.shape[0])
     started = k > 0
     t_prev = jnp.concatenate([t[:1], t[:-1]])
@@ -277,7 +281,8 @@ def window_length(d: Detection, m_max: jax.Array) -> jax.Array:
 
 
 class Decision(NamedTuple):
-    """Which impact decides the final verdict, and over which steps (see :mod:`jaxmon._src.analysis.margin`).
+    """Which impact decides the final verdict, and over which steps (see
+    :mod:`jaxmon._src.analysis.margin`).
 
     Attributes:
         decided: () bool, some impact is followed by a step more than xi later.
@@ -343,7 +348,8 @@ def window_bounds_log(
     nT = x.shape[0]
     if reading.exact:
         p = W - 1
-        xp = jnp.concatenate([jnp.broadcast_to(x[:1], (p,) + x.shape[1:]), x])  # x[max(k, 0)], k >= -p
+        # x[max(k, 0)], k >= -p
+        xp = jnp.concatenate([jnp.broadcast_to(x[:1], (p,) + x.shape[1:]), x])
         return window_bounds_by_shift(lambda a: xp[p - a:p - a + nT], oldest, W)  # x[max(k - a, 0)]
     age = jnp.arange(W)
     idx = jnp.arange(nT)[:, None] - age[None, :]  # [T, W]
@@ -402,5 +408,6 @@ __all__ = [
     "EXACT", "Decision", "Detection", "Reading", "bad_step", "bad_tuning", "decay_weights",
     "detect_log", "dev10", "dev11", "dev12", "envelope_log", "envelope_update", "holds17",
     "holds18", "instant_needs", "last_decided", "need17", "oldest_age", "sides17", "timed_out",
-    "window_bounds", "window_bounds_by_age", "window_bounds_by_shift", "window_bounds_log", "window_length",
+    "window_bounds", "window_bounds_by_age", "window_bounds_by_shift", "window_bounds_log",
+    "window_length",
 ]

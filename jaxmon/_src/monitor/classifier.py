@@ -1,7 +1,7 @@
 """The impact classifier: eq. (10)-(12), (17)-(18) and Algorithm 1, as a pure init / step pair.
 
-The equations are :mod:`jaxmon._src.monitor.algorithm1`'s (shared with the margin and the tuner); this module
-is Algorithm 1's online state machine over them.
+The equations are :mod:`jaxmon._src.monitor.algorithm1`'s (shared with the margin and the tuner);
+this module is Algorithm 1's online state machine over them.
 
 Exactly this reading of the paper (issue 3), over e_vel = qd - qd_d (eq. 14):
 

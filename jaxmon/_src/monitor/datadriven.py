@@ -152,7 +152,8 @@ def build_reference(
         raise ReferenceError("no nominal runs given")
     if len(impact_index) != len(dq):
         raise ReferenceError(f"{len(dq)} runs but {len(impact_index)} impact indices")
-    sources = tuple(sources) if sources is not None else tuple(f"run {i + 1}" for i in range(len(dq)))
+    sources = (tuple(sources) if sources is not None
+               else tuple(f"run {i + 1}" for i in range(len(dq))))
     dq = [np.asarray(x, float) for x in dq]
     n = dq[0].shape[1]
     for src, x, k in zip(sources, dq, impact_index):
@@ -174,7 +175,8 @@ def build_reference(
         float(ti[k]) if t is not None else k * dt
         for ti, k in zip(t if t is not None else [None] * len(dq), impact_index)
     ]
-    names = tuple(joint_names) if joint_names is not None else tuple(f"joint{i + 1}" for i in range(n))
+    names = (tuple(joint_names) if joint_names is not None
+             else tuple(f"joint{i + 1}" for i in range(n)))
     return Reference(
         tau=np.arange(K) * dt,
         dq=post.mean(axis=0),
@@ -245,7 +247,8 @@ def reference_from_logs(logs: Sequence[RobotLog], *, window: float | None = None
 
 
 def biased(ref: Reference, bias: float) -> Reference:
-    """The reference with its velocity jump scaled by 1 + bias: dq_minus + (1 + b)(dq - dq_minus)."""
+    """The reference with its velocity jump scaled by 1 + bias: dq_minus + (1 + b)(dq -
+    dq_minus)."""
     b = float(bias)
     jump = ref.dq - ref.dq_minus
     return dataclasses.replace(ref, dq=ref.dq_minus + (1.0 + b) * jump, bias=ref.bias + b)

@@ -71,7 +71,8 @@ def derivative(r: jax.Array, r_prev: jax.Array, dt: jax.Array, started: jax.Arra
 
 
 def rising_edge(dr: jax.Array, dr_prev: jax.Array, r_b: jax.Array) -> jax.Array:
-    """Eq. (9) per joint: |dr_k,i| >= r_b,i and |dr_{k-1},i| < r_b,i (r_b as the caller casts it)."""
+    """Eq. (9) per joint: |dr_k,i| >= r_b,i and |dr_{k-1},i| < r_b,i (r_b as the caller casts
+    it)."""
     return (jnp.abs(dr) >= r_b) & (jnp.abs(dr_prev) < r_b)
 
 

@@ -13,8 +13,8 @@ vmapped tuning), so the last samples live in a shift register of STATIC capacity
 ``max_window + 1`` (newest first) and the window is a mask over it; m must not exceed ``max_window``
 (:func:`envelope_step` clips it, and :func:`jaxmon.run_monitor` reports that as ``invalid``).
 
-The equations themselves live in :mod:`jaxmon._src.monitor.algorithm1` (shared with the margin and the
-tuner); this module is their online stage: the shift register and the init / step pair.
+The equations themselves live in :mod:`jaxmon._src.monitor.algorithm1` (shared with the margin and
+the tuner); this module is their online stage: the shift register and the init / step pair.
 """
 
 from __future__ import annotations

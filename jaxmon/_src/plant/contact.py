@@ -2,7 +2,8 @@
 
 Normal force of corner i with penetration delta_i = -(p_i - P_s) . n and its rate ddelta_i:
 
-    F_i = k_c * s_i^(3/2) * max(0, 1 + c_hc * ddelta_i),   s_i = delta0 * log(1 + exp(delta_i / delta0)).
+    F_i = k_c * s_i^(3/2) * max(0, 1 + c_hc * ddelta_i),
+    s_i = delta0 * log(1 + exp(delta_i / delta0)).
 
 For delta >> delta0 this is the Hunt-Crossley law k_c delta^(3/2) (1 + c_hc ddelta); the softplus
 s extends it smoothly and exponentially into the no-contact side (delta < 0), so that the force and

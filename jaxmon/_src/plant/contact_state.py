@@ -36,7 +36,8 @@ class ContactCompletion(NamedTuple):
     n_detections: int
 
 
-def contact_completion(t, contact_force, detected, f_min: float = 5.0, max_gap: int = 2) -> ContactCompletion:
+def contact_completion(t, contact_force, detected, f_min: float = 5.0,
+                       max_gap: int = 2) -> ContactCompletion:
     """Summary of one log: ``t`` [T], ``contact_force`` [T, n_c], ``detected`` [T] bool."""
     t = np.asarray(t, float)
     F = np.asarray(contact_force, float)
@@ -73,8 +74,10 @@ def contact_completions(log, f_min: float = 5.0, max_gap: int = 2) -> list[Conta
     return [contact_completion(t[i], F[i], det[i], f_min, max_gap) for i in range(F.shape[0])]
 
 
-def impact_sequence_error(robot, params, log, beta_deg: float, t_full: float, window=(0.010, 0.020)) -> float:
-    """The impact sequence against eq. (4) on the ACTUAL surface, as a fraction of the approach speed.
+def impact_sequence_error(robot, params, log, beta_deg: float, t_full: float,
+                          window=(0.010, 0.020)) -> float:
+    """The impact sequence against eq. (4) on the ACTUAL surface, as a fraction of the approach
+    speed.
 
     A rigid frictionless sequence of inelastic impacts with nothing acting in between ends with
     the simultaneous impact's velocity (each impact is an M_r-orthogonal projection, onto nested
@@ -90,12 +93,15 @@ def impact_sequence_error(robot, params, log, beta_deg: float, t_full: float, wi
     touching = F.max(axis=1) > 1.0
     k0 = int(np.argmax(touching)) - 1
     if not touching.any() or k0 < 0:
-        raise ValueError("impact_sequence_error: the log needs a first contact (a corner > 1 N) after its first sample")
+        raise ValueError("impact_sequence_error: the log needs a first contact (a corner > 1 N) "
+                         "after its first sample")
     if not np.isfinite(t_full):
-        raise ValueError(f"impact_sequence_error: t_full is {t_full}; the log never reaches full contact")
+        raise ValueError(f"impact_sequence_error: t_full is {t_full}; "
+                         "the log never reaches full contact")
     q, qd = jnp.asarray(log.q[k0]), jnp.asarray(log.qd[k0])
     b = np.deg2rad(beta_deg)
-    qd_plus, _ = impact_map(robot, q, qd, contact_normal_jacobian(robot, q, b), robot.B / (1.0 + params.control.k_T))
+    qd_plus, _ = impact_map(robot, q, qd, contact_normal_jacobian(robot, q, b),
+                            robot.B / (1.0 + params.control.k_T))
     tangent = np.array([np.cos(b), np.sin(b)])
     phi0 = planar_chain(robot).phi0
 
@@ -103,6 +109,7 @@ def impact_sequence_error(robot, params, log, beta_deg: float, t_full: float, wi
         return float(np.asarray(planar.task_kinematics(robot.pp, qq, vv, phi0).xd)[:2] @ tangent)
 
     k1 = int(np.searchsorted(t, t_full - 1e-9))
-    ks = range(k1 + int(round(window[0] / (t[1] - t[0]))), k1 + int(round(window[1] / (t[1] - t[0]))))
+    ks = range(k1 + int(round(window[0] / (t[1] - t[0]))),
+               k1 + int(round(window[1] / (t[1] - t[0]))))
     sim = np.mean([v_t(jnp.asarray(log.q[k]), jnp.asarray(log.qd[k])) for k in ks])
     return abs(sim - v_t(q, qd_plus)) / float(params.task.speed)

@@ -57,10 +57,10 @@ spreading", ACC 2022, and "... through time-invariant reference spreading", 2022
   joint damping that is not the believed one puts (D_believed - D) (theta_d - q_d) into r);
   fed back there, the torque loop amplifies it (1 + k_T) times at the joints' elastic modes
   and the loop goes unstable for a true damping 20 % off the believed one
-  (``experiments/damping_robustness.py``). The dead band removes that small-signal path; the righting of an unloading corner
-  stays. The orientation damping ``D_phi_post`` is the post mode's own (the interim's
-  ``D_phi_free`` limits how fast the plate turns onto the surface, so it is low): it damps
-  the plate's rocking on its two corners, the mode that grows when the loop goes unstable.
+  (``experiments/damping_robustness.py``). The dead band removes that small-signal path; the
+  righting of an unloading corner stays. The orientation damping ``D_phi_post`` is the post mode's
+  own (the interim's ``D_phi_free`` limits how fast the plate turns onto the surface, so it is low):
+  it damps the plate's rocking on its two corners, the mode that grows when the loop goes unstable.
 
   where s = (x - x_p)_xz at the step that entered POST and at every step of the mode's first
   ``t_anchor`` s, then held: the post-impact reference is RE-ANCHORED on the measured pose

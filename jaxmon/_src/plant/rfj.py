@@ -10,11 +10,11 @@ step, and keeps the energy of the undamped, uncontrolled system bounded (no drif
 O(h) error, which ``tests/plant/test_simulate.py`` checks together with its convergence order.
 
 Written once, on Python lists of scalars, on the planar model's closed-form dynamics
-(``jaxmon._src.model.planar``'s list form; see there why): ``integrate`` runs it in the closed loop with the
-chain's constants folded in (``planar.ChainConsts``), ``step`` / ``contact`` / ``energy`` are the
-array API of the same code on traced ``planar.PlanarParams``. The linear solve is an unrolled
-Cholesky factorisation so that XLA fuses it with the rest of the step; the fusion barriers are
-``jaxmon._src.perf``'s.
+(``jaxmon._src.model.planar``'s list form; see there why): ``integrate`` runs it in the closed loop
+with the chain's constants folded in (``planar.ChainConsts``), ``step`` / ``contact`` / ``energy``
+are the array API of the same code on traced ``planar.PlanarParams``. The linear solve is an
+unrolled Cholesky factorisation so that XLA fuses it with the rest of the step; the fusion barriers
+are ``jaxmon._src.perf``'s.
 """
 
 from __future__ import annotations
@@ -80,7 +80,8 @@ def spd_solve_list(A: list, b: list) -> list:
 def spd_solve(A: jax.Array, b: jax.Array) -> jax.Array:
     """Solve A x = b for a small SPD ``A`` [n, n] (array form of ``spd_solve_list``)."""
     n = A.shape[0]
-    return jnp.stack(spd_solve_list([[A[i, j] for j in range(n)] for i in range(n)], [b[i] for i in range(n)]))
+    return jnp.stack(spd_solve_list([[A[i, j] for j in range(n)] for i in range(n)],
+                                    [b[i] for i in range(n)]))
 
 
 def _contact(c, p: PlantParams, kin: planar.Chain, qd: list):
@@ -150,7 +151,8 @@ def contact(p: PlantParams, q: jax.Array, qd: jax.Array, kin: planar.Kinematics 
 
 
 def step(p: PlantParams, s: PlantState, tau_act: jax.Array, h: float) -> PlantState:
-    """One semi-implicit Euler step of length ``h`` with the motor torque held (traced constants)."""
+    """One semi-implicit Euler step of length ``h`` with the motor torque held (traced
+    constants)."""
     x, _ = _step(p.pp, p, _flat(s), tuple(tau_act[i] for i in range(s.q.shape[0])), h)
     return _state(x, s.q.shape[0])
 

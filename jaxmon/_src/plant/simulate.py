@@ -54,7 +54,8 @@ class Log(NamedTuple):
         contact_force: [T, n_c] true corner normal forces.
         detected: [T] bool, the in-loop detector fired (eq. 9).
         post: [T] bool, the controller has left the ante-impact mode (interim or post).
-        phase: [T] int, the controller mode (``jaxmon._src.plant.control.Phase``: ante, interim, post).
+        phase: [T] int, the controller mode (``jaxmon._src.plant.control.Phase``: ante, interim,
+            post).
         t_d: () desired impact time; q_d_impact: [n] q_d(t_d); r_b: [n] detection threshold.
         status: () int: 0 ok, 1 diverged, 2 invalid (see ``STATUS_NAMES``).
         plan: the reference-spreading plan (impact map result included).
@@ -92,7 +93,8 @@ class _Carry(NamedTuple):
     det: object
     phase: jax.Array  # control.Phase
     t_first: jax.Array  # time of the first detected impact (inf before)
-    x_shift: jax.Array  # [2] re-anchoring of the post-impact reference's (x, z), set in POST's first t_anchor
+    # [2] re-anchoring of the post-impact reference's (x, z), set in POST's first t_anchor
+    x_shift: jax.Array
     t_post: jax.Array  # time the controller entered POST (inf before)
 
 
@@ -176,7 +178,8 @@ def closed_loop(scenario: Scenario, config: SimConfig, params: Params | None = N
 
     key = jax.random.PRNGKey(jnp.asarray(scenario.seed, jnp.uint32))
     stds = jnp.stack(
-        [jnp.asarray(x, dtype) for x in (scenario.noise_q, scenario.noise_qd, scenario.noise_q, scenario.noise_tau)]
+        [jnp.asarray(x, dtype) for x in (scenario.noise_q, scenario.noise_qd, scenario.noise_q,
+                                         scenario.noise_tau)]
     )
     if config.sensor_noise:
         noise = jax.random.normal(key, (N, 4, n), dtype) * stds[None, :, None]
@@ -238,11 +241,13 @@ def closed_loop(scenario: Scenario, config: SimConfig, params: Params | None = N
         tau_act = torque_control(ctl, tau_cmd, tau_J, dtau_J)
         # 5. plant (and the contact forces at t_k)
         s_next, F_now = rfj.integrate(cc_true, pparams, s, tau_act, h, config.substeps)
-        out = (q_m, qd_m, th_m, tau_J, dtau_J, r, F_now, dout.impact, post, phase, jnp.max(jnp.abs(s.qd)))
+        out = (q_m, qd_m, th_m, tau_J, dtau_J, r, F_now, dout.impact, post, phase,
+               jnp.max(jnp.abs(s.qd)))
         return _Carry(s_next, obs, det, phase, t_first, x_shift, t_post), out
 
     def step(c: _Carry, xs):
-        # the physics' fusion barriers (jaxmon._src.perf) take the scan's time t_k: runtime, unbatched
+        # the physics' fusion barriers (jaxmon._src.perf) take the scan's time t_k: runtime,
+        # unbatched
         with perf.fusion_barriers(xs[0]):
             return closed_loop_step(c, xs)
 
@@ -267,8 +272,10 @@ def closed_loop(scenario: Scenario, config: SimConfig, params: Params | None = N
         & (jnp.asarray(scenario.noise_qd, dtype) >= 0)
         & (jnp.asarray(scenario.noise_tau, dtype) >= 0)
     )
-    scales_ok = (jnp.asarray(scenario.K_scale, dtype) > 0) & (jnp.asarray(scenario.k_contact_scale, dtype) > 0)
-    params_finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree_util.tree_leaves(params)]))
+    scales_ok = (jnp.asarray(scenario.K_scale, dtype) > 0) & (
+        jnp.asarray(scenario.k_contact_scale, dtype) > 0)
+    params_finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x))
+                                       for x in jax.tree_util.tree_leaves(params)]))
     invalid = (
         ~params_finite
         | ~jnp.all(jnp.isfinite(jnp.stack(fields)))
@@ -281,16 +288,19 @@ def closed_loop(scenario: Scenario, config: SimConfig, params: Params | None = N
         | ~jnp.all(jnp.isfinite(pl.qd_plus))
         | ~in_limits
     )
-    diverged = ~jnp.all(jnp.isfinite(q)) | ~jnp.all(jnp.isfinite(r)) | (jnp.max(qd_max) > DIVERGED_QD)
+    diverged = ~jnp.all(jnp.isfinite(q)) | ~jnp.all(jnp.isfinite(r)) | (
+        jnp.max(qd_max) > DIVERGED_QD)
     status = jnp.where(invalid, STATUS_INVALID, jnp.where(diverged, STATUS_DIVERGED, STATUS_OK))
     return Log(
         t=t, q=q, qd=qd, theta=theta, tau_J=tau_J, dtau_J=dtau_J, r=r, q_d=refs.q_d, qd_d=refs.qd_d,
-        contact_force=F, detected=detected, post=post, phase=phase, t_d=jnp.asarray(params.task.t_d, dtype),
+        contact_force=F, detected=detected, post=post, phase=phase,
+        t_d=jnp.asarray(params.task.t_d, dtype),
         q_d_impact=pl.q_imp, r_b=r_b, status=status.astype(jnp.int32), plan=pl,
     )
 
 
-def simulate(scenario: Scenario, config: SimConfig | None = None, params: Params | None = None) -> Log:
+def simulate(scenario: Scenario, config: SimConfig | None = None,
+             params: Params | None = None) -> Log:
     """Simulate one scenario's closed loop; returns its 1 kHz ``Log``.
 
     Args:
@@ -316,7 +326,8 @@ def simulate(scenario: Scenario, config: SimConfig | None = None, params: Params
             raise ValueError(
                 f"scenario alpha_deg={scenario.alpha_deg}, x_imp={scenario.x_imp}, "
                 f"beta_deg={scenario.beta_deg} is not feasible: its reference trajectory leaves "
-                "the planar Panda's workspace or joint limits (x_imp allowed roughly 0.15 .. 0.45 m)"
+                "the planar Panda's workspace or joint limits "
+                "(x_imp allowed roughly 0.15 .. 0.45 m)"
             )
         return log
     return closed_loop(scenario, config, params)

@@ -13,8 +13,8 @@ Task space is the planar pose (x, z, phi) of the plate centre (``jm.planar_pose`
 - Joint references q_d(t), qd_d(t) (for e_vel, eq. 14) by exact (closed-form) inverse kinematics
   of the planar model and qd_d = J(q_d)^-1 V_d.
 
-The planar model is ``jaxmon._src.model.planar``'s (the one implementation): ``planar_fk`` is its pose of
-the plate centre, ``planar_jacobian`` that pose's derivative. With psi_1 = s_1 q_1,
+The planar model is ``jaxmon._src.model.planar``'s (the one implementation): ``planar_fk`` is its
+pose of the plate centre, ``planar_jacobian`` that pose's derivative. With psi_1 = s_1 q_1,
 psi_2 = psi_1 + s_2 q_2, psi_3 = psi_2 + s_3 q_3 and the in-plane link vectors a, b, c,
 
     P(q) = p_0 + Rot(psi_1) a + Rot(psi_2) b + Rot(psi_3) c,     phi = phi_0 + psi_3;
@@ -144,7 +144,8 @@ def quintic_coeffs(p0, v0, a0, p1, v1, a1, T):
 
 
 def quintic_eval(c, s):
-    """(p, v, a) of the quintic with coefficients ``c`` at ``s`` (broadcast over c's trailing axes)."""
+    """(p, v, a) of the quintic with coefficients ``c`` at ``s`` (broadcast over c's trailing
+    axes)."""
     p = c[0] + s * (c[1] + s * (c[2] + s * (c[3] + s * (c[4] + s * c[5]))))
     v = c[1] + s * (2 * c[2] + s * (3 * c[3] + s * (4 * c[4] + s * 5 * c[5])))
     a = 2 * c[2] + s * (6 * c[3] + s * (12 * c[4] + s * 20 * c[5]))
