@@ -94,9 +94,9 @@ def _simulate_all(jm, jax, jnp, scenarios, config, uncertainty, batch):
 
 def _classify(jm, jax, tuning, logs, qd_d):
     """Verdict, margin and first impact time of each log against the given qd_d [N, T, n]."""
-    run = jax.jit(jax.vmap(lambda t, r, q, qd, qdd, td, qimp, rb: jm.run_monitor(
-        tuning, t, r, q, qd, qdd, td, qimp, rb)))  # fmt: skip
-    out = run(logs.t, logs.r, logs.q, logs.qd, qd_d, logs.t_d, logs.q_d_impact, logs.r_b)
+    run = jax.jit(jax.vmap(lambda inputs: jm.run_monitor(tuning, inputs)))
+    out = run(jm.MonitorInput(logs.t, logs.r, logs.q, logs.qd, qd_d, logs.t_d, logs.q_d_impact,
+                              logs.r_b))
     return jax.tree_util.tree_map(np.asarray, out)
 
 
@@ -175,7 +175,7 @@ def main(argv: list[str] | None = None) -> int:
             rows.append({
                 "tuning": label, "beta_deg": B[i], "seed": int(S[i]), "status": status,
                 "verdict": jm.Mode(int(res.verdict[i])).name if status == "ok" else "",
-                "margin17": float(res.margin[i]), "first_impact_t": float(res.first_impact_t[i]),
+                "margin17": float(res.margin17[i]), "first_impact_t": float(res.first_impact_t[i]),
             })  # fmt: skip
     with open(out / "runs.csv", "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=list(rows[0]))

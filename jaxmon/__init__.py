@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:  # for editors and type checkers; at runtime __getattr__ resolves lazily
     from jaxmon._src.analysis.grids import Grid, get_grid, load_grid
-    from jaxmon._src.analysis.margin import MarginParts, margin, margin_parts, margins
+    from jaxmon._src.analysis.margin import margin, margins
     from jaxmon._src.analysis.sensitivity import (
         Boundary,
         MarginGrad,
@@ -79,13 +79,17 @@ if TYPE_CHECKING:  # for editors and type checkers; at runtime __getattr__ resol
     from jaxmon._src.monitor.detector import DetectorState, detector_init, detector_step
     from jaxmon._src.monitor.envelope import EnvelopeState, envelope, envelope_init, envelope_step
     from jaxmon._src.monitor.monitor import (
+        MarginParts,
+        MonitorInput,
         MonitorOutput,
         MonitorParams,
         MonitorSample,
         MonitorState,
         MonitorStepOutput,
+        margin_parts,
         monitor_init,
         monitor_step,
+        robot_log_input,
         run_monitor,
     )
     from jaxmon._src.monitor.observer import ObserverState, observer_init, observer_step
@@ -120,10 +124,11 @@ _MODULE_EXPORTS: dict[str, tuple[str, ...]] = {
     "_src.model.impact_map": (
         "contact_normal_jacobian", "corner_gaps", "impact_map", "kinetic_energy", "surface_normal",
     ),
-    "_src.analysis.margin": ("MarginParts", "margin", "margin_parts", "margins"),
+    "_src.analysis.margin": ("margin", "margins"),
     "_src.monitor.monitor": (
-        "MonitorOutput", "MonitorParams", "MonitorSample", "MonitorState", "MonitorStepOutput",
-        "monitor_init", "monitor_step", "run_monitor",
+        "MarginParts", "MonitorInput", "MonitorOutput", "MonitorParams", "MonitorSample",
+        "MonitorState", "MonitorStepOutput", "margin_parts", "monitor_init", "monitor_step",
+        "robot_log_input", "run_monitor",
     ),
     "_src.monitor.observer": ("ObserverState", "observer_init", "observer_step"),
     "_src.model.params": ("Params", "default_params", "get_leaf", "set_leaf"),

@@ -25,6 +25,7 @@ import json
 import pathlib
 import sys
 
+from jaxmon._src.io.logs import DEFAULT_MAX_GAP, LOG_FORMATS, LogError, read_log
 from jaxmon.cli import UsageError
 
 #: ``--exit-code``: verdict -> exit status (2 is bad input)
@@ -66,8 +67,6 @@ def register(parser: argparse.ArgumentParser) -> None:
 
 def add_log_flags(parser: argparse.ArgumentParser) -> None:
     """``--format`` and ``--max-gap``: how a log is read (``monitor`` and ``reference``)."""
-    from jaxmon._src.io.logs import DEFAULT_MAX_GAP, LOG_FORMATS
-
     parser.add_argument(
         "--format",
         choices=LOG_FORMATS,
@@ -88,8 +87,6 @@ def add_log_flags(parser: argparse.ArgumentParser) -> None:
 
 def read_log_args(args: argparse.Namespace, path: pathlib.Path, sidecar=None):
     """The :class:`RobotLog` at ``path`` read as ``--format`` / ``--max-gap`` say (UsageError)."""
-    from jaxmon._src.io.logs import LogError, read_log
-
     if args.max_gap < 0:
         raise UsageError(f"--max-gap = {args.max_gap}; allowed: an integer >= 0")
     try:
@@ -99,6 +96,7 @@ def read_log_args(args: argparse.Namespace, path: pathlib.Path, sidecar=None):
 
 
 def _tuning(spec: str):
+    # deferred: the NumPy reference loads only when the command runs
     from jaxmon.reference.tuning import load_tuning
 
     try:
@@ -110,6 +108,7 @@ def _tuning(spec: str):
 
 def run(args: argparse.Namespace) -> int:
     """Read the log, run the monitor, print the verdict (text or JSON); plot when asked."""
+    # deferred: the NumPy reference loads only when the command runs
     from jaxmon.reference.online import MODE_NAMES, classify_log
 
     if args.plot is not None and args.plot.suffix.lower() != ".png":
@@ -147,11 +146,14 @@ def run(args: argparse.Namespace) -> int:
         f"tuning {args.tuning}"
     )
     print(f"verdict: {rep['verdict']}")
-    mg = rep["margin"]
+    mg, m17 = rep["margin"], rep["margin17"]
     print(
         f"  instantaneous (eq. 10-12): {MODE_NAMES[mon.inst]}; "
-        f"time window (eq. 17-18): {MODE_NAMES[mon.post]}; "
-        f"margin of (17): {'n/a' if mg is None else f'{mg:.4g} rad/s'}"
+        f"time window (eq. 17-18): {MODE_NAMES[mon.post]}"
+    )
+    print(
+        f"  verdict margin: {'n/a' if mg is None else f'{mg:.4g}'} (>= 0 iff Expected); "
+        f"smallest (17) slack: {'n/a' if m17 is None else f'{m17:.4g} rad/s'}"
     )
     times = rep["impact_times"]
     print(
@@ -167,6 +169,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _with_reference(path: pathlib.Path, log):
     """The log with dq_d replaced by the data-driven reference at ``path`` (UsageError)."""
+    # deferred: only with --reference
     from jaxmon._src.monitor.datadriven import ReferenceError, apply_reference, load_reference
 
     try:
@@ -176,6 +179,7 @@ def _with_reference(path: pathlib.Path, log):
 
 
 def _plot(args, log, trace, tuning, verdict: str) -> None:
+    # deferred: only with --plot
     from jaxmon._src.io import plots
 
     case = {

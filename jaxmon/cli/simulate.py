@@ -6,7 +6,7 @@
 ``--out DIR`` writes ``fig4.png`` (residual, eq. 6-9) and ``fig6a.png`` (envelope of e_vel,
 eq. 14-17). ``--log FILE.csv`` writes the simulated scenario as a robot log (see
 :func:`jaxmon._src.io.logs.write_robot_log` and the README's "Robot log format"). ``--json`` prints ONE JSON object
-instead of the text (scenario, status, verdict, inst, post, margin, impact_times, t_d,
+instead of the text (scenario, status, verdict, inst, post, margin, margin17, impact_times, t_d,
 first_contact, tuning, written files); the exit code is the same (0, or 1 when the run diverged).
 """
 
@@ -95,6 +95,7 @@ def run(args: argparse.Namespace) -> int:
     import jax
 
     jax.config.update("jax_enable_x64", True)
+    # deferred: registering the command (jaxmon --help) loads no JAX
     import jaxmon as jm
     from jaxmon._src.model.params import scenario_with_noise
     from jaxmon._src.plant.simulate import STATUS_NAMES, STATUS_OK
@@ -147,12 +148,13 @@ def run(args: argparse.Namespace) -> int:
     t_contact = float(t[np.argmax(F > 1e-3)]) if (F > 1e-3).any() else None
     first = "none" if t_contact is None else f"{t_contact:.3f} s"
     verdict = jm.Mode(int(out.verdict)).name
-    margin = float(out.margin)
+    margin, margin17 = float(out.margin), float(out.margin17)
     rep.update(
         verdict=verdict,
         inst=jm.Mode(int(out.inst[-1])).name,
         post=jm.Mode(int(out.post[-1])).name,
         margin=margin if math.isfinite(margin) else None,
+        margin17=margin17 if math.isfinite(margin17) else None,
         impact_times=[float(x) for x in det],
         n_impacts=int(det.size),
         first_contact=t_contact,
@@ -160,8 +162,11 @@ def run(args: argparse.Namespace) -> int:
     say(f"verdict: {verdict}")
     say(
         f"  instantaneous (eq. 10-12): {rep['inst']}; "
-        f"time window (eq. 17-18): {rep['post']}; "
-        f"margin of (17): {margin:.4g} rad/s"
+        f"time window (eq. 17-18): {rep['post']}"
+    )
+    say(
+        f"  verdict margin: {margin:.4g} (>= 0 iff Expected); "
+        f"smallest (17) slack: {margin17:.4g} rad/s"
     )
     say(
         f"  detected impacts (eq. 9): {len(det)} at [{', '.join(f'{x:.3f}' for x in det)}] s "
@@ -182,6 +187,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _plots(jm, args, log, out, tuning, verdict: str, say=print) -> list[str]:
+    # deferred: only with --plot
     from jaxmon._src.io import plots
     try:
         args.out.mkdir(parents=True, exist_ok=True)

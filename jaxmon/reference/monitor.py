@@ -37,9 +37,16 @@ outputs agree bit for bit): ``abs((r_k - r_p) / (t_k - t_p)) >= r_b``;
 ``abs(t_j - t_prev_impact) <= iota``; ``adt = a * dt``; ``(1 - adt) * lb + adt * x_min``;
 ``not (lb_i - e_m,i <= 0 and 0 <= ub_i + e_m,i)``; ``t_k >= m_c * dt + t_j``; ``t_k - t_j > xi``.
 
-The ``margin`` of a run: the minimum, over the steps where rule 2 evaluated (17) with (18) true
-while Post was YetUnknown, of min over joints of min(ub_i + e_m,i, e_m,i - lb_i); +inf if never. It is
-negative exactly when some such step violated (17).
+Two margins of a run:
+
+- ``margin``: the signed verdict margin mu, >= 0 iff the verdict is Expected, kept step by step
+  (:func:`jaxmon.reference.margin.verdict_margin` gives it from a whole log's arrays, the
+  definition is there): min of the scaled slacks of (10)-(12) over the impacts up to the last
+  decided one and of (17) over that impact's window; YetUnknown strictly negative.
+- ``margin17``: the smallest (17) slack [rad/s], the minimum over the steps where rule 2
+  evaluated (17) with (18) true while Post was YetUnknown (every impact's window), of min over
+  joints of min(ub_i + e_m,i, e_m,i - lb_i); +inf if never. It is negative exactly when some
+  such step violated (17), which an Expected verdict allows when a later impact restarted Post.
 """
 
 from __future__ import annotations
@@ -52,6 +59,7 @@ from typing import Any
 import numpy as np
 
 from jaxmon.reference._checks import check_finite, check_rb, check_sample, check_signal, check_time
+from jaxmon.reference.margin import YET_UNKNOWN_CAP
 from jaxmon.reference.observer import MomentumObserver
 from jaxmon.reference.robot import RobotModel
 from jaxmon.reference.tuning import as_tuning, e_m_per_joint
@@ -179,7 +187,8 @@ class Monitor:
         detected: whether this sample was an impact time (9).
         lb, ub: the envelope of e_vel.
         k: samples seen; n_impacts; first_impact_t (nan before any); t_j (last impact time);
-        margin: see the module docstring (+inf until a step evaluates (17) under (18)).
+        margin: the signed verdict margin so far (nan before any sample; module docstring);
+        margin17: the smallest (17) slack so far (+inf until a step evaluates (17) under (18)).
     """
 
     def __init__(
@@ -237,9 +246,29 @@ class Monitor:
         self._all_ok = True  # (10)-(12) held at every impact so far
         self.n_impacts = 0
         self.first_impact_t = math.nan
-        self.margin = math.inf
+        self.margin17 = math.inf
+        # the verdict margin, step by step: max |dr| / r_b (no impact yet, eq. 8-9), the (10)-(12)
+        # slacks up to the current impact, its (17) window's slack, the last decided impact's mu
+        self._ratio = 0.0
+        self._inst_min = math.inf
+        self._cur_inst = math.inf
+        self._cur_post = math.inf
+        self._cur_open = False
+        self._decided_mu = None
         if self.observer is not None:
             self.observer.reset()
+
+    @property
+    def margin(self) -> float:
+        """The signed verdict margin of the samples so far (>= 0 iff :attr:`verdict` is
+        Expected; nan before the first sample)."""
+        if self._decided_mu is not None:
+            return self._decided_mu
+        if self.k == 0:
+            return math.nan
+        if self.n_impacts:  # impacts, none decided: how far the log is from t_j + xi
+            return min((self.t_prev - self.t_j - self._xi) / self._xi, YET_UNKNOWN_CAP)
+        return min(self._ratio - 1.0, YET_UNKNOWN_CAP)  # no impact: how far (9) was from firing
 
     @property
     def verdict(self) -> Mode:
@@ -339,7 +368,10 @@ class Monitor:
                 h.append(a - b)
                 if len(h) > win2:
                     del h[: -self._win]
-                o = abs((ri - rp) / dt) >= rb  # (8), (9)
+                x = abs((ri - rp) / dt)
+                o = x >= rb  # (8), (9)
+                if x / rb > self._ratio:
+                    self._ratio = x / rb
                 over.append(o)
                 if o and not op:
                     detected = True
@@ -352,10 +384,15 @@ class Monitor:
             self.m = 1
             qn = math.sqrt(math.fsum([(a - b) ** 2 for a, b in zip(q, self.q_d)]))
             ok = abs(t - self.t_d) <= self._zeta and qn <= self._epsilon  # (10), (11)
+            s_inst = min((self._zeta - abs(t - self.t_d)) / self._zeta,
+                         (self._epsilon - qn) / self._epsilon)
             if self.n_impacts:
                 ok = ok and abs(t - self.t_j) <= self._iota  # (12)
+                s_inst = min(s_inst, (self._iota - abs(t - self.t_j)) / self._iota)
             else:
                 self.first_impact_t = t
+            self._inst_min = min(self._inst_min, s_inst)
+            self._cur_inst, self._cur_post, self._cur_open = self._inst_min, math.inf, True
             self._all_ok = self._all_ok and ok
             self.t_j = t
             self.n_impacts += 1
@@ -392,13 +429,22 @@ class Monitor:
                 if not (lo - e_m <= 0.0 <= hi + e_m):
                     ok17 = False
                 mg = min(mg, hi + e_m, e_m - lo)
-            if c18 and mg < self.margin:
-                self.margin = mg
+            if c18 and mg < self.margin17:
+                self.margin17 = mg
             if not ok17 and c18:
                 post = _UNEXP
             elif t - t_j > self._xi:
                 post = _EXP
         self._post = post
+        if self._cur_open:  # the verdict margin's window: (18), up to the first step past xi
+            if t >= self._m_c * dt + t_j:
+                for lo, hi, e_m in zip(lb, ub, self._e_m):
+                    e_s = e_m if e_m > 0 else 1.0
+                    self._cur_post = min(self._cur_post, (hi + e_m) / e_s, (e_m - lo) / e_s)
+            if t - t_j > self._xi:
+                self._cur_open = False
+                p = self._cur_post
+                self._decided_mu = self._cur_inst if math.isinf(p) else min(self._cur_inst, p)
         if post != _YET and post != _OFF and t - t_j > self._xi:
             self._impact = _EXP if (self._inst == _EXP and post == _EXP) else _UNEXP
         if self.m < self._m_max:
@@ -418,7 +464,8 @@ class MonitorResult:
         verdict: the Impact mode at the last sample.
         n_impacts: number of detected impacts.
         first_impact_t: time of the first detected impact (nan if none).
-        margin: see the module docstring (+inf if (17) was never evaluated under (18)).
+        margin: the signed verdict margin (>= 0 iff ``verdict`` is Expected; module docstring).
+        margin17: the smallest (17) slack [rad/s] (+inf if never evaluated under (18)).
     """
 
     impact: np.ndarray
@@ -431,6 +478,7 @@ class MonitorResult:
     n_impacts: int
     first_impact_t: float
     margin: float
+    margin17: float
 
 
 def run_monitor(
@@ -506,4 +554,5 @@ def run_monitor(
         n_impacts=mon.n_impacts,
         first_impact_t=mon.first_impact_t,
         margin=mon.margin,
+        margin17=mon.margin17,
     )

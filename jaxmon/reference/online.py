@@ -294,10 +294,15 @@ class OnlineMonitor:
         ]
         if v is _EXP:
             lines.append(
-                f"all {len(self.impact_times)} impact(s) met (10)-(12) and (17) held until "
-                f"xi = {self.tuning.xi * 1e3:.4g} ms after the last one "
-                f"(margin of (17) {self.monitor.margin:.4g} rad/s)"
+                f"all {len(self.impact_times)} impact(s) met (10)-(12) and (17) held over the "
+                f"deciding impact's window, until xi = {self.tuning.xi * 1e3:.4g} ms after it "
+                f"(verdict margin {self.monitor.margin:.4g}, >= 0 iff Expected)"
             )
+            if self.monitor.margin17 < 0:
+                lines.append(
+                    f"a window that a later impact superseded had (17) slack "
+                    f"{self.monitor.margin17:.4g} rad/s < 0 (it does not decide)"
+                )
             lines += [f"pending: {m}" for m in fails]
         else:
             lines += fails
@@ -323,12 +328,20 @@ class OnlineMonitor:
 
     @property
     def margin(self) -> float:
-        """The margin of (17) so far [rad/s] (+inf until (17) is evaluated under (18))."""
+        """The signed verdict margin so far (>= 0 iff :attr:`verdict` is Expected; nan before
+        the first sample): :attr:`jaxmon.reference.monitor.Monitor.margin`."""
         return self.monitor.margin
+
+    @property
+    def margin17(self) -> float:
+        """The smallest (17) slack so far over every impact's window [rad/s] (+inf until (17) is
+        evaluated under (18)); negative with an Expected verdict when a later impact restarted
+        the window."""
+        return self.monitor.margin17
 
     def report(self) -> dict:
         """The state as one JSON-ready dict (modes by the paper's names; inf / nan -> None)."""
-        mg = self.monitor.margin
+        mg, m17 = self.monitor.margin, self.monitor.margin17
         return {
             "verdict": MODE_NAMES[self.verdict],
             "impact_times": list(self.impact_times),
@@ -340,6 +353,7 @@ class OnlineMonitor:
             "inst": MODE_NAMES[self.inst],
             "post": MODE_NAMES[self.post],
             "margin": mg if math.isfinite(mg) else None,
+            "margin17": m17 if math.isfinite(m17) else None,
             "n_samples": self.n_samples,
             "n_impacts": len(self.impact_times),
             "t_end": self.t if math.isfinite(self.t) else None,

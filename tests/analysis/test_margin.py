@@ -1,5 +1,6 @@
-"""The verdict margin (issue 6): sign of the exact margin == Algorithm 1's verdict, soft -> hard
-as the temperature goes to 0, gradients against finite differences and finite through impacts."""
+"""The verdict margin: sign of the exact margin == Algorithm 1's verdict, the classifier's own
+``margin`` is it, soft -> hard as the temperature goes to 0, gradients against finite
+differences and finite through impacts."""
 
 import jax
 import jax.numpy as jnp
@@ -98,12 +99,17 @@ def test_envelope_from_the_classifier_is_the_margins_own(small_logs, name):
     def both(lg):
         out = jm.classify(tu, lg, max_window=20)
         return (margin_parts(tu, lg, max_window=20),
-                margin_parts(tu, lg, max_window=20, envelope=(out.lb, out.ub)))
+                margin_parts(tu, lg, max_window=20, envelope=(out.lb, out.ub)), out.margin,
+                margin_parts(tu, lg.monitor_input(), max_window=20))
 
-    own, fed = jax.jit(jax.vmap(both))(small_logs)
+    own, fed, classified, of_input = jax.jit(jax.vmap(both))(small_logs)
     for f in own._fields:
         np.testing.assert_array_equal(np.asarray(getattr(fed, f)), np.asarray(getattr(own, f)),
                                       err_msg=f)
+        np.testing.assert_array_equal(np.asarray(getattr(of_input, f)),
+                                      np.asarray(getattr(own, f)), err_msg=f)
+    # jm.classify's margin is the same verdict margin (it reads its own envelope)
+    np.testing.assert_array_equal(np.asarray(classified), np.asarray(own.mu))
     assert len(set(np.sign(np.asarray(own.mu)).tolist())) == 2  # both verdicts occur
 
 
@@ -136,7 +142,9 @@ def test_yet_unknown_and_bad(small_logs):
     # a NaN sample: NaN margin (Algorithm 1 forces Unexpected)
     bad = lg._replace(qd=lg.qd.at[300, 0].set(jnp.nan))
     assert np.isnan(float(margin_parts(tu, bad).mu))
-    assert np.isnan(float(margin_parts(tu, lg._replace(status=jnp.asarray(1))).mu))
+    diverged = lg._replace(status=jnp.asarray(1))
+    assert np.isnan(float(margin_parts(tu, diverged).mu))
+    assert np.isnan(float(jm.classify(tu, diverged).margin))
     with pytest.raises(ValueError, match="temperature"):
         margin_parts(tu, lg, -1.0)
 

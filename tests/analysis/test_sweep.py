@@ -121,7 +121,9 @@ def test_rows_match_single_scenario_simulate_and_classify(result):
             assert t["n_impacts"][i] == int(out.n_impacts)
             np.testing.assert_allclose(t["first_impact_t"][i], float(out.first_impact_t),
                                        rtol=1e-12)
-            np.testing.assert_allclose(t["margin17"][i], float(out.margin), rtol=1e-7, atol=1e-10)
+            np.testing.assert_allclose(t["margin17"][i], float(out.margin17), rtol=1e-7,
+                                       atol=1e-10)
+            np.testing.assert_allclose(t["margin"][i], float(out.margin), rtol=1e-7, atol=1e-10)
             mu = float(jm.margins(jm.tuning(name), log))  # the verdict margin, same log
             np.testing.assert_allclose(t["margin"][i], mu, rtol=1e-7, atol=1e-10)
             assert (mu >= 0) == (t["verdict"][i] == "Expected")

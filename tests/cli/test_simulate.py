@@ -117,14 +117,11 @@ def test_robot_log_reclassifies_to_same_verdict(nominal_run):
     log = jm.simulate(jm.Scenario())
     out = jm.run_monitor(
         jm.tuning("fig7b"),
-        cols["time"],
-        np.asarray(log.r),
-        block("q"),
-        block("dq"),
-        block("dq_d"),
-        meta["t_d"],
-        np.asarray(meta["q_d"]),
-        np.asarray(meta["r_b"]),
+        jm.MonitorInput(
+            t=cols["time"], r=np.asarray(log.r), q=block("q"), qd=block("dq"),
+            qd_d=block("dq_d"), t_d=meta["t_d"], q_d=np.asarray(meta["q_d"]),
+            r_b=np.asarray(meta["r_b"]),
+        ),
     )
     assert int(out.verdict) == int(jm.classify(jm.tuning("fig7b"), log).verdict)
 

@@ -44,6 +44,10 @@ class _Log(NamedTuple):
     r_b: object
     status: object
 
+    def monitor_input(self):
+        return jm.MonitorInput(self.t, self.r, self.q, self.qd, self.qd_d, self.t_d,
+                               self.q_d_impact, self.r_b)
+
 
 def _tuning(e_m, **kw):
     base = {"m_max": 10, "m_c": 5, "a": 20.0, "epsilon": 0.5, "zeta": 0.1, "xi": 0.05,
@@ -65,7 +69,7 @@ def _constructed(c=(0.05, -0.2, 0.1), T=200, k_imp=60):
 
 
 def _run(tu, lg, **kw):
-    return run_monitor(tu, lg.t, lg.r, lg.q, lg.qd, lg.qd_d, lg.t_d, lg.q_d_impact, lg.r_b, **kw)
+    return run_monitor(tu, lg.monitor_input(), **kw)
 
 
 def _ref(tu, lg):
@@ -164,8 +168,8 @@ def test_constructed_only_the_violating_joint_matters():
         assert int(out.n_impacts) == 1 and int(out.verdict) == want, e_m
         assert int(_ref(tu, lg).verdict) == want, e_m
         em = np.broadcast_to(np.asarray(e_m, float), (N,))
-        # hard margin of (17): min_i (e_m,i - |c_i|), the envelope being c up to rounding
-        np.testing.assert_allclose(float(out.margin), np.min(em - np.abs([0.05, -0.2, 0.1])),
+        # the smallest (17) slack: min_i (e_m,i - |c_i|), the envelope being c up to rounding
+        np.testing.assert_allclose(float(out.margin17), np.min(em - np.abs([0.05, -0.2, 0.1])),
                                    rtol=0, atol=1e-12)
         p = margin_parts(tu, lg)
         assert bool(p.decided) and (float(p.mu) >= 0) == (want == E), e_m
@@ -210,7 +214,7 @@ def test_equal_per_joint_is_exactly_the_scalar_on_a_constructed_log():
 
 
 def _random_cases(n, count, seed):
-    from test_monitor_vs_reference import _case
+    from monitor_cases import case as _case
 
     rng = np.random.default_rng(seed)
     cases = []
@@ -226,7 +230,7 @@ def _random_cases(n, count, seed):
 
 @pytest.mark.parametrize(("n", "count"), [(3, 160), (7, 40)])
 def test_jax_equals_reference_with_per_joint_e_m(n, count):
-    from test_monitor_vs_reference import _compare
+    from monitor_cases import compare as _compare
 
     cases = _random_cases(n, count, 2000 + n)
     verdicts = _compare(cases)
@@ -244,7 +248,7 @@ def test_jax_equals_reference_with_per_joint_e_m(n, count):
 
 
 def test_equal_per_joint_is_exactly_the_scalar_on_random_logs():
-    from test_monitor_vs_reference import _case
+    from monitor_cases import case as _case
 
     rng = np.random.default_rng(77)
     cases = [_case(rng, N) for _ in range(60)]
@@ -252,14 +256,15 @@ def test_equal_per_joint_is_exactly_the_scalar_on_random_logs():
     batch_p = jm.stack_tunings([c[0].replace(e_m=[float(c[0].e_m)] * N) for c in cases])
     assert batch_p.e_m.shape == (60, N)
     args = [jnp.stack([jnp.asarray(c[1][i], float) for c in cases]) for i in range(8)]
-    run = jax.vmap(lambda tu, *a: run_monitor(tu, *a, max_window=16))
+    run = jax.vmap(lambda tu, *a: run_monitor(tu, jm.MonitorInput(*a), max_window=16))
     a, b = run(batch_s, *args), run(batch_p, *args)
     for f in a._fields:
         np.testing.assert_array_equal(np.asarray(getattr(a, f)), np.asarray(getattr(b, f)), f)
     for tu, arg, _ in cases:
         ra = reference.run_monitor(tu, *arg)
         rb = reference.run_monitor(tu.replace(e_m=[float(tu.e_m)] * N), *arg)
-        assert ra.margin == rb.margin and np.array_equal(ra.impact, rb.impact)
+        assert ra.margin17 == rb.margin17 and ra.margin == rb.margin
+        assert np.array_equal(ra.impact, rb.impact)
         assert np.array_equal(ra.post, rb.post)
 
 

@@ -1,4 +1,4 @@
-"""Logs as libfranka writes them (issue 15): ``jaxmon._src.io.franka_log``, the gap policy, auto-detection.
+"""Logs as libfranka writes them: ``jaxmon._src.io.franka_log``, the gap policy, auto-detection.
 
 A test helper turns a ``jaxmon simulate --log`` log into the CSV of libfranka's ``logToCSV``
 (header of ``src/logging/robot_state_log.cpp``: ``time`` in integer ms on the robot clock,
@@ -125,8 +125,12 @@ def test_same_verdict_as_jaxmon_log(sims, tmp_path, name, want):
     got = np.asarray(rep["impact_times"])
     for t_j in ref["impact_times"]:
         assert np.min(np.abs(got - t_j)) <= 1e-3 + 1e-9, (t_j, got)
+    assert (rep["margin"] >= 0) == (ref["margin"] >= 0) == (want == "Expected")
     if len(rep["impact_times"]) == len(ref["impact_times"]):
-        assert rep["margin"] == pytest.approx(ref["margin"], abs=1e-5)  # 6 digits in the CSV
+        # (17) alone to the CSV's 6 digits; the verdict margin also moves with a detection
+        # moved by a sample (the deciding window starts 1 ms later; measured 5.6e-5 at beta 8)
+        assert rep["margin17"] == pytest.approx(ref["margin17"], abs=1e-5)
+        assert rep["margin"] == pytest.approx(ref["margin"], abs=1e-3)
     assert any("Panda joints 2, 4, 6" in s for s in rep["notes"])
     assert any("dtau_J estimated" in s for s in rep["notes"])
     # exactly written: the same numbers as the jaxmon log read the same way (no dtau_J)

@@ -4,7 +4,7 @@ Independent references:
 
 - ``jaxmon.reference.run_monitor`` (NumPy / plain Python, the online :class:`Monitor`'s step,
   no code shared with the JAX side): Impact / Inst / Post modes at every sample EXACTLY equal,
-  the envelope lb / ub and the hard margin bitwise equal (the JAX side rounds a * dt and
+  the envelope lb / ub and the (17) minimum margin17 bitwise equal (the JAX side rounds a * dt and
   m_c dt as NumPy does: ``jaxmon._src.numerics.rounded``, in ``jaxmon/_src/monitor/algorithm1.py``'s
   ``decay_weights`` and ``holds18``), on hand-built logs that exercise each
   condition (10), (11), (12), (17)-(18) and the final verdict at t_j + xi;
@@ -70,7 +70,7 @@ def _run(log, **changes):
         np.testing.assert_array_equal(got[f], np.asarray(getattr(res, f)), err_msg=f)
     np.testing.assert_array_equal(got["lb"], res.lb)
     np.testing.assert_array_equal(got["ub"], res.ub)
-    assert float(cs.margin) == res.margin
+    assert float(cs.margin17) == res.margin17
     assert int(cs.n_impacts) == res.n_impacts
     return got, cs
 
@@ -91,7 +91,7 @@ def test_expected_impact(rng):
     assert got["inst"][100] == EXP and got["post"][100] == YET
     assert np.all(got["impact"][:k_f] == YET)
     assert np.all(got["impact"][k_f:] == EXP) and np.all(got["post"][k_f:] == EXP)
-    assert 0 < float(cs.margin) < TUNING["e_m"] + 0.02
+    assert 0 < float(cs.margin17) < TUNING["e_m"] + 0.02
 
 
 @pytest.mark.parametrize(
@@ -132,8 +132,8 @@ def test_post_impact_motion_breaks_17_at_the_closed_form_step():
     post = got["post"]
     assert np.all(post[100:k_flip] == YET) and np.all(post[k_flip:] == UNEXP)
     np.testing.assert_allclose(got["lb"][k_flip, 1], lb[k_flip - k0 - m], rtol=1e-13)
-    assert float(cs.margin) < 0  # the margin records the breach
-    assert float(cs.margin) == pytest.approx(TUNING["e_m"] - lb[k_flip - k0 - m], rel=1e-12)
+    assert float(cs.margin17) < 0  # the margin records the breach
+    assert float(cs.margin17) == pytest.approx(TUNING["e_m"] - lb[k_flip - k0 - m], rel=1e-12)
     assert got["impact"][_final_step(100)] == UNEXP
 
 

@@ -1,4 +1,4 @@
-"""Data-driven post-impact reference (issue 15, paper Sec. IV-B): ``jaxmon._src.monitor.datadriven`` and
+"""Data-driven post-impact reference (paper Sec. IV-B): ``jaxmon._src.monitor.datadriven`` and
 ``jaxmon reference`` / ``jaxmon monitor --reference``.
 
 Simulated logs (``jaxmon simulate --log``, in-process): a noise-free nominal run, three noisy

@@ -1,4 +1,6 @@
-"""The JAX monitor: one hand-built case per rule of issue 3's reading of the paper.
+"""The JAX monitor: one hand-built case per rule of the classifier's reading of the paper
+(``jaxmon._src.monitor.classifier``), the verdict margin it reports, and a recorded robot log's
+monitor input.
 
 Times are on a grid of dt = 2^-10 s so that every time comparison is exact.
 """
@@ -12,7 +14,7 @@ import pytest
 
 import jaxmon as jm
 from jaxmon import Mode
-from jaxmon._src.monitor.monitor import _TRACES
+from jaxmon._src.monitor.monitor import TRACES
 
 DT = 2.0**-10
 N = 2
@@ -37,7 +39,7 @@ def signals(T=200, impacts=(), jump=1.0):
 
 def run(tuning, t, r, q, qd, qd_d, t_d=100 * DT, q_d=None, r_b=1.0, **kw):
     q_d = np.zeros(N) if q_d is None else q_d
-    return jm.run_monitor(tuning, t, r, q, qd, qd_d, t_d, q_d, r_b, **kw)
+    return jm.run_monitor(tuning, jm.MonitorInput(t, r, q, qd, qd_d, t_d, q_d, r_b), **kw)
 
 
 def first(x, code):
@@ -119,11 +121,14 @@ def test_expected_single_impact_and_xi_timeout():
     assert first(post, E) == k_j + 21 and first(imp, E) == k_j + 21
     assert np.all(imp[: k_j + 21] == Y)
     assert int(out.verdict) == E and not bool(out.nan_seen) and not bool(out.invalid)
-    # margin: the minimum over k_j + m_c .. k_j + 21 (where (18) held with Post YetUnknown)
+    # margin17: the minimum over k_j + m_c .. k_j + 21 (where (18) held with Post YetUnknown)
     lb, ub = np.asarray(out.lb), np.asarray(out.ub)
     sl = slice(k_j + 3, k_j + 22)
     want = np.min(np.minimum(ub[sl] + 0.05, 0.05 - lb[sl]))
-    assert float(out.margin) == pytest.approx(want, abs=0) and want > 0
+    assert float(out.margin17) == pytest.approx(want, abs=0) and want > 0
+    # the verdict margin: the same window in units of e_m, against (10)-(11)'s slacks (t_j = t_d
+    # and q(t_j) = q_d: both 1)
+    assert float(out.margin) == min(1.0, want / 0.05) > 0
 
 
 def test_m_c_delays_the_time_window_verdict():
@@ -138,7 +143,8 @@ def test_m_c_delays_the_time_window_verdict():
         assert first(post, U) == k_j + m_c  # (18): t_k >= m_c dt + t_j
         assert np.all(post[k_j : k_j + m_c] == Y)
         assert first(np.asarray(out.impact), U) == k_j + 21  # the verdict waits for xi
-        assert float(out.margin) == pytest.approx(0.05 - 1.0)
+        assert float(out.margin17) == pytest.approx(0.05 - 1.0)
+        assert float(out.margin) == pytest.approx((0.05 - 1.0) / 0.05)  # < 0: Unexpected
 
 
 def test_lb_ub_reset_and_window_restart_on_second_impact():
@@ -209,6 +215,33 @@ def test_second_impact_after_a_verdict_can_overturn_it():
     assert imp[150] == E and np.all(imp[200:221] == E) and first(imp[200:], U) == 21
 
 
+def test_margin_is_the_verdict_margin_and_margin17_every_windows_minimum():
+    """A first impact whose window fails (17), a second one (within iota) that restarts Post
+    and passes: the verdict is Expected, so ``margin`` (the verdict margin) is >= 0, while
+    ``margin17``, the smallest (17) slack over EVERY impact's window, keeps the first one's
+    failure (< 0); ``margin`` is ``jm.margin_parts``' mu on the same input, bit for bit."""
+    k1, k2 = 100, 110
+    t, r, q, qd, qdd = signals(impacts=[k1, k2])
+    qd[90:k2, 1] = 1.0  # e_vel = 1 > e_m from before the first impact up to the second
+    tu = tun()
+    inputs = jm.MonitorInput(t, r, q, qd, qdd, 100 * DT, np.zeros(N), 1.0)
+    out = jm.run_monitor(tu, inputs)
+    post = np.asarray(out.post)
+    assert first(post, U) == k1 + 3 and post[k2] == Y and first(post[k2:], E) == 21
+    assert int(out.verdict) == E and int(out.n_impacts) == 2
+    assert float(out.margin17) == pytest.approx(0.05 - 1.0)
+    assert float(out.margin) >= 0
+    assert float(out.margin) == float(jm.margin_parts(tu, inputs).mu)
+    # the decided impact's own slacks: (12) |t_2 - t_1| = 10 dt of iota = 32 dt is the smallest
+    assert float(out.margin) == pytest.approx((32 - 10) / 32, abs=1e-15)
+
+
+def test_run_monitor_takes_one_monitor_input():
+    t, r, q, qd, qdd = signals()
+    with pytest.raises(TypeError, match="inputs must be a jaxmon.MonitorInput"):
+        jm.run_monitor(tun(), (t, r, q, qd, qdd, 100 * DT, np.zeros(N), 1.0))
+
+
 def test_m_max_one_keeps_window_one():
     t, r, q, qd, qdd = signals(impacts=[50])
     qd[:, 0] = np.arange(200) % 3 * 0.01
@@ -233,10 +266,11 @@ def test_nan_never_yields_expected(where):
     sig = dict(zip(["t", "r", "q", "qd", "qd_d"], signals(impacts=[k_j]), strict=True))
     sig[where][110, 1] = np.nan  # after the impact, before the xi verdict at k_j + 21
     f = jax.jit(functools.partial(jm.run_monitor, max_window=4))
-    out = f(tun(), sig["t"], sig["r"], sig["q"], sig["qd"], sig["qd_d"], 100 * DT,
-            np.zeros(N), 1.0)
+    out = f(tun(), jm.MonitorInput(sig["t"], sig["r"], sig["q"], sig["qd"], sig["qd_d"], 100 * DT,
+                                   np.zeros(N), 1.0))
     imp = np.asarray(out.impact)
-    assert bool(out.nan_seen) and int(out.verdict) == U and np.isnan(float(out.margin))
+    assert bool(out.nan_seen) and int(out.verdict) == U
+    assert np.isnan(float(out.margin)) and np.isnan(float(out.margin17))
     assert np.all(imp[110:] == U) and np.all(np.asarray(out.post[110:]) == U)
     assert not np.any(imp == E)
     clean = run(tun(), *signals(impacts=[k_j]))
@@ -266,18 +300,18 @@ def test_bad_shapes_and_values_raise():
 def test_traced_tuning_needs_max_window_and_is_checked_at_run_time():
     t, r, q, qd, qdd = signals(impacts=[100])
     batch = jm.stack_tunings([tun(), tun(m_max=9)])
-    args = (t, r, q, qd, qdd, 100 * DT, np.zeros(N), 1.0)
+    inputs = jm.MonitorInput(t, r, q, qd, qdd, 100 * DT, np.zeros(N), 1.0)
     with pytest.raises(ValueError, match="pass max_window"):
-        jax.vmap(jm.run_monitor, in_axes=(0,) + (None,) * 8)(batch, *args)
-    f = jax.vmap(functools.partial(jm.run_monitor, max_window=5), in_axes=(0,) + (None,) * 8)
-    out = f(batch, *args)
+        jax.vmap(jm.run_monitor, in_axes=(0, None))(batch, inputs)
+    f = jax.vmap(functools.partial(jm.run_monitor, max_window=5), in_axes=(0, None))
+    out = f(batch, inputs)
     assert np.asarray(out.invalid).tolist() == [False, True]  # m_max = 9 > max_window = 5
     assert np.asarray(out.verdict).tolist() == [E, U]
     # a traced time grid that goes backwards, and a dt >= 1
     g = jax.jit(functools.partial(jm.run_monitor, max_window=4))
     t2 = t.copy()
     t2[50] = t2[49] - DT
-    assert bool(g(tun(), t2, r, q, qd, qdd, 100 * DT, np.zeros(N), 1.0).invalid)
+    assert bool(g(tun(), inputs._replace(t=t2)).invalid)
 
 
 # ---------------------------------------------------------------- composition, vmap, retrace
@@ -295,7 +329,7 @@ def _random_case(rng, T=220):
 def test_monitor_step_loop_equals_run_monitor(rng):
     tu, args = _random_case(rng)
     t, r, q, qd, qdd, t_d, q_d, r_b = args
-    out = jm.run_monitor(tu, *args)
+    out = jm.run_monitor(tu, jm.MonitorInput(*args))
     params = jm.MonitorParams(tu, jnp.asarray(t_d), jnp.asarray(q_d), jnp.asarray(r_b))
     s = jm.monitor_init(N, max_window=8)
     step = jax.jit(jm.monitor_step)
@@ -309,10 +343,11 @@ def test_monitor_step_loop_equals_run_monitor(rng):
 
 def test_vmapped_batch_equals_per_case(rng):
     cases = [_random_case(rng) for _ in range(12)]
-    singles = [jm.run_monitor(tu, *args, max_window=8) for tu, args in cases]
+    singles = [jm.run_monitor(tu, jm.MonitorInput(*args), max_window=8) for tu, args in cases]
     batch_t = jm.stack_tunings([c[0] for c in cases])
-    batch_args = [jnp.stack([jnp.asarray(c[1][i], float) for c in cases]) for i in range(8)]
-    out = jax.vmap(functools.partial(jm.run_monitor, max_window=8))(batch_t, *batch_args)
+    batch = jm.MonitorInput(*(jnp.stack([jnp.asarray(c[1][i], float) for c in cases])
+                              for i in range(8)))
+    out = jax.vmap(functools.partial(jm.run_monitor, max_window=8))(batch_t, batch)
     for i, s in enumerate(singles):
         for name in jm.MonitorOutput._fields:
             np.testing.assert_array_equal(getattr(out, name)[i], getattr(s, name), err_msg=name)
@@ -320,14 +355,39 @@ def test_vmapped_batch_equals_per_case(rng):
 
 def test_no_retrace_for_same_shaped_inputs(rng):
     tu, args = _random_case(rng)
-    jm.run_monitor(tu, *args)
-    n0 = _TRACES["run_monitor"]
+    jm.run_monitor(tu, jm.MonitorInput(*args))
+    n0 = TRACES["run_monitor"]
     for _ in range(3):
         tu2, args2 = _random_case(rng)
         tu2 = tu2.replace(m_max=4, m_c=2)  # the same max_window (static) as below
-        jm.run_monitor(tu2, *args2, max_window=8)
-    n1 = _TRACES["run_monitor"]
+        jm.run_monitor(tu2, jm.MonitorInput(*args2), max_window=8)
+    n1 = TRACES["run_monitor"]
     for _ in range(3):
         tu2, args2 = _random_case(rng)
-        jm.run_monitor(tu2, *args2, max_window=8)
-    assert _TRACES["run_monitor"] - n1 == 0 and n1 - n0 <= 1
+        jm.run_monitor(tu2, jm.MonitorInput(*args2), max_window=8)
+    assert TRACES["run_monitor"] - n1 == 0 and n1 - n0 <= 1
+
+
+# ---------------------------------------------------------------- a recorded robot log
+
+
+def test_robot_log_input_reruns_the_observer(tmp_path):
+    """A simulated scenario written as a robot log and read back: the observer over the logged
+    torques gives the closed loop's r (the log holds its samples to 17 digits), and the monitor
+    the same verdict and margin as ``jm.classify`` on the simulated log."""
+    from jaxmon._src.io.logs import read_robot_log, write_robot_log
+
+    config = jm.SimConfig()
+    scenario = jm.Scenario(alpha_deg=90.0, x_imp=0.3, beta_deg=2.0)
+    log = jm.simulate(scenario, config)
+    path = tmp_path / "b2.csv"
+    write_robot_log(path, jax.tree_util.tree_map(np.asarray, log), config, scenario)
+    inputs = jm.robot_log_input(read_robot_log(path))
+    np.testing.assert_allclose(inputs.r, log.r, rtol=0, atol=1e-8)
+    np.testing.assert_array_equal(inputs.qd_d, log.qd_d)
+    tu = jm.tuning("fig7b")
+    out, ref = jm.run_monitor(tu, inputs), jm.classify(tu, log)
+    assert int(out.verdict) == int(ref.verdict) == E
+    np.testing.assert_array_equal(out.detected, ref.detected)
+    assert float(out.margin) == pytest.approx(float(ref.margin), abs=1e-9)
+    assert float(out.margin17) == pytest.approx(float(ref.margin17), abs=1e-9)

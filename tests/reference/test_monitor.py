@@ -1,4 +1,4 @@
-"""The NumPy reference monitor: one hand-built case per rule of issue 3's reading of the paper,
+"""The NumPy reference monitor: one hand-built case per rule of Algorithm 1 as the paper states it,
 the online Monitor against run_monitor, the observer, tunings and bad input."""
 
 from __future__ import annotations
@@ -119,11 +119,11 @@ def test_monitor_envelope_equals_envelope_without_impacts():
     np.testing.assert_array_equal(res.lb, lb)
     np.testing.assert_array_equal(res.ub, ub)
     assert (res.post == O).all() and (res.inst == Y).all() and (res.impact == Y).all()
-    assert res.margin == math.inf and res.n_impacts == 0 and math.isnan(res.first_impact_t)
+    assert res.margin17 == math.inf and res.n_impacts == 0 and math.isnan(res.first_impact_t)
 
 
 def test_reset_window_reaches_back_one_sample():
-    # At the step after an impact m = 2, so (15) takes samples k_j - 1 .. k_j + 1 (issue 3).
+    # At the step after an impact m = 2, so (15) takes samples k_j - 1 .. k_j + 1.
     T, n, kj = 30, 1, 10
     e = np.zeros(T)
     e[kj - 1] = -5.0
@@ -153,7 +153,7 @@ def test_xi_timeout_expected():
     # xi = 10.5 dt: Post = Expected at the first t_k - t_j > xi, k = k_j + 11
     assert (res.post[kj : kj + 11] == Y).all() and (res.post[kj + 11 :] == E).all()
     assert (res.impact[: kj + 11] == Y).all() and (res.impact[kj + 11 :] == E).all()
-    assert res.verdict == E and res.margin == pytest.approx(0.1)
+    assert res.verdict == E and res.margin17 == pytest.approx(0.1)
 
 
 def test_m_c_delay():
@@ -165,7 +165,7 @@ def test_m_c_delay():
     assert res.inst[kj] == E
     assert (res.post[kj : kj + m_c] == Y).all() and res.post[kj + m_c] == U
     assert (res.impact[: kj + 11] == Y).all() and (res.impact[kj + 11 :] == U).all()
-    assert res.margin == pytest.approx(0.1 - 0.2)  # e_m - lb, only the step that decided
+    assert res.margin17 == pytest.approx(0.1 - 0.2)  # e_m - lb, only the step that decided
     # m_c = 0: decided at the impact step itself (lb = ub = e_vel there)
     res0 = run(tuning(m_c=0), t, r, q, qd, qd_d, t_d=t[kj])
     assert res0.post[kj] == U
@@ -185,7 +185,7 @@ def test_unexpected_instantaneous_conditions():
     res = run(tuning(zeta=5 * DT), t, r, q, qd, qd_d, t_d=t[kj] - 6 * DT)
     assert res.inst[kj] == U and res.post[kj] == U
     assert (res.impact[: kj + 11] == Y).all() and res.impact[kj + 11] == U  # after xi
-    assert res.margin == math.inf  # (17) never evaluated while Post was YetUnknown
+    assert res.margin17 == math.inf  # (17) never evaluated while Post was YetUnknown
     # (11): configuration too far (2-norm)
     q_bad = q.copy()
     q_bad[kj] = [0.06, 0.08]  # norm 0.1 = epsilon: still fine (<=)
@@ -248,8 +248,8 @@ def test_margin_hand_computed():
     res = run(tun, t, r, q, qd, qd_d, t_d=t[kj])
     steps = [k for k in range(kj, kj + 32) if t[k] >= 2 * DT + t[kj]]
     mg = min(min(res.ub[k, 0] + 0.1, 0.1 - res.lb[k, 0]) for k in steps)
-    assert res.margin == mg
-    assert res.margin < 0.1 and res.verdict == E
+    assert res.margin17 == mg
+    assert res.margin17 < 0.1 and res.verdict == E and res.margin >= 0
 
 
 # ------------------------------------------------------------------------------------------
@@ -289,7 +289,9 @@ def test_run_monitor_equals_online_updates(n):
             assert (mon.inst, mon.post, mon.detected) == (res.inst[k], res.post[k], res.detected[k])
             np.testing.assert_array_equal(mon.lb, res.lb[k])
             np.testing.assert_array_equal(mon.ub, res.ub[k])
-        assert mon.margin == res.margin and mon.n_impacts == res.n_impacts
+        assert mon.margin17 == res.margin17 and mon.n_impacts == res.n_impacts
+        assert mon.margin == res.margin or (math.isnan(mon.margin) and math.isnan(res.margin))
+        assert (res.margin >= 0) == (res.verdict == Mode.Expected)
         assert res.verdict == res.impact[-1]
         np.testing.assert_array_equal(res.detected, ref.detect_impacts(t, r, rb))
 

@@ -61,7 +61,8 @@ def test_decides_as_the_monitor_with_its_observer():
                         for k in range(len(t))]  # fmt: skip
     assert online.verdict is Mode.Expected and online.impact_times == [t[80]]
     assert online.failures == [] and online.open_conditions() == []
-    assert online.margin == mon.margin and online.n_samples == 300
+    assert online.margin == mon.margin and online.margin17 == mon.margin17
+    assert online.margin >= 0 and online.n_samples == 300
     assert (online.inst, online.post) == (mon.inst, mon.post)
 
 

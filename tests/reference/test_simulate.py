@@ -1,4 +1,4 @@
-"""The NumPy reference closed loop (issue 4) against ``jm.simulate``, and on its own.
+"""The NumPy reference closed loop against ``jm.simulate``, and on its own.
 
 Agreement metric, per log field: max_k,i |ref - jax| / max(max_k,i |jax|, 1) <= 1e-8 (float64);
 the boolean fields, the status and the classifier's per-step modes are compared exactly. The JAX

@@ -3,10 +3,10 @@
 A sweep runs every (grid point, seed) scenario through the closed loop ONCE and classifies its
 log with EVERY given tuning inside the same jitted function (the tunings are stacked and
 ``run_monitor`` is vmapped over them), reducing each scenario to a small summary on the device
-(status, and per tuning: verdict, final inst / post codes, n_impacts, first_impact_t, the hard
-verdict margin of :mod:`jaxmon._src.analysis.margin`, computed from the classifier's own envelope
-of eq. (15)-(16) rather than a second pass, and the margin of (17)) so no log ever travels back
-to the host.
+(status, and per tuning: verdict, final inst / post codes, n_impacts, first_impact_t, the signed
+verdict margin of :func:`jaxmon.margin_parts`, computed from the classifier's own envelope of
+eq. (15)-(16) rather than a second pass, and the smallest (17) slack over the impact windows,
+margin17) so no log ever travels back to the host.
 
 Scenarios are processed in chunks of a fixed size (at most the sweep's, rounded up to a block);
 a chunk is split into blocks of ``block`` scenarios, the last chunk into as many as hold its rows,
@@ -55,7 +55,6 @@ import numpy as np
 from jaxmon import __version__
 from jaxmon._src.analysis import batching
 from jaxmon._src.analysis.grids import GRID_NAMES, Grid, get_grid
-from jaxmon._src.analysis.margin import margin_parts
 from jaxmon._src.io.results import (
     RESULT_COLUMNS,
     Table,
@@ -120,7 +119,8 @@ class Summary(NamedTuple):
         first_impact_t: [B, T] time of the first detected impact (NaN if none).
         margin: [B, T] hard verdict margin mu of :func:`jaxmon.margin_parts` (temperature 0):
             >= 0 iff the verdict is Expected, computed from the same log.
-        margin17: [B, T] hard margin of condition (17) alone, in rad/s (+inf if never evaluated).
+        margin17: [B, T] the smallest (17) slack over every impact's window [rad/s] (+inf if
+            never evaluated; ``jm.MonitorOutput.margin17``).
         draws: [B, U] the scenario's model-uncertainty draws (scales / offsets; U = 0 without).
     """
 
@@ -144,10 +144,8 @@ def summarize(scenario: Scenario, tunings: Tuning, params: Params, config: SimCo
     else:
         draws = jnp.zeros((0,), config.jdtype)
     log = closed_loop(scenario, config, params)
+    # classify's margin reads the classifier's envelope (bit-identical) instead of recomputing it
     out = jax.vmap(lambda tu: classify(tu, log, max_window=max_window))(tunings)
-    # the exact margin reads the classifier's envelope (bit-identical) instead of recomputing it
-    mu = jax.vmap(lambda tu, lb, ub: margin_parts(tu, log, 0.0, max_window=max_window,
-                                                  envelope=(lb, ub)).mu)(tunings, out.lb, out.ub)
     return Summary(
         status=log.status,
         verdict=out.verdict,
@@ -155,8 +153,8 @@ def summarize(scenario: Scenario, tunings: Tuning, params: Params, config: SimCo
         post=out.post[:, -1],
         n_impacts=out.n_impacts,
         first_impact_t=out.first_impact_t,
-        margin=mu,
-        margin17=out.margin,
+        margin=out.margin,
+        margin17=out.margin17,
         draws=draws,
     )
 

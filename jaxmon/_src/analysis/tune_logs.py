@@ -44,7 +44,7 @@ from jaxmon._src.model.params import astype, resolve
 from jaxmon._src.model.scenario import Scenario, SimConfig
 from jaxmon._src.model.uncertainty import Uncertainty, load_uncertainty
 from jaxmon._src.monitor import algorithm1 as A1
-from jaxmon._src.monitor.monitor import run_monitor
+from jaxmon._src.monitor.monitor import MonitorInput, run_monitor
 from jaxmon._src.monitor.tuning import Tuning
 from jaxmon._src.plant.simulate import STATUS_OK, closed_loop
 from jaxmon.runtime import check_memory, tune_memory
@@ -311,8 +311,8 @@ def _cls_block(static: tuple, **b) -> dict[str, jax.Array]:
     t = jnp.asarray(np.asarray(t))
 
     def one(tu1, r, q, e, qd):
-        o = run_monitor(tu1, t, r, q, e, jnp.zeros_like(e), jnp.asarray(t_d), qd,
-                        jnp.asarray(np.asarray(r_b)), max_window=mw)
+        o = run_monitor(tu1, MonitorInput(t, r, q, e, jnp.zeros_like(e), jnp.asarray(t_d), qd,
+                                          jnp.asarray(np.asarray(r_b))), max_window=mw)
         return o.verdict
 
     return {"verdict": jax.vmap(lambda r, q, e, qd: jax.vmap(

@@ -3,7 +3,7 @@
 The equations are :mod:`jaxmon._src.monitor.algorithm1`'s (shared with the margin and the tuner);
 this module is Algorithm 1's online state machine over them.
 
-Exactly this reading of the paper (issue 3), over e_vel = qd - qd_d (eq. 14):
+Exactly this reading of the paper, over e_vel = qd - qd_d (eq. 14):
 
 Start: Impact = YetUnknown, InstImpact = YetUnknown, PostImpact = Off, m = 1. At each step k,
 with dt = t_k - t_{k-1} (at k = 0 nothing below uses dt: no impact, lb = ub = e_vel, Post Off):
@@ -32,10 +32,12 @@ Beyond the paper (documented behaviour inside jit):
 - Run-time checks of a traced tuning / time grid: ``invalid`` becomes (and stays) True if
   t_k <= t_{k-1}, a dt >= 1, m_max < 1, m_c < 0 or m_max > max_window (the shift register's
   capacity); it forces Unexpected the same way.
-- ``margin``: the hard margin of (17), the minimum over the steps where Post was YetUnknown at
-  step 2 and (18) held, of min over joints of min(ub_k + e_m, e_m - lb_k); +inf if (17) was never
-  evaluated so (with e_m,i for a per-joint e_m). margin < 0 iff some such step made Post
-  Unexpected through (17).
+- ``margin17``: the smallest (17) slack over the impact windows [rad/s], the minimum over the
+  steps where Post was YetUnknown at step 2 and (18) held, of min over joints of
+  min(ub_k + e_m, e_m - lb_k); +inf if (17) was never evaluated so (with e_m,i for a per-joint
+  e_m). margin17 < 0 iff some such step made Post Unexpected through (17), in ANY impact's
+  window: a later impact restarts Post, so an Expected verdict may follow a negative margin17.
+  The signed verdict margin (>= 0 iff Expected) is :func:`jaxmon.margin_parts`' ``mu``.
 """
 
 from __future__ import annotations
@@ -85,7 +87,7 @@ class ClassifierState(NamedTuple):
         n_impacts: () int32, impacts detected so far.
         all_ok: () bool, (10)-(12) held at every impact so far.
         first_impact_t: () time of the first impact (nan before any).
-        margin: () running hard margin of (17) (+inf before any evaluation).
+        margin17: () running smallest (17) slack [rad/s] (+inf before any evaluation).
         nan_seen: () bool, a non-finite sample was seen (sticky).
         invalid: () bool, a run-time check failed (sticky), see the module docstring.
     """
@@ -99,7 +101,7 @@ class ClassifierState(NamedTuple):
     n_impacts: jax.Array
     all_ok: jax.Array
     first_impact_t: jax.Array
-    margin: jax.Array
+    margin17: jax.Array
     nan_seen: jax.Array
     invalid: jax.Array
 
@@ -135,7 +137,7 @@ def classifier_init(n: int, max_window: int, dtype: jnp.dtype | None = None) -> 
         n_impacts=i32(0),
         all_ok=jnp.ones((), bool),
         first_impact_t=f(jnp.nan),
-        margin=f(jnp.inf),
+        margin17=f(jnp.inf),
         nan_seen=no,
         invalid=no,
     )
@@ -191,8 +193,8 @@ def classifier_step(
     ok17 = holds17(lb, ub, e_m)  # eq. (17)
     c18 = holds18(t, t_j, tuning.m_c, dt)  # eq. (18)
     timeout = timed_out(t, t_j, tuning.xi)
-    margin_k = jnp.min(jnp.minimum(*sides17(lb, ub, e_m)))
-    margin = jnp.where(yet & c18, jnp.minimum(s.margin, margin_k), s.margin)
+    slack17 = jnp.min(jnp.minimum(*sides17(lb, ub, e_m)))
+    margin17 = jnp.where(yet & c18, jnp.minimum(s.margin17, slack17), s.margin17)
     post = jnp.where(
         yet, jnp.where(~ok17 & c18, _UNEXP, jnp.where(timeout, _EXP, post)), post
     ).astype(jnp.int32)
@@ -220,7 +222,7 @@ def classifier_step(
 
     new = ClassifierState(
         env=env, m=m_next, impact=impact, inst=inst, post=post, t_j=t_j, n_impacts=n_impacts,
-        all_ok=all_ok, first_impact_t=first_impact_t, margin=margin, nan_seen=nan_seen,
+        all_ok=all_ok, first_impact_t=first_impact_t, margin17=margin17, nan_seen=nan_seen,
         invalid=invalid,
     )
     return new, ClassifierOutput(impact, inst, post, lb, ub)

@@ -28,7 +28,7 @@ from jaxmon._src.model.params import Params, astype, planar_params, resolve, val
 from jaxmon._src.model.robot import Robot, load_robot
 from jaxmon._src.model.scenario import DEG, Scenario, SimConfig
 from jaxmon._src.monitor.detector import detector_init, detector_step
-from jaxmon._src.monitor.monitor import run_monitor
+from jaxmon._src.monitor.monitor import MonitorInput, MonitorOutput, run_monitor
 from jaxmon._src.monitor.observer import observer_init, observer_step
 from jaxmon._src.plant import rfj
 from jaxmon._src.plant.contact import surface_normal_xz
@@ -79,6 +79,13 @@ class Log(NamedTuple):
     r_b: jax.Array
     status: jax.Array
     plan: Plan
+
+    def monitor_input(self) -> MonitorInput:
+        """What the monitor reads of this log (``jm.run_monitor``, ``jm.margin_parts``)."""
+        return MonitorInput(
+            t=self.t, r=self.r, q=self.q, qd=self.qd, qd_d=self.qd_d, t_d=self.t_d,
+            q_d=self.q_d_impact, r_b=self.r_b,
+        )
 
 
 _FLOAT_FIELDS = (
@@ -333,14 +340,15 @@ def simulate(scenario: Scenario, config: SimConfig | None = None,
     return closed_loop(scenario, config, params)
 
 
-def classify(tuning, log: Log, *, max_window: int | None = None):
-    """Algorithm 1 over a simulated log: ``jm.run_monitor`` on its r, q, qd, qd_d (jit/vmap-able).
+def classify(tuning, log: Log, *, max_window: int | None = None) -> MonitorOutput:
+    """Algorithm 1 over a simulated log: ``jm.run_monitor`` on ``log.monitor_input()``
+    (jit / vmap-able).
 
     Returns the ``MonitorOutput`` (``impact``, ``inst``, ``post``, ``lb``, ``ub``, ``detected``,
-    ``verdict``, ``margin`` ...). A log whose ``status`` is not ok should not be classified: a
-    sweep reports such scenarios as diverged / invalid instead.
+    ``verdict``, ``margin`` (the signed verdict margin, >= 0 iff Expected; NaN when the log's
+    ``status`` is not ok), ``margin17`` ...). A log whose ``status`` is not ok should not be
+    classified: a sweep reports such scenarios as diverged / invalid instead.
     """
-    return run_monitor(
-        tuning, log.t, log.r, log.q, log.qd, log.qd_d, log.t_d, log.q_d_impact, log.r_b,
-        max_window=max_window,
-    )
+    out = run_monitor(tuning, log.monitor_input(), max_window=max_window)
+    ok = jnp.asarray(log.status) == STATUS_OK
+    return out._replace(margin=jnp.where(ok, out.margin, jnp.nan))
