@@ -16,6 +16,8 @@ import importlib
 import sys
 from collections.abc import Sequence
 
+from jaxmon import __version__  # jaxmon/__init__.py imports nothing heavy (lazy exports)
+
 #: subcommand -> (module, one-line help). Modules are imported lazily (fast --help).
 COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("jaxmon.cli.demo", "print the Panda's M(q) and an impact-map result"),
@@ -82,8 +84,6 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser([] if command is None else [command])
     args = parser.parse_args(argv)
     if args.version:
-        from jaxmon import __version__
-
         print(__version__)
         return 0
     if args.command is None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 
+import jaxmon as jm  # the exports load their modules on first use: registering loads no JAX
 from jaxmon.cli import UsageError
 
 
@@ -17,8 +18,6 @@ def run(args: argparse.Namespace) -> int:
     jax.config.update("jax_enable_x64", True)
     import jax.numpy as jnp
     import numpy as np
-
-    import jaxmon as jm
 
     try:
         robot = jm.load_robot(args.robot)

@@ -24,6 +24,7 @@ def run(args: argparse.Namespace) -> int:
     jax.config.update("jax_enable_x64", args.dtype == "float64")
     import numpy as np
 
+    # deferred: registering a command (jaxmon --help) loads no JAX
     from jaxmon._src.model.params import default_params, leaves
     from jaxmon._src.model.scenario import SimConfig
 
@@ -50,6 +51,7 @@ def add_param_flag(parser: argparse.ArgumentParser) -> None:
 
 def params_from_args(args: argparse.Namespace, config: SimConfig) -> Params:
     """The default ``jm.Params`` with the ``--param`` overrides; UsageError naming a bad one."""
+    # deferred: registering a command (jaxmon --help) loads no JAX
     from jaxmon._src.model.params import default_params, set_leaf, validate
 
     params = default_params(config)

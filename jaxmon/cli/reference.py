@@ -59,6 +59,7 @@ def register(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Read the logs, extract and write the reference, print a summary."""
+    # deferred: the reference's extraction loads only when the command runs
     from jaxmon._src.monitor.datadriven import (
         ReferenceError,
         biased,

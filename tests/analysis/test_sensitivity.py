@@ -1,4 +1,4 @@
-"""Gradients over a batch and the classification boundary in beta (issue 6)."""
+"""Gradients over a batch and the classification boundary in beta."""
 
 import jax.numpy as jnp
 import numpy as np

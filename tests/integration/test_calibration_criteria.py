@@ -1,4 +1,4 @@
-"""experiments/calibrate_fig7b.py's admissibility criteria of round 5, on hand-built numbers.
+"""experiments/calibrate_fig7b.py's admissibility criteria, on hand-built numbers.
 
 Independent reference: closed-form cases (the criteria are formulas of a few numbers).
 """
@@ -28,7 +28,7 @@ def cal():
 
 @pytest.mark.parametrize("err, err0, before, ok", [
     (0.25, 0.10, 0.20, True),    # within the growth bound (0.2 above the nominal run)
-    (0.33, 0.12, 0.66, True),    # above it, but decaying (0.33 <= 0.8 x 0.66): round 5's case
+    (0.33, 0.12, 0.66, True),    # above it, but decaying (0.33 <= 0.8 x 0.66)
     (0.33, 0.12, 0.35, False),   # sustained oscillation: neither
     (0.90, 0.01, 0.60, False),   # growing
     (math.inf, 0.01, math.inf, False),  # diverged (non-finite tails are mapped to inf)

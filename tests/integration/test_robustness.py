@@ -1,10 +1,10 @@
 """The closed loop under MODEL error: the default model-uncertainty Monte Carlo never diverges.
 
 Independent reference: none needed for the property itself (a diverged run is one whose state
-left every physical bound, ``jm.simulate``'s ``status``). Before the post mode's dead band,
-its own orientation damping and the torque loop's derivative term (issue 12, README "Known
-limits"), 257 of the 891 draws of ``jaxmon sweep --grid small --seeds 9 --uncertainty
-default`` diverged; this test keeps a smaller such Monte Carlo at 0.
+left every physical bound, ``jm.simulate``'s ``status``). The post mode's dead band, its own
+orientation damping and the torque loop's derivative term are what keep these draws stable:
+without them a large share of ``jaxmon sweep --grid small --seeds 9 --uncertainty default``
+diverges (docs/calibration.md); this test keeps a smaller such Monte Carlo at 0.
 """
 
 from __future__ import annotations

@@ -44,7 +44,7 @@ def test_wheel_installs_and_sweeps_from_another_folder(tmp_path):
     (wheel,) = dist.glob("jaxmon-*.whl")
     names = zipfile.ZipFile(wheel).namelist()
     for f in MODEL_FILES:
-        assert f"models/{f}" in names, f
+        assert f"jaxmon/models/{f}" in names, f
     # the command line is a subpackage: every command's module ships (find's include "jaxmon*")
     for mod in ("jaxmon.cli", "jaxmon.cli.__main__", *(m for m, _ in COMMANDS.values())):
         f = mod.replace(".", "/") + ("/__init__.py" if mod == "jaxmon.cli" else ".py")

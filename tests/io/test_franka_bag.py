@@ -1,4 +1,4 @@
-"""franka_ros bags (issue 15): FrankaState messages in a ROS 1 bag, read with ``rosbags``.
+"""franka_ros bags: FrankaState messages in a ROS 1 bag, read with ``rosbags``.
 
 A test helper writes a jaxmon simulated log as the messages franka_state_controller publishes
 (a subset of ``franka_msgs/FrankaState``'s fields; the reader takes the definition from the bag),

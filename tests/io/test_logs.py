@@ -1,4 +1,4 @@
-"""Robot log reading / writing (``jaxmon._src.io.logs``, issue 8): the format, its options and checks.
+"""Robot log reading / writing (``jaxmon._src.io.logs``): the format, its options and checks.
 
 No simulation here (fast): synthetic logs written by ``write_log_csv``. The CLI's exit codes on
 bad logs are in ``cli/test_monitor.py``.

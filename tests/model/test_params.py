@@ -1,4 +1,4 @@
-"""jm.Params (issue 11): the physical numbers as a traced pytree.
+"""jm.Params: the physical numbers as a traced pytree.
 
 Checks: the defaults reproduce the robot model; the plate's inertia composition against the
 NumPy reference robot's (independent 3-D build); a changed value does not recompile; vmap over

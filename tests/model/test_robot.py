@@ -26,7 +26,7 @@ from rigid_references import (
 
 import jaxmon as jm
 
-#: Relative tolerance against the references (issue 2).
+#: Relative tolerance against the references (MuJoCo C, Pinocchio: float64 round-off).
 RTOL = 1e-9
 #: float32 against float64: max abs error relative to the largest entry of each quantity.
 RTOL_F32 = 2e-6

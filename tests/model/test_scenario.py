@@ -14,7 +14,8 @@ import pytest
 import jaxmon as jm
 from jaxmon import models
 from jaxmon import reference as ref
-from jaxmon._src.model.scenario import Scenario, SimConfig, scenario_with_noise
+from jaxmon._src.model.params import scenario_with_noise
+from jaxmon._src.model.scenario import Scenario, SimConfig
 
 with open(models.path("closed_loop.toml"), "rb") as _f:
     TOML = tomllib.load(_f)

@@ -88,13 +88,13 @@ def test_fusion_barrier_survives_compilation(planar):
 
     As the closed loop calls it: vmapped over a block, inside ``perf.fusion_barriers`` with an
     unbatched, traced counter. Each substep has two barriers (the chain's cos / sin, the
-    kinematics; the one before the solve was dropped as 10 % slower): the first substep's and
-    the fori_loop body's give 4 conditionals. The control is the same function outside
+    kinematics; none before the linear solve, where one costs ~10 % of the plant): the first
+    substep's and the fori_loop body's give 4 conditionals. The control is the same function outside
     ``perf.fusion_barriers`` (``perf.barrier`` an identity): no conditional at all (so the 4 are the
     barriers), and XLA duplicates the chain's sin / cos (``numerics.sin_cos``, counted by its range
     reductions, ``round-nearest-even``) into the consumer fusions; with the barriers each substep
     reduces the chain's 3 angles once: 6 in all. At least twice as many without them is required
-    (measured with ``sine`` / ``cosine`` before sin_cos, jax 0.10.2: 78 against 6).
+    (XLA's own ``sine`` / ``cosine`` in place of ``numerics.sin_cos``, jax 0.10.2: 78 against 6).
     """
     cc = planar_mod.chain_consts(planar.pp)
     p, s = _setup(planar, 0.0)
