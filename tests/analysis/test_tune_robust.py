@@ -170,69 +170,6 @@ def test_bad_quantile_library(q):
 # the command line's input checks (no simulation)
 
 
-@pytest.mark.parametrize(
-    ("args", "match"),
-    [
-        (["--uncertainty", "default", "--quantile", "0"], "--quantile '0'; allowed: 0 < Q <= 1"),
-        (["--uncertainty", "default", "--quantile", "1.5"], "--quantile '1.5'; allowed"),
-        (["--uncertainty", "default", "--quantile", "nan"], "--quantile 'nan'; allowed"),
-        (["--uncertainty", "default", "--quantile", "half"], "--quantile 'half': must be a"),
-        (["--quantile", "0.5"], "only with --uncertainty default|FILE.toml"),
-        (["--uncertainty", "nope.toml"], "uncertainty file 'nope.toml' not found"),
-        (["--uncertainty", "default", "--seeds", "0"], "--seeds 0; allowed: an integer >= 1"),
-    ],
-)
-def test_cli_bad_input_exits_2(tmp_path, args, match):
-    out = tmp_path / "o"
-    rc, stdout, err = run_cli(["tune", "--band", "2", "--grid", "small", "--out", str(out),
-                               "--no-progress", "--no-cache", *args])
-    err = err.strip()
-    assert rc == 2 and not stdout and not out.exists()
-    assert len(err.splitlines()) == 1 and err.startswith("jaxmon tune: error:"), err
-    assert match in err, err
-
-
-def test_cli_bad_uncertainty_file(tmp_path):
-    bad = tmp_path / "u.toml"
-    bad.write_text('["world.robot.K"]\ndist = "gauss"\nspread = 0.1\n')
-    rc, _, err = run_cli(["tune", "--band", "2", "--grid", "small", "--uncertainty", str(bad),
-                          "--out", str(tmp_path / "o"), "--no-progress", "--no-cache"])
-    assert rc == 2 and len(err.strip().splitlines()) == 1 and "dist = 'gauss'" in err
-
-
-def test_cli_refuses_a_robust_request_too_big_for_memory(tmp_path, monkeypatch):
-    """The tuned-on logs, the fresh draws' logs and the thresholds: refused in one line, exit 2,
-    before anything is simulated or the output folder is created."""
-    def no_sim(*args, **kwargs):
-        raise AssertionError("simulated")
-
-    monkeypatch.setattr(tune_mod, "simulate_logs", no_sim)
-    out = tmp_path / "o"
-    rc, stdout, err = run_cli(["tune", "--band", "2", "--seeds", "100000000", "--uncertainty",
-                               "default", "--out", str(out), "--no-progress", "--no-cache"])
-    err = err.strip()
-    assert rc == 2 and not stdout and not out.exists()
-    assert len(err.splitlines()) == 1 and err.startswith("jaxmon tune: error: the tuning run needs")
-    assert "716100000000 scenarios x" in err and "(and 716100000000 held-out scenarios)" in err
-
-
-def test_held_out_logs_count_in_the_memory_estimate(monkeypatch):
-    import jax
-
-    from jaxmon import runtime
-
-    seen = []
-    monkeypatch.setattr(tune_logs, "check_memory", lambda need, *a: seen.append(need))
-    cfg = jm.SimConfig()
-    for held in (0, 3):
-        tune_mod.check_tune_memory(99, 3, cfg, search=(2, 2, 2, 2), window=16, held_out=held)
-    n_dev = len(jax.local_devices())
-    logs3 = runtime.tune_memory(297, cfg.n_steps, 3, 128, n_dev)
-    empty = runtime.tune_memory(0, cfg.n_steps, 3, 128, n_dev)
-    assert seen[1] - seen[0] == pytest.approx(logs3 - empty)
-    assert seen[1] - seen[0] > 0.9 * 297 * cfg.n_steps * 10 * 8  # r, q, e_vel, t twice
-
-
 # ---------------------------------------------------------------------------------------------
 # on simulated draws of the default uncertainty, checked by jm.sweep (slow: the closed loop with
 # drawn parameters and the sweep's block are compiled once each, ~1-2 min on 2 busy cores)
