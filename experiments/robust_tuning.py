@@ -60,7 +60,8 @@ def scaled(u, s: float):
         if sp.dist in ("normal", "lognormal", "normal_abs"):
             out.append(dataclasses.replace(sp, spread=sp.spread * s))
         elif sp.dist == "uniform":  # a relative range about 1
-            out.append(dataclasses.replace(sp, low=1 + s * (sp.low - 1), high=1 + s * (sp.high - 1)))
+            out.append(dataclasses.replace(sp, low=1 + s * (sp.low - 1),
+                                           high=1 + s * (sp.high - 1)))
         else:  # uniform_abs: an offset range about 0
             out.append(dataclasses.replace(sp, low=s * sp.low, high=s * sp.high))
     return Uncertainty(f"{u.name} x {s:g}", tuple(out))
@@ -173,7 +174,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--grid", default=None,
                    help="small, paper or a grid TOML file (default: alpha 60/90/120, x_imp 0.3, "
                         "beta -10..10 step 1)")
-    p.add_argument("--seeds", type=int, default=6, help="draws tuned on, and fresh ones (default 6)")
+    p.add_argument("--seeds", type=int, default=6,
+                   help="draws tuned on, and fresh ones (default 6)")
     p.add_argument("--quantile", type=float, default=1.0, help="the tuner's --quantile (default 1)")
     p.add_argument("--tolerance", type=float, default=2.0,
                    help="T [%%]: held on the fresh draws if >= 100 - T %% Expected inside and <= T "
@@ -248,7 +250,8 @@ def main(argv: list[str] | None = None) -> int:
               f"{r['fresh_zero_from_neg_deg']:>5g} / {r['fresh_zero_from_pos_deg']:<5g} "
               f"{r['fresh_strip_neg_deg']:>7g} / {r['fresh_strip_pos_deg']:<6g} "
               f"{r['strict_fresh_draws']:>3d}/{args.seeds}")
-    print(f"wrote {out}/robust_tuning.csv, robust_tuning.png ({time.perf_counter() - t_start:.0f} s)")
+    print(f"wrote {out}/robust_tuning.csv, robust_tuning.png "
+          f"({time.perf_counter() - t_start:.0f} s)")
     return 0
 
 

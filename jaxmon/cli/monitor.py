@@ -5,17 +5,18 @@
                    [--reference REF.json] [--exit-code]
 
 Reads and validates the log (:mod:`jaxmon._src.io.logs`: CSV + JSON sidecar; or libfranka's
-``logToCSV`` CSV, :mod:`jaxmon._src.io.franka_log`; or a franka_ros bag, :mod:`jaxmon._src.io.franka_bag`;
-dropped packets bridged up to ``--max-gap`` samples), then feeds it sample by sample to
-:class:`jaxmon.reference.online.OnlineMonitor` (:func:`jaxmon.reference.online.classify_log`):
-the momentum observer eq. (6)-(7) on the logged q, dq, tau_J, dtau_J with the reference robot
-model, the detector eq. (8)-(9) and Algorithm 1. Prints the verdict, the detected impact times
-and why (which condition failed); ``--json`` prints one JSON object instead; ``--plot`` writes a
-Fig. 6a-style plot of e_vel and its envelope. ``--reference REF.json`` (from ``jaxmon
-reference``) replaces the log's dq_d from its first detected impact on by the data-driven
-post-impact reference (:func:`jaxmon._src.monitor.datadriven.apply_reference`). Exit 0 with a verdict, 2 on
-bad input (one line on stderr); with ``--exit-code`` the verdict is the exit code: 0 Expected,
-1 Unexpected, 3 YetUnknown (2 stays bad input).
+``logToCSV`` CSV, :mod:`jaxmon._src.io.franka_log`; or a franka_ros bag,
+:mod:`jaxmon._src.io.franka_bag`; dropped packets bridged up to ``--max-gap`` samples), then feeds
+it sample by sample to :class:`jaxmon.reference.online.OnlineMonitor`
+(:func:`jaxmon.reference.online.classify_log`): the momentum observer eq. (6)-(7) on the logged q,
+dq, tau_J, dtau_J with the reference robot model, the detector eq. (8)-(9) and Algorithm 1. Prints
+the verdict, the detected impact times and why (which condition failed); ``--json`` prints one JSON
+object instead; ``--plot`` writes a Fig. 6a-style plot of e_vel and its envelope.
+``--reference REF.json`` (from ``jaxmon reference``) replaces the log's dq_d from its first detected
+impact on by the data-driven post-impact reference
+(:func:`jaxmon._src.monitor.datadriven.apply_reference`). Exit 0 with a verdict, 2 on bad input (one
+line on stderr); with ``--exit-code`` the verdict is the exit code: 0 Expected, 1 Unexpected, 3
+YetUnknown (2 stays bad input).
 """
 
 from __future__ import annotations

@@ -5,9 +5,10 @@
 
 ``--out DIR`` writes ``fig4.png`` (residual, eq. 6-9) and ``fig6a.png`` (envelope of e_vel,
 eq. 14-17). ``--log FILE.csv`` writes the simulated scenario as a robot log (see
-:func:`jaxmon._src.io.logs.write_robot_log` and the README's "Robot log format"). ``--json`` prints ONE JSON object
-instead of the text (scenario, status, verdict, inst, post, margin, margin17, impact_times, t_d,
-first_contact, tuning, written files); the exit code is the same (0, or 1 when the run diverged).
+:func:`jaxmon._src.io.logs.write_robot_log` and the README's "Robot log format"). ``--json`` prints
+ONE JSON object instead of the text (scenario, status, verdict, inst, post, margin, margin17,
+impact_times, t_d, first_contact, tuning, written files); the exit code is the same (0, or 1 when
+the run diverged).
 """
 
 from __future__ import annotations

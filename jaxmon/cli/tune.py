@@ -1,6 +1,7 @@
 """``jaxmon tune``: batch-tune the classifier's thresholds to a wanted band of beta -> tuning.toml,
-fig7.png, expected_vs_beta.csv, tune.json (the search and why it is exact: :mod:`jaxmon._src.analysis.tune`);
-with ``--uncertainty``, on model draws and checked on fresh ones (+ tune_report.csv)."""
+fig7.png, expected_vs_beta.csv, tune.json (the search and why it is exact:
+:mod:`jaxmon._src.analysis.tune`); with ``--uncertainty``, on model draws and checked on fresh
+ones (+ tune_report.csv)."""
 
 from __future__ import annotations
 
@@ -33,7 +34,8 @@ def register(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``jaxmon tune``."""
     parser.add_argument("--band", required=True, metavar="B",
                         help="wanted band [deg]: 100 %% Expected for |beta| <= B, 0 %% beyond")
-    parser.add_argument("--grid", default="paper", help="paper (default), small or a grid TOML file")
+    parser.add_argument("--grid", default="paper",
+                        help="paper (default), small or a grid TOML file")
     parser.add_argument("--seeds", type=int, default=1,
                         help="seeds per grid point (default 1); with --uncertainty the model "
                              "draws tuned on (seed 0 nominal), checked on as many fresh ones")
@@ -49,14 +51,16 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--base", default="fig7b",
                         help=f"starting tuning ({', '.join(TUNING_NAMES)} or a TOML file): its "
                              "a, m_max, m_c, xi join the search values (default fig7b)")
-    parser.add_argument("--a", type=_floats, metavar="LIST", help="search values of a [1/s], comma-separated")
+    parser.add_argument("--a", type=_floats, metavar="LIST",
+                        help="search values of a [1/s], comma-separated")
     parser.add_argument("--m-max", type=_ints, metavar="LIST", help="search values of m_max")
     parser.add_argument("--m-c", type=_ints, metavar="LIST", help="search values of m_c")
     parser.add_argument("--xi", type=_floats, metavar="LIST", help="search values of xi [s]")
     parser.add_argument("--per-joint-e-m", action="store_true",
                         help="find one e_m per joint (a TOML list in tuning.toml) instead of one "
                              "for every joint; the rest of the search is unchanged")
-    parser.add_argument("--duration", type=float, metavar="S", help="simulated time per scenario [s]")
+    parser.add_argument("--duration", type=float, metavar="S",
+                        help="simulated time per scenario [s]")
     parser.add_argument("--cpu-devices", type=int, metavar="N",
                         help="split the CPU into N XLA devices (default: one per core)")
     parser.add_argument("--no-cache", action="store_true", help="no persistent compilation cache")

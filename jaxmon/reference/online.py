@@ -25,8 +25,8 @@ in the robot model's order, each a sequence of n floats (a 1-D float NumPy array
 - ``q`` [rad], ``dq`` [rad/s]: measured link position and velocity;
 - ``tau_J`` [Nm]: measured joint torque;
 - ``dtau_J`` [Nm/s]: its derivative, or None: then the backward difference
-  (tau_J,k - tau_J,k-1) / (t_k - t_k-1) (0 at the first sample), as ``jaxmon._src.io.logs`` does for a
-  log without ``dtau_J_*`` columns;
+  (tau_J,k - tau_J,k-1) / (t_k - t_k-1) (0 at the first sample), as ``jaxmon._src.io.logs`` does
+  for a log without ``dtau_J_*`` columns;
 - ``dq_d`` [rad/s]: the post-impact velocity reference of eq. (14), or None for 0.
 
 Plain NumPy / Python; nothing here imports jaxmon's JAX code.

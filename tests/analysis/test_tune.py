@@ -10,7 +10,8 @@ from tune_cases import CONFIG, GRID, SEARCH
 
 import jaxmon as jm
 
-tune_mod = importlib.import_module("jaxmon._src.analysis.tune")  # `jaxmon._src.analysis.tune` the attribute is the function
+# `jaxmon._src.analysis.tune` the attribute is the function
+tune_mod = importlib.import_module("jaxmon._src.analysis.tune")
 
 
 @pytest.fixture
@@ -38,7 +39,8 @@ def test_found_tuning_reclassified_gives_reported_curve(logs, result):
     assert ae[0] <= -1 and ae[1] >= 1
     # the record holds every candidate; the chosen one is the best feasible score
     rec = [c for c in r["search"]["record"] if c["feasible"]]
-    assert len(r["search"]["record"]) == r["search"]["candidates"] == 2 * 2 * 3 * 2  # base values already in
+    # base values already in
+    assert len(r["search"]["record"]) == r["search"]["candidates"] == 2 * 2 * 3 * 2
     best = min(c["spill_neg"] + c["spill_pos"] for c in rec)
     st = result.stats
     assert st["neg"]["spill"] + st["pos"]["spill"] == best

@@ -51,8 +51,8 @@ def _verdict(logs, s, tu):
 
 
 def test_thresholds_equal_margin_parts(logs):
-    """The batched thresholds are jaxmon._src.analysis.margin's need_* (e_m bit-exact, the norm of (11) to the
-    last bit or two: XLA sums its 3 squares in an order of its own)."""
+    """The batched thresholds are jaxmon._src.analysis.margin's need_* (e_m bit-exact, the norm of
+    (11) to the last bit or two: XLA sums its 3 squares in an order of its own)."""
     A, M, MC, XI = [30.0, 18.0], [5, 15], [0, 15], [0.1]
     nd = tune_mod.compute_needs(logs, A, M, MC, XI)
     for s in range(0, len(logs.status), 3):
@@ -70,7 +70,8 @@ def test_thresholds_equal_margin_parts(logs):
 
 
 def test_verdict_flips_at_thresholds(logs):
-    """Just above a scenario's threshold -> Expected, just below -> Unexpected (the others loose)."""
+    """Just above a scenario's threshold -> Expected, just below -> Unexpected (the others
+    loose)."""
     nd = tune_mod.compute_needs(logs, [18.0], [15], [15], [0.1])
     loose = {"m_max": 15, "m_c": 15, "a": 18.0, "xi": 0.1, "epsilon": 10.0, "zeta": 10.0,
              "e_m": 100.0, "iota": 10.0}

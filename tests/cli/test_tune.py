@@ -35,7 +35,8 @@ def test_cli_bad_input_exits_2(capsys, args, match):
 
 def test_cli_writes_loadable_tuning_that_sweep_runs(tmp_path, capsys):
     grid = tmp_path / "g.toml"
-    grid.write_text("alpha_deg = [80, 100]\nx_imp = 0.3\nbeta_deg = {start = -3, stop = 3, step = 1}\n")
+    grid.write_text("alpha_deg = [80, 100]\nx_imp = 0.3\n"
+                    "beta_deg = {start = -3, stop = 3, step = 1}\n")
     out = tmp_path / "tuned"
     rc = main(["tune", "--band", "1", "--grid", str(grid), "--out", str(out), "--duration",
                str(DURATION), "--a", "18,100", "--m-max", "5,15", "--m-c", "0,15,30", "--xi",
@@ -75,7 +76,8 @@ def test_cli_refuses_a_request_too_big_for_memory(tmp_path, monkeypatch):
                                "--no-progress", "--no-cache"])
     assert rc == 2 and not stdout
     err = err.strip()
-    assert len(err.splitlines()) == 1 and err.startswith("jaxmon tune: error: the tuning run needs about")
+    assert len(err.splitlines()) == 1 and err.startswith(
+        "jaxmon tune: error: the tuning run needs about")
     assert "7161 grid points x 100000000 seed(s) = 716100000000 scenarios" in err
     assert "available; allowed: fewer grid points or seeds" in err
     assert not out.exists()

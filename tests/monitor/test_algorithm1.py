@@ -1,8 +1,9 @@
-"""The shared Algorithm 1 functions (:mod:`jaxmon._src.monitor.algorithm1`) agree across their three users.
+"""The shared Algorithm 1 functions (:mod:`jaxmon._src.monitor.algorithm1`) agree across their
+three users.
 
-- eq. (15): the online shift register (:func:`jaxmon._src.monitor.envelope.envelope_window_minmax`), the margin's
-  running min over shifts (:func:`window_bounds_log`, exact; its windows gathered and reduced
-  with :func:`window_bounds`, the smooth reading's path) and the tuner's running min by age
+- eq. (15): the online shift register (:func:`jaxmon._src.monitor.envelope.envelope_window_minmax`),
+  the margin's running min over shifts (:func:`window_bounds_log`, exact; its windows gathered and
+  reduced with :func:`window_bounds`, the smooth reading's path) and the tuner's running min by age
   (:func:`window_bounds_by_age`) give bitwise the same x_min / x_max for Algorithm 1's growing,
   resetting window (a min / max of the same samples: no rounding);
 - eq. (16): the whole-log scan (:func:`envelope_log`) is bitwise :func:`jaxmon.envelope_step`;
@@ -53,9 +54,11 @@ def test_three_window_formulations_of_eq15_agree(log):
     _, (lo_o, hi_o) = jax.lax.scan(step, envelope_init(x.shape[1], W - 1, x.dtype), (x, m))
     idx = np.clip(np.arange(x.shape[0])[:, None] - np.arange(W)[None, :], 0, None)
     win = jnp.asarray(x)[idx]  # [T, W, n], gathered
-    mask = jnp.broadcast_to((np.arange(W)[None, :] <= np.asarray(oldest)[:, None])[:, :, None], win.shape)
+    mask = jnp.broadcast_to((np.arange(W)[None, :] <= np.asarray(oldest)[:, None])[:, :, None],
+                            win.shape)
     lo_w, hi_w = A1.window_bounds(win, mask, 1)
-    for a, b in ((lo_g, lo_a), (hi_g, hi_a), (lo_g, lo_o), (hi_g, hi_o), (lo_g, lo_w), (hi_g, hi_w)):
+    for a, b in ((lo_g, lo_a), (hi_g, hi_a), (lo_g, lo_o), (hi_g, hi_o), (lo_g, lo_w),
+                 (hi_g, hi_w)):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     # the window is Algorithm 1's: m = 1 at an impact (the sample and the one before it)
     k = 30

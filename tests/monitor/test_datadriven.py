@@ -103,7 +103,8 @@ def test_mean_spread_window_and_bias(logs):
 def test_cli_reference_then_monitor(logs, tmp_path):
     ref = tmp_path / "ref.json"
     rc, out, err = _run(
-        ["reference", "--from", str(logs["n1"]), str(logs["n2"]), str(logs["n3"]), "--out", str(ref)]
+        ["reference", "--from", str(logs["n1"]), str(logs["n2"]), str(logs["n3"]),
+         "--out", str(ref)]
     )
     assert rc == 0, err
     assert "reference: 3 run(s)" in out and f"wrote {ref}" in out
@@ -112,7 +113,8 @@ def test_cli_reference_then_monitor(logs, tmp_path):
         assert rc == 0, err
         rep = json.loads(out)
         assert rep["verdict"] == want, (name, rep["why"])
-        assert rep["reference"] == str(ref) and "data-driven reference of 3 run(s)" in rep["notes"][-1]
+        assert (rep["reference"] == str(ref)
+                and "data-driven reference of 3 run(s)" in rep["notes"][-1])
         rc, _, _ = _run(["monitor", str(logs[name]), "--reference", str(ref), "--exit-code"])
         assert rc == code
     rc, out, _ = _run(["reference", "--from", str(logs["n1"]), "--out", str(ref), "--json"])
@@ -132,7 +134,8 @@ def test_bad_input_exit_2_one_line(logs, tmp_path):
     badref = tmp_path / "bad.json"
     badref.write_text('{"format": "jaxmon-reference/1", "robot": "panda_planar"}')
     cases = [
-        (["reference", "--from", str(never), "--out", str(tmp_path / "r.json")], "no impact detected"),
+        (["reference", "--from", str(never), "--out", str(tmp_path / "r.json")],
+         "no impact detected"),
         (["reference", "--from", str(logs["n1"]), str(late), "--out", str(tmp_path / "r.json")],
          "t_d = 0.3 s, but"),
         (["reference", "--from", str(logs["n1"]), "--out", str(tmp_path / "r.txt")], ".json"),

@@ -96,9 +96,10 @@ def test_nan_never_fires_nor_rearms():
 
 @pytest.mark.parametrize("r_b", [2.0, np.array([1.0, 3.0, 0.5])])
 def test_whole_log_detector_is_the_online_one(rng, r_b):
-    """``jaxmon._src.monitor.algorithm1.detect_log`` (eq. 8-9 over a whole log, what the margin and the tuner
-    read) and the online step take the same formulas (``jaxmon._src.monitor.detector.derivative``,
-    ``rising_edge``): the impacts EXACTLY equal, dt and |dr| bitwise, NaN samples included."""
+    """``jaxmon._src.monitor.algorithm1.detect_log`` (eq. 8-9 over a whole log, what the margin and
+    the tuner read) and the online step take the same formulas
+    (``jaxmon._src.monitor.detector.derivative``, ``rising_edge``): the impacts EXACTLY equal, dt
+    and |dr| bitwise, NaN samples included."""
     from jaxmon._src.monitor.algorithm1 import detect_log
 
     T = 400

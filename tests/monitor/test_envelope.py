@@ -3,8 +3,9 @@
 Independent references:
 
 - ``jaxmon.reference.envelope`` (NumPy; sliding-window min / max and the recursion written with
-  no code shared with the JAX side): BITWISE equal, as ``jaxmon/_src/monitor/envelope.py`` promises (its
-  ``_rounded`` keeps XLA from fusing a * b + c into one FMA, so the last bit matches NumPy).
+  no code shared with the JAX side): BITWISE equal, as ``jaxmon/_src/monitor/envelope.py``
+  promises (its ``_rounded`` keeps XLA from fusing a * b + c into one FMA, so the last bit
+  matches NumPy).
 - closed forms of a constant, a step, a ramp and a single spike (hand-derived below), to 1e-13
   absolute (the recursions are a few hundred roundings of numbers of order 1);
 - ``jax.grad`` of the (piecewise linear) envelope against central finite differences at a
@@ -104,7 +105,8 @@ def test_spike_held_for_window_then_decays():
 
 def test_step_reset_and_traced_window_clipped():
     """envelope_step: ``reset`` restarts at lb = ub = x_k; a window above max_window acts as
-    max_window (the shift register's capacity), exactly as the fixed-window envelope of that size."""
+    max_window (the shift register's capacity), exactly as the fixed-window envelope of that
+    size."""
     x = np.array([[0.0], [5.0], [1.0], [2.0], [-3.0], [0.5], [0.25]])
     step = jax.jit(jm.envelope_step)
     s = jm.envelope_init(1, 2)

@@ -34,7 +34,8 @@ def _with(x, idx, v):
         (np.zeros((2, 3)), r"^t has shape \(2, 3\); allowed: \[T\] with T >= 1$"),
         (np.zeros(0), r"^t has shape \(0,\); allowed: \[T\] with T >= 1$"),
         (_with(T_OK, 5, np.nan), r"^t\[5\] = nan; allowed: finite values only$"),
-        (_with(T_OK, 3, T_OK[2]), r"^t must be strictly increasing: t\[3\] = 0.002 <= t\[2\] = 0.002$"),
+        (_with(T_OK, 3, T_OK[2]),
+         r"^t must be strictly increasing: t\[3\] = 0.002 <= t\[2\] = 0.002$"),
         (T_OK[::-1], r"^t must be strictly increasing: t\[1\] = 0.006 <= t\[0\] = 0.007$"),
     ],
 )
@@ -47,7 +48,8 @@ def test_time_checks_the_same_in_observer_and_detector(t, match):
 @pytest.mark.parametrize(
     ("kw", "match"),
     [
-        ({"q": np.zeros((T, 2))}, r"^q has shape \(8, 2\); allowed: \(8, 3\) \(like r: \[T, n\]\)$"),
+        ({"q": np.zeros((T, 2))},
+         r"^q has shape \(8, 2\); allowed: \(8, 3\) \(like r: \[T, n\]\)$"),
         ({"qd": np.zeros((T - 1, N))}, r"^qd has shape \(7, 3\); allowed: \(8, 3\)"),
         ({"tau": _with(Z, (6, 2), np.inf)}, r"^tau_J\[6, 2\] = inf; allowed: finite values only$"),
         ({"dtau": _with(Z, (0, 1), -np.inf)}, r"^dtau_J\[0, 1\] = -inf; allowed: finite"),

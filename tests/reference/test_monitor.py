@@ -196,8 +196,9 @@ def test_unexpected_instantaneous_conditions():
 
 def test_second_impact_resets():
     # impact 1 at 20: the post-impact e_vel violates (17) -> Post Unexpected at 23 (not yet at
-    # 20 + m_c = 22: the window still holds e_19 = 0 until m = m_max = 3); a second impact at 26 (within iota) resets the envelope, m and Post (= YetUnknown), and the
-    # xi timer restarts from t_j = t_26.
+    # 20 + m_c = 22: the window still holds e_19 = 0 until m = m_max = 3); a second impact at 26
+    # (within iota) resets the envelope, m and Post (= YetUnknown), and the xi timer restarts from
+    # t_j = t_26.
     T, k1, k2 = 80, 20, 26
     e = np.zeros((T, 2))
     e[k1:k2, 0] = 0.3

@@ -1,4 +1,5 @@
-"""The NumPy reference robot model against Pinocchio and against the JAX model (jaxmon._src.model.robot)."""
+"""The NumPy reference robot model against Pinocchio and against the JAX model
+(jaxmon._src.model.robot)."""
 
 from __future__ import annotations
 

@@ -15,18 +15,18 @@ only. Algorithm 1 then says Expected iff the last decided impact j* exists and
 - (12) ``iota >= need_iota = max_{2 <= j <= j*} |t_j - t_{j-1}|``,
 - (17) ``e_m >= need_e_m = max_{k in j*'s window} max_i max(lb_k,i, -ub_k,i)``
 
-(``lb - e_m <= 0`` iff ``lb <= e_m`` exactly in IEEE arithmetic, likewise ``0 <= ub + e_m``),
-the per-scenario thresholds of :class:`jaxmon._src.analysis.margin.MarginParts` (``need_*``), here computed for
-many structural fields at once. Each verdict is monotone in the four thresholds, so for a band
-the SMALLEST thresholds that make every in-band scenario Expected (the maxima of ``need_*`` over
-the band) give the smallest set of Expected scenarios outside the band that any choice of those
+(``lb - e_m <= 0`` iff ``lb <= e_m`` exactly in IEEE arithmetic, likewise ``0 <= ub + e_m``), the
+per-scenario thresholds of :class:`jaxmon._src.analysis.margin.MarginParts` (``need_*``), here
+computed for many structural fields at once. Each verdict is monotone in the four thresholds, so for
+a band the SMALLEST thresholds that make every in-band scenario Expected (the maxima of ``need_*``
+over the band) give the smallest set of Expected scenarios outside the band that any choice of those
 four can give (set inclusion): nothing else can be sharper for that (a, m_max, m_c, xi). The
-structural fields are grid-searched over a small set of values (one envelope pass per
-(a, m_max) covers every m_c and xi), and the best candidate is the one whose curve reaches 0 %
-Expected soonest beyond the band on both sides (fewest grid betas beyond the band before the
-first 0 % one, summed over the two sides; then fewest Expected scenarios outside the band).
-The result is verified by classifying every stored log with the found tuning
-(:func:`jaxmon.run_monitor`), which must give exactly the predicted verdicts.
+structural fields are grid-searched over a small set of values (one envelope pass per (a, m_max)
+covers every m_c and xi), and the best candidate is the one whose curve reaches 0 % Expected soonest
+beyond the band on both sides (fewest grid betas beyond the band before the first 0 % one, summed
+over the two sides; then fewest Expected scenarios outside the band). The result is verified by
+classifying every stored log with the found tuning (:func:`jaxmon.run_monitor`), which must give
+exactly the predicted verdicts.
 
 Per-joint e_m (``per_joint_e_m=True``, ``jaxmon tune --per-joint-e-m``): (17) holds at k iff
 ``e_m,i >= max(lb_k,i, -ub_k,i)`` for EVERY joint i, so the verdict is monotone in each e_m,i
@@ -61,7 +61,8 @@ flip an in-band scenario.
 Memory: only the classification inputs are kept per scenario (r, q, e_vel = qd - qd_d at 1 kHz,
 q_d(t_d), status): 9 floats per sample, ~0.3 GB in float64 for the paper grid. A request whose
 logs and thresholds would not fit (:func:`jaxmon.runtime.tune_memory`) is refused before anything
-is allocated (:func:`check_tune_memory`). The passes are :func:`jaxmon._src.analysis.batching.map_blocks`'s.
+is allocated (:func:`check_tune_memory`). The passes are
+:func:`jaxmon._src.analysis.batching.map_blocks`'s.
 """
 
 from __future__ import annotations
@@ -252,7 +253,8 @@ def tune(
     quantile: float = 1.0,
     heldout: Logs | None = None,
 ) -> TuneResult:
-    """Find a tuning that is 100 % Expected for |beta| <= ``band`` and 0 % as soon as possible beyond.
+    """Find a tuning that is 100 % Expected for |beta| <= ``band`` and 0 % as soon as possible
+    beyond.
 
     Simulates the grid once (or uses ``logs``), computes every scenario's exact thresholds of
     e_m, epsilon, zeta, iota for each combination of the structural fields (a, m_max, m_c, xi),
@@ -419,7 +421,8 @@ def tune(
         "always_expected_deg": stats["always_expected"],
         "strip": {s: stats[s] for s in ("neg", "pos")},
         "expected_vs_beta": [{"beta_deg": float(b), "expected_percent": float(p)}
-                             for b, p in zip(evb["beta_deg"], evb["expected_percent"], strict=True)],
+                             for b, p in zip(evb["beta_deg"], evb["expected_percent"],
+                                             strict=True)],
         "verify_mismatches": mismatch,
         **({"e_m_per_joint": _e_m_rows(found)} if per_joint else {}),
         "search": {"a": A, "m_max": M, "m_c": MC, "xi": XI, "candidates": len(record),
@@ -718,7 +721,8 @@ def _tune_robust(band: float, logs: Logs, needs: Any, needs_s: float, values: tu
         "tuned_on": tuned,
         "fresh": fresh,
         "expected_vs_beta": [{"beta_deg": float(b), "expected_percent": float(p)}
-                             for b, p in zip(evb["beta_deg"], evb["expected_percent"], strict=True)],
+                             for b, p in zip(evb["beta_deg"], evb["expected_percent"],
+                                             strict=True)],
         "verify_mismatches": mismatch,
         **({"e_m_per_joint": _e_m_rows(found)} if per_joint else {}),
         "search": {"a": A, "m_max": M, "m_c": MC, "xi": XI, "candidates": len(record),
@@ -922,7 +926,8 @@ def write_outputs(result: TuneResult, out_dir: str | os.PathLike) -> pathlib.Pat
     write_atomic(out / "tuning.toml", (head + tomli_w.dumps(result.tuning.as_dict())).encode())
     result.evb.to_csv(out / "expected_vs_beta.csv")
     plot_expected_vs_beta(result.evb, out / "fig7.png",
-                          title=f"jaxmon tune --band {result.band:g}: grid {pathlib.Path(r['grid']).name}, "
+                          title=f"jaxmon tune --band {result.band:g}: "
+                                f"grid {pathlib.Path(r['grid']).name}, "
                                 f"strip {r['strip']['neg']['strip_width_deg']:g} / "
                                 f"{r['strip']['pos']['strip_width_deg']:g} deg")
     write_atomic(out / "tune.json", (json.dumps(r, indent=1) + "\n").encode())

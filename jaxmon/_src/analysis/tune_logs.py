@@ -1,4 +1,5 @@
-"""The stored logs of a tuning run and the thresholds each log needs (:func:`jaxmon._src.analysis.tune`'s passes).
+"""The stored logs of a tuning run and the thresholds each log needs
+(:func:`jaxmon._src.analysis.tune`'s passes).
 
 - :func:`simulate_logs`: every scenario of a grid simulated ONCE, keeping only what Algorithm 1
   reads (:class:`Logs`: r, q, e_vel = qd - qd_d (eq. 14), q_d(t_d), status).
@@ -54,7 +55,8 @@ BLOCK = 128
 
 
 class TuneError(ValueError):
-    """Bad input to :func:`jaxmon._src.analysis.tune`, or a band that no tuning of the search reaches."""
+    """Bad input to :func:`jaxmon._src.analysis.tune`, or a band that no tuning of the search
+    reaches."""
 
 
 class Logs(NamedTuple):
@@ -122,8 +124,8 @@ def simulate_logs(grid: str | os.PathLike | Grid = "small", seeds: int = 1, *,
                   first_seed: int = 0) -> Logs:
     """Simulate every (grid point, seed) scenario once; keep what classification needs.
 
-    Scenarios are built as in :func:`jaxmon._src.analysis.sweep` (seed 0 noise-free, seeds > 0 with the
-    config's sensor noise), so the logs are those a sweep classifies.
+    Scenarios are built as in :func:`jaxmon._src.analysis.sweep` (seed 0 noise-free, seeds > 0
+    with the config's sensor noise), so the logs are those a sweep classifies.
 
     Args:
         grid, seeds, config, block, progress: the grid, seeds per grid point, closed loop,
@@ -215,8 +217,9 @@ class Needs(NamedTuple):
 
 def _needs_one(t, t_d, r_b, r, q, e_vel, q_d, status, A, M, MC, XI, W, per_joint=False):
     """:class:`Needs` of one scenario for every (xi, a, m_max, m_c): Algorithm 1's exact reading
-    (:mod:`jaxmon._src.monitor.algorithm1`, as :mod:`jaxmon._src.analysis.margin` reads it at temperature 0), with eq. (15)
-    taken once for every window length; ``per_joint``: need_e_m per joint."""
+    (:mod:`jaxmon._src.monitor.algorithm1`, as :mod:`jaxmon._src.analysis.margin` reads it at
+    temperature 0), with eq. (15) taken once for every window length; ``per_joint``: need_e_m per
+    joint."""
     d = A1.detect_log(t, r, r_b)  # eq. (8)-(9)
     k, dt = d.k, d.dt
     tj = t[jnp.maximum(d.kj, 0)]
@@ -319,7 +322,8 @@ def _cls_block(static: tuple, **b) -> dict[str, jax.Array]:
         lambda tu1: one(tu1, r, q, e, qd))(tu))(b["r"], b["q"], b["e_vel"], b["q_d"])}
 
 
-def classify_logs(tunings: Tuning | Sequence[Tuning], logs: Logs, *, block: int = BLOCK) -> np.ndarray:
+def classify_logs(tunings: Tuning | Sequence[Tuning], logs: Logs, *,
+                  block: int = BLOCK) -> np.ndarray:
     """Algorithm 1 (:func:`jaxmon.run_monitor`) over every stored log with each tuning.
 
     Returns:

@@ -259,9 +259,10 @@ def _run_monitor_jit(tuning: Tuning, inputs: MonitorInput, *, max_window: int) -
 def _parts_impl(tuning: Tuning, inputs: MonitorInput, temperature, max_window: int,
                 envelope: tuple[jax.Array, jax.Array] | None = None,
                 status: jax.Array | None = None) -> MarginParts:
-    """:class:`MarginParts` of one monitor input: Algorithm 1 (:mod:`jaxmon._src.monitor.algorithm1`)
-    over the whole log, every min / max read exactly (temperature 0) or smoothly; ``envelope``:
-    the exact (lb, ub) [T, n] of eq. (15)-(16) if the caller has them (see :func:`margin_parts`);
+    """:class:`MarginParts` of one monitor input: Algorithm 1
+    (:mod:`jaxmon._src.monitor.algorithm1`) over the whole log, every min / max read exactly
+    (temperature 0) or smoothly; ``envelope``: the exact (lb, ub) [T, n] of eq. (15)-(16) if the
+    caller has them (see :func:`margin_parts`);
     ``status``: a simulation's status (not ok: NaN), None for a recorded log."""
     T = temperature
     rd = A1.Reading(T)
@@ -597,7 +598,8 @@ def run_monitor(
         if m_max is None:
             raise ValueError(
                 "run_monitor: tuning.m_max is traced (inside jit / vmap), so the envelope's "
-                "shift register's size cannot be derived from it; pass max_window=<int >= every m_max>"
+                "shift register's size cannot be derived from it; "
+                "pass max_window=<int >= every m_max>"
             )
         max_window = int(m_max)
     elif m_max is not None and int(m_max) > int(max_window):
