@@ -8,6 +8,7 @@ import sys
 
 import jax
 import jax.numpy as jnp
+import pytest
 
 from jaxmon._src.analysis.hlo import hlo_flops
 
@@ -43,6 +44,7 @@ def test_hlo_flops_matches_xla_once_and_scales_with_trip_counts():
 QUICK_TIMEOUT_S = 300
 
 
+@pytest.mark.slow  # a whole bench run (~50 s); .ci/run
 def test_bench_quick_smoke(tmp_path):
     """Everything --quick measures runs and is reported (no timing is asserted); bounded by
     QUICK_TIMEOUT_S, so a hang or a slowdown of the quick mode fails here instead of

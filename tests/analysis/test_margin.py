@@ -149,6 +149,7 @@ def test_yet_unknown_and_bad(small_logs):
         margin_parts(tu, lg, -1.0)
 
 
+@pytest.mark.slow  # a reverse pass and 2 x 3 closed loops (~35 s); .ci/run
 def test_grad_matches_finite_differences():
     """d mu / d beta, alpha, x_imp, K_scale and the tuning's e_m, a: reverse mode vs central FD."""
     tu = jm.tuning("fig7b")

@@ -227,6 +227,7 @@ def test_grid_scenarios_rows():
     assert (np.asarray(sc.K_scale) == 1.0).all() and (np.asarray(sc.z_offset) == 0.0).all()
 
 
+@pytest.mark.slow  # the drawn-parameter closed loop compiled (~13 s); .ci/run
 def test_uncertainty_rows_reproduce_from_their_columns(tmp_path):
     """--uncertainty default: seed 0 nominal (scale 1, offset 0 exactly); seeds >= 1 drawn; a row
     rebuilt from its own columns (params = nominal x scale / + offset, scenario with the noise

@@ -13,6 +13,9 @@ from jaxmon._src.monitor.classifier import Mode
 from jaxmon._src.plant.simulate import closed_loop
 from jaxmon.cli import main
 
+# one sensitivity run with derivatives and a boundary search, shared by the module (~45 s)
+pytestmark = pytest.mark.slow
+
 H = 1e-3  # deg, finite-difference step
 B0 = 1.0  # deg: at beta 0 and 0.5 the active slack is a discrete one (d mu / d beta = 0 there)
 # one (alpha, x_imp), beta = B0 - H, B0, B0 + H: the CSV's own mu at +-H gives the central

@@ -93,6 +93,7 @@ def test_subprocess_error_has_no_traceback():
     assert p.stdout == ""
 
 
+@pytest.mark.slow  # three sweep processes, one killed (~30 s); .ci/run
 def test_kill_resume_and_two_devices(files):
     grid, cache = files / "grid.toml", files / "cache"
     a, b = files / "a", files / "b"
@@ -179,6 +180,7 @@ def test_bad_uncertainty_files(tmp_path, capsys):
         assert err.count("\n") == 1 and "Traceback" not in err and match in err, (name, err)
 
 
+@pytest.mark.slow  # four sweep processes (~25 s); .ci/run
 def test_traced_program_cache(files):
     """With the compilation cache on, the traced block program is kept (jax.export) and a
     second run takes it from there; the results are byte-identical to a run without any cache,

@@ -97,6 +97,7 @@ def _rows(path):
         return list(csv.DictReader(f))
 
 
+@pytest.mark.slow  # two sweeps compiled under other flags (~20 s); .ci/run
 def test_xla_cpu_flags_change_no_verdict(tmp_path):
     """The README's first sweep (small grid, fig7b) with the entry point's XLA CPU flags and
     with XLA's defaults (the user's explicit setting wins): the same rows, verdicts, impact

@@ -16,6 +16,8 @@ import pytest
 
 from jaxmon.cli import main
 
+pytestmark = pytest.mark.slow  # two- and three-process sweeps (~35 s in all); .ci/run
+
 # 8 x 1 x 6 = 48 grid points, 1 seed: 6 chunks of 8, 3 per process
 GRID_TOML = """\
 alpha_deg = {start = 64, stop = 120, step = 8}

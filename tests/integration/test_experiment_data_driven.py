@@ -9,9 +9,12 @@ import pathlib
 import subprocess
 import sys
 
+import pytest
+
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 
 
+@pytest.mark.slow  # the experiment end to end (~11 s); .ci/run
 def test_data_driven_experiment_tiny(tmp_path):
     out = tmp_path / "ddr"
     cmd = [sys.executable, str(ROOT / "experiments" / "data_driven_reference.py"), "--train", "2",

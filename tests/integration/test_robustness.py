@@ -10,12 +10,14 @@ diverges (docs/calibration.md); this test keeps a smaller such Monte Carlo at 0.
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 import jaxmon as jm
 
 CONFIG = jm.SimConfig(duration=0.5)
 
 
+@pytest.mark.slow  # a Monte Carlo sweep (~10 s); .ci/run
 def test_default_uncertainty_monte_carlo_does_not_diverge(tmp_path):
     grid = jm.Grid((60.0, 90.0, 120.0), (0.2, 0.4), (-6.0, -2.0, 0.0, 3.0, 8.0), name="robust")
     res = jm.sweep(["fig7b"], grid, seeds=8, config=CONFIG, uncertainty="default",

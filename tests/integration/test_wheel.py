@@ -17,6 +17,8 @@ import subprocess
 import sys
 import zipfile
 
+import pytest
+
 from jaxmon._src.io.results import RESULT_COLUMNS
 from jaxmon.cli import COMMANDS
 
@@ -36,6 +38,7 @@ def _run(args, **kw):
     return p
 
 
+@pytest.mark.slow  # a wheel built and installed apart, then a sweep (~1 min); .ci/run
 def test_wheel_installs_and_sweeps_from_another_folder(tmp_path):
     src, dist, site, work = (tmp_path / d for d in ("src", "dist", "site", "work"))
     shutil.copytree(ROOT, src, ignore=IGNORE)  # the build writes build/ and *.egg-info there
