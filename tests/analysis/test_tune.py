@@ -14,7 +14,7 @@ import jaxmon as jm
 tune_mod = importlib.import_module("jaxmon._src.analysis.tune")
 
 
-@pytest.fixture
+@pytest.fixture(scope="module")
 def logs(tune_logs_tiny):
     return tune_logs_tiny
 
