@@ -63,6 +63,12 @@ def register(parser: argparse.ArgumentParser) -> None:
         help="write the simulated scenario as a robot log (+ FILE.json sidecar)",
     )
     parser.add_argument(
+        "--arm-limits",
+        action="store_true",
+        help="apply the arm's torque (87 / 12 Nm) and torque-rate (1000 Nm/s) limits to the "
+        "command (jm.SimConfig(arm_limits=True))",
+    )
+    parser.add_argument(
         "--json",
         action="store_true",
         help="print one JSON object (scenario, status, verdict, times, margin ...) instead of text",
@@ -103,7 +109,7 @@ def run(args: argparse.Namespace) -> int:
 
     _check_args(args)
     tuning = _tuning(jm, args.tuning)
-    config = jm.SimConfig()
+    config = jm.SimConfig(arm_limits=args.arm_limits)
     params = params_from_args(args, config)
     scenario = jm.Scenario(
         alpha_deg=args.alpha, x_imp=args.x_imp, beta_deg=args.beta, seed=args.seed
@@ -159,6 +165,8 @@ def run(args: argparse.Namespace) -> int:
         impact_times=[float(x) for x in det],
         n_impacts=int(det.size),
         first_contact=t_contact,
+        arm_limits=bool(config.arm_limits),
+        saturated_ms=float(np.any(np.asarray(log.saturated), axis=1).sum() * config.dt * 1e3),
     )
     say(f"verdict: {verdict}")
     say(
@@ -173,6 +181,9 @@ def run(args: argparse.Namespace) -> int:
         f"  detected impacts (eq. 9): {len(det)} at [{', '.join(f'{x:.3f}' for x in det)}] s "
         f"(t_d = {float(log.t_d):.3f} s); first contact {first}; tuning {args.tuning}"
     )
+    lim = "limited" if config.arm_limits else "not limited: --arm-limits"
+    say(f"  command beyond the arm's torque / torque-rate limits: {rep['saturated_ms']:.0f} ms "
+        f"({lim})")
     if args.out is not None:
         rep["wrote"] += _plots(jm, args, log, out, tuning, verdict, say)
     if args.log is not None:

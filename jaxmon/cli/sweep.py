@@ -65,6 +65,10 @@ def register(parser: argparse.ArgumentParser) -> None:
                         help="seeds >= 1 without sensor noise (model draws only)")
     add_param_flag(parser)
     parser.add_argument("--dtype", choices=("float64", "float32"), default="float64")
+    parser.add_argument("--arm-limits", action="store_true",
+                        help="apply the arm's torque (87 / 12 Nm) and torque-rate (1000 Nm/s) "
+                             "limits to the command (jm.SimConfig(arm_limits=True)); "
+                             "results.csv's saturated_ms counts the steps beyond them either way")
     parser.add_argument("--duration", type=float, metavar="S",
                         help="simulated time per scenario [s] "
                              "(default from models/closed_loop.toml)")
@@ -145,7 +149,7 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     dist = distributed_args(args)
-    config = SimConfig(dtype=args.dtype)
+    config = SimConfig(dtype=args.dtype, arm_limits=args.arm_limits)
     out = args.out or (
         f"out/sweep-{grid.name if grid.name in GRID_NAMES else pathlib.Path(grid.name).stem}")
     try:

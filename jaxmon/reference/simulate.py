@@ -238,6 +238,8 @@ class SimConfig:
     noise_tau: float = _D["noise_tau"]
     #: False: no sensor noise at all, whatever the scenario's noise levels (as jaxmon's)
     sensor_noise: bool = True
+    #: True: the arm's torque and torque-rate limits act on the command (as jaxmon's)
+    arm_limits: bool = False
     #: accepted for jaxmon.SimConfig's sake and ignored: the reference computes in float64
     dtype: str = "float64"
 
@@ -292,8 +294,9 @@ def as_config(config: Any = None) -> SimConfig:
             kw[nm] = tuple(float(v) for v in np.asarray(kw[nm], float).ravel())
     if "substeps" in kw:
         kw["substeps"] = int(kw["substeps"])
-    if "sensor_noise" in kw:
-        kw["sensor_noise"] = bool(kw["sensor_noise"])
+    for nm in ("sensor_noise", "arm_limits"):
+        if nm in kw:
+            kw[nm] = bool(kw[nm])
     for f in dataclasses.fields(SimConfig):
         if f.name in kw and f.name not in (
             "robot",
@@ -301,6 +304,7 @@ def as_config(config: Any = None) -> SimConfig:
             "D_x",
             "substeps",
             "sensor_noise",
+            "arm_limits",
             "dtype",
         ):
             kw[f.name] = float(kw[f.name])
@@ -316,7 +320,15 @@ _PARAM_FIELDS = {
     "K_O": "monitor.K_O", "r_b": "monitor.r_b",
     "noise_q": "noise.q", "noise_qd": "noise.qd", "noise_tau": "noise.tau_J",
 }  # fmt: skip
-_BODY_FIELDS = ("B", "K", "D", "plate_mass", "plate_inertia")
+_BODY_FIELDS = ("B", "K", "D", "plate_mass", "plate_inertia", "tau_max", "dtau_max")
+
+
+def _toml_limits(robot: Any) -> tuple[tuple, tuple]:
+    """The arm's joint torque [Nm] and torque-rate [Nm/s] limits of ``robot``'s joints, read
+    from models/panda_flexible.toml (``tau_max``, ``dtau_max``)."""
+    joints = _read_model_toml("panda_flexible.toml")["joints"]
+    return (tuple(float(joints[j]["tau_max"]) for j in robot.joint_names),
+            tuple(float(joints[j]["dtau_max"]) for j in robot.joint_names))
 
 
 def _leaf(tree: Any, path: str) -> Any:
@@ -342,6 +354,8 @@ class Body:
     D: tuple
     plate_mass: float
     plate_inertia: float
+    tau_max: tuple
+    dtau_max: tuple
 
 
 @dataclasses.dataclass(frozen=True)
@@ -369,7 +383,7 @@ def as_params(params: Any, config: Any = None) -> ModelParams:
     if params is None:
         r = load_robot(cfg.robot, "flat")
         body = Body(tuple(r.B.tolist()), tuple(r.K.tolist()), tuple(r.D.tolist()), math.nan,
-                    math.nan)
+                    math.nan, *_toml_limits(r))
         return ModelParams(cfg, body, body, 0.0)
     kw = {}
     for f, path in _PARAM_FIELDS.items():
@@ -380,7 +394,8 @@ def as_params(params: Any, config: Any = None) -> ModelParams:
     def body(prefix: str) -> Body:
         v = {f: np.asarray(_leaf(params, f"{prefix}.{f}"), float) for f in _BODY_FIELDS}
         return Body(*(tuple(v[f].ravel().tolist()) for f in ("B", "K", "D")),
-                    float(v["plate_mass"]), float(v["plate_inertia"]))  # fmt: skip
+                    float(v["plate_mass"]), float(v["plate_inertia"]),
+                    *(tuple(v[f].ravel().tolist()) for f in ("tau_max", "dtau_max")))  # fmt: skip
 
     return ModelParams(cfg, body("believed"), body("world.robot"),
                        float(np.asarray(_leaf(params, "world.surface_dz"), float)))
@@ -459,6 +474,9 @@ class Log:
         r: [T, n] momentum observer residual (eq. 6).
         q_d, qd_d: [T, n] post-impact joint reference (extended before t_d), eq. (14)'s qd_d.
         contact_force: [T, n_c] true corner normal forces at t_k.
+        tau_cmd: [T, n] the joint torque command handed to the torque loop [Nm] (after the
+            arm's limits with ``SimConfig.arm_limits``).
+        saturated: [T, n] bool, the command was beyond the arm's torque or torque-rate limit.
         detected: [T] bool, the in-loop detector fired (eq. 9).
         post: [T] bool, the controller has left the ante-impact mode (interim or post).
         phase: [T] int, the controller mode (:class:`Phase`: 0 ante, 1 interim, 2 post).
@@ -478,6 +496,8 @@ class Log:
     q_d: np.ndarray
     qd_d: np.ndarray
     contact_force: np.ndarray
+    tau_cmd: np.ndarray
+    saturated: np.ndarray
     detected: np.ndarray
     post: np.ndarray
     phase: np.ndarray
@@ -538,7 +558,8 @@ def _empty_log(t, n, n_c, cfg, pl, refs, status) -> Log:
     return Log(
         t=t, q=nan, qd=nan.copy(), theta=nan.copy(), tau_J=nan.copy(), dtau_J=nan.copy(),
         r=nan.copy(), q_d=refs.q_d, qd_d=refs.qd_d, contact_force=np.full((T, n_c), np.nan),
-        detected=np.zeros(T, bool), post=np.zeros(T, bool), phase=np.zeros(T, np.int32),
+        tau_cmd=nan.copy(), saturated=np.zeros((T, n), bool), detected=np.zeros(T, bool),
+        post=np.zeros(T, bool), phase=np.zeros(T, np.int32),
         t_d=float(cfg.t_d),
         q_d_impact=pl.q_imp, r_b=np.full(n, cfg.r_b), status=status, plan=pl,
     )  # fmt: skip
@@ -606,7 +627,8 @@ def simulate(
             )
         return _empty_log(t, n, n_c, cfg, pl, refs, STATUS_INVALID)
     z = _noise(sc, (N, 4, n), noise) if cfg.sensor_noise else None
-    return _run(robot, ch, sc, cfg, pl, refs, t, q0, z, true_robot, mp.surface_dz)
+    return _run(robot, ch, sc, cfg, pl, refs, t, q0, z, true_robot, mp.surface_dz,
+                (mp.world.tau_max, mp.world.dtau_max))
 
 
 class Phase(enum.IntEnum):
@@ -636,7 +658,8 @@ def _contact_wrench(J: list, phi: float, r: list) -> tuple[float, float]:
     return -math.sin(phi) * F[0] + math.cos(phi) * F[1], F[2]
 
 
-def _run(robot, ch, sc, cfg, pl, refs, t, q0, z, true_robot=None, surface_dz=0.0) -> Log:
+def _run(robot, ch, sc, cfg, pl, refs, t, q0, z, true_robot=None, surface_dz=0.0,
+         limits=None) -> Log:
     """The 1 kHz loop (see the module docstring for the order inside one step). ``robot`` /
     ``ch``: the believed arm (control, observer); ``true_robot``: the plant's (default: the
     same)."""
@@ -648,6 +671,10 @@ def _run(robot, ch, sc, cfg, pl, refs, t, q0, z, true_robot=None, surface_dz=0.0
     p = _plant_params(true_robot, sc, cfg, surface_dz)
     K = p.K
     g0 = planar_dynamics(ch_true, q0, [0.0] * n)[1]
+    tau_max, dtau_max = _toml_limits(true_robot) if limits is None else limits
+    rate_step = [float(d) * cfg.dt for d in dtau_max]  # libfranka's limitRate per command
+    # the previous command: at rest at q0 it held the arm, the believed gravity torque
+    tau_last = list(planar_dynamics(ch, q0, [0.0] * n)[1])
     x = (q0.tolist(), [0.0] * n, [q0[i] + g0[i] / K[i] for i in rn], [0.0] * n)
     obs = MomentumObserver(robot, cfg.K_O, method="trapezoid")
     r_b = [float(cfg.r_b)] * n
@@ -670,7 +697,9 @@ def _run(robot, ch, sc, cfg, pl, refs, t, q0, z, true_robot=None, surface_dz=0.0
     ]
     zl = None if z is None else z.tolist()
 
-    out = {k: np.full((N, n), np.nan) for k in ("q", "qd", "theta", "tau_J", "dtau_J", "r")}
+    out = {k: np.full((N, n), np.nan)
+           for k in ("q", "qd", "theta", "tau_J", "dtau_J", "r", "tau_cmd")}
+    sat_log = np.zeros((N, n), bool)
     F_log = np.full((N, n_c), np.nan)
     detected = np.zeros(N, bool)
     post_log = np.zeros(N, bool)
@@ -687,7 +716,8 @@ def _run(robot, ch, sc, cfg, pl, refs, t, q0, z, true_robot=None, surface_dz=0.0
     blown = False
     for k, tk in enumerate(t.tolist()):
         q, qd, th, thd = x
-        q_m = qd_m = th_m = tau_J = dtau_J = r = [math.nan] * n
+        q_m = qd_m = th_m = tau_J = dtau_J = r = tau_cmd = [math.nan] * n
+        sat = [False] * n
         impact = False
         try:
             # 1. sensors
@@ -763,6 +793,22 @@ def _run(robot, ch, sc, cfg, pl, refs, t, q0, z, true_robot=None, surface_dz=0.0
                 + hb[j]
                 for j in rn
             ]
+            # the arm's limits: one rate step of dtau_max dt from the last command, then
+            # +-tau_max (applied with cfg.arm_limits, else only marked)
+            lim = []
+            for i in rn:
+                last, step, cap = tau_last[i], rate_step[i], float(tau_max[i])
+                v = tau_cmd[i]
+                if v - last > step:
+                    v = last + step
+                elif v - last < -step:
+                    v = last - step
+                v = min(max(v, -cap), cap)
+                lim.append(v)
+            sat = [a != b for a, b in zip(lim, tau_cmd)]
+            if cfg.arm_limits:
+                tau_cmd = lim
+            tau_last = tau_cmd
             tau_act = [tau_cmd[i] + k_T * (tau_cmd[i] - tau_J[i]) - k_S * dtau_J[i] for i in rn]
             # 5. contact force at t_k, then the plant from t_k to t_{k+1}
             F_log[k] = contact_forces(ch_true, p, q, qd)
@@ -772,6 +818,7 @@ def _run(robot, ch, sc, cfg, pl, refs, t, q0, z, true_robot=None, surface_dz=0.0
             blown = True  # the state left the floats: the rest of the log stays NaN
         out["q"][k], out["qd"][k], out["theta"][k] = q_m, qd_m, th_m
         out["tau_J"][k], out["dtau_J"][k], out["r"][k] = tau_J, dtau_J, r
+        out["tau_cmd"][k], sat_log[k] = tau_cmd, sat
         detected[k] = impact
         post_log[k] = phase != Phase.ANTE
         phase_log[k] = phase
@@ -786,7 +833,8 @@ def _run(robot, ch, sc, cfg, pl, refs, t, q0, z, true_robot=None, surface_dz=0.0
     return Log(
         t=t, q=out["q"], qd=out["qd"], theta=out["theta"], tau_J=out["tau_J"],
         dtau_J=out["dtau_J"], r=out["r"], q_d=refs.q_d, qd_d=refs.qd_d, contact_force=F_log,
-        detected=detected, post=post_log, phase=phase_log, t_d=float(cfg.t_d),
+        tau_cmd=out["tau_cmd"], saturated=sat_log, detected=detected, post=post_log,
+        phase=phase_log, t_d=float(cfg.t_d),
         q_d_impact=pl.q_imp,
         r_b=np.full(n, float(cfg.r_b)), status=STATUS_DIVERGED if diverged else STATUS_OK,
         plan=pl,

@@ -51,7 +51,7 @@ def test_table_columns_and_order(result):
     t = result.table
     assert t.columns == (
         "scenario", "alpha_deg", "x_imp", "beta_deg", "seed", "tuning", "verdict", "inst", "post",
-        "n_impacts", "first_impact_t", "margin", "margin17", "status",
+        "n_impacts", "first_impact_t", "margin", "margin17", "saturated_ms", "status",
     )
     n_scen = len(GRID) * 2
     assert len(t) == n_scen * len(TUNINGS) == result.info["rows"]
@@ -124,6 +124,8 @@ def test_rows_match_single_scenario_simulate_and_classify(result):
             np.testing.assert_allclose(t["margin17"][i], float(out.margin17), rtol=1e-7,
                                        atol=1e-10)
             np.testing.assert_allclose(t["margin"][i], float(out.margin), rtol=1e-7, atol=1e-10)
+            # ms with any joint's command beyond the arm's limits (not applied by default)
+            assert t["saturated_ms"][i] == float(np.any(np.asarray(log.saturated), axis=1).sum())
             mu = float(jm.margins(jm.tuning(name), log))  # the verdict margin, same log
             np.testing.assert_allclose(t["margin"][i], mu, rtol=1e-7, atol=1e-10)
             assert (mu >= 0) == (t["verdict"][i] == "Expected")

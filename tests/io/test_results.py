@@ -22,7 +22,8 @@ def _results() -> Table:
                     "verdict": "" if bad else ("Expected" if beta == 0.0 or seed else "Unexpected"),
                     "inst": "", "post": "", "n_impacts": -1 if bad else 1,
                     "first_impact_t": np.nan if bad else 0.25, "margin": np.nan if bad else beta,
-                    "margin17": np.inf, "status": "diverged" if bad else "ok",
+                    "margin17": np.inf, "saturated_ms": np.nan if bad else 36.0,
+                    "status": "diverged" if bad else "ok",
                 })
     return Table({c: [r[c] for r in rows] for c in RESULT_COLUMNS})
 

@@ -17,7 +17,13 @@ import pytest
 
 import jaxmon as jm
 from jaxmon._src.model.planar import ModelTerms
-from jaxmon._src.plant.control import contact_wrench, impedance, lies_flat, torque_control
+from jaxmon._src.plant.control import (
+    contact_wrench,
+    impedance,
+    lies_flat,
+    limit_torque,
+    torque_control,
+)
 
 RTOL = 1e-12
 K_X = np.array([900.0, 1200.0, 60.0])
@@ -219,3 +225,34 @@ def test_torque_control_formula(rng):
     same = np.asarray(torque_control(ctl, jnp.asarray(tau_cmd), jnp.asarray(tau_cmd),
                                      jnp.zeros(3)))
     np.testing.assert_array_equal(same, tau_cmd)
+
+
+def test_limit_torque_is_libfranka_rate_limit_then_saturation():
+    """Closed form: a command within dtau_max dt of the last one and within +-tau_max passes
+    bit for bit; beyond, it is the last one +- dtau_max dt (libfranka's limitRate), then clipped
+    at +-tau_max; ``limited`` marks exactly the changed joints."""
+    tau_max = jnp.array([87.0, 87.0, 12.0, 12.0])
+    dtau_max = jnp.full(4, 1000.0)
+    last = jnp.array([10.0, -5.0, 11.5, 0.3])
+    cmd = jnp.array([10.0 + 0.7, -5.0 - 3.0, 11.5 + 0.9, 0.3 + 1e-3 / 3])
+    tau, limited = limit_torque(cmd, last, tau_max, dtau_max, 1e-3)
+    want = np.array([10.7, -5.0 - 1.0, 12.0, float(cmd[3])])  # within / rate / clip / within
+    np.testing.assert_array_equal(np.asarray(tau), want)
+    assert np.asarray(limited).tolist() == [False, True, True, False]
+    assert float(tau[0]) == float(cmd[0])  # unchanged, not recomputed
+    # a slower command period allows a proportionally larger step
+    tau2, _ = limit_torque(cmd, last, tau_max, dtau_max, 4e-3)
+    assert float(tau2[1]) == -8.0 and float(tau2[2]) == 12.0
+    # saturation alone, the rate limit not binding
+    tau3, lim3 = limit_torque(jnp.array([-90.0]), jnp.array([-89.5]), jnp.array([87.0]),
+                              jnp.array([1000.0]), 1e-3)
+    assert float(tau3[0]) == -87.0 and bool(lim3[0])
+
+
+def test_limit_torque_gradient():
+    """Differentiable almost everywhere: 1 where the command passes, 0 where a limit binds
+    (then the limit's own derivative is 1)."""
+    f = lambda c, m: limit_torque(c, jnp.zeros(2), m, jnp.full(2, 1000.0), 1e-3)[0].sum()
+    g_c, g_m = jax.grad(f, argnums=(0, 1))(jnp.array([0.5, 3.0]), jnp.array([87.0, 0.8]))
+    np.testing.assert_array_equal(np.asarray(g_c), [1.0, 0.0])
+    np.testing.assert_array_equal(np.asarray(g_m), [0.0, 1.0])

@@ -27,7 +27,7 @@ from jaxmon.reference.simulate import STATUS_OK
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 CFG = jm.SimConfig()
 RTOL = 1e-8
-FIELDS = ("q", "qd", "theta", "tau_J", "dtau_J", "r", "q_d", "qd_d", "contact_force")
+FIELDS = ("q", "qd", "theta", "tau_J", "dtau_J", "r", "q_d", "qd_d", "contact_force", "tau_cmd")
 PLAN_FIELDS = ("P0", "P_imp", "V_imp", "V_plus", "P_f", "q_imp", "qd_minus", "qd_plus", "impulses",
                "ante_c", "post_c")  # fmt: skip
 TUNINGS = ("fig7a", "fig7b", "fig7c")
@@ -111,11 +111,35 @@ def test_logs_agree_with_jax(jax_batch, ref_logs, i):
     np.testing.assert_array_equal(R.detected, J.detected)
     np.testing.assert_array_equal(R.post, J.post)
     np.testing.assert_array_equal(R.phase, J.phase)
+    np.testing.assert_array_equal(R.saturated, J.saturated)
     assert (R.phase == ref.Phase.POST).any()  # every case reaches the post mode
     assert R.detected.any()  # every case has an impact
     np.testing.assert_allclose(R.q_d_impact, J.q_d_impact, rtol=0, atol=1e-12)
     np.testing.assert_array_equal(R.r_b, J.r_b)
     assert R.t_d == float(J.t_d)
+
+
+@pytest.mark.slow  # a closed loop compiled with the arm's limits (~15 s); .ci/run
+def test_arm_limits_agree_with_jax():
+    """With ``arm_limits`` the limited command (libfranka's rate limit, the joint torque limits)
+    drives the loop in both implementations: the same logs to RTOL, the same saturated steps,
+    and the limits do bind (the mode switches command faster than 1000 Nm/s)."""
+    cfg = jm.SimConfig(arm_limits=True)
+    cases = [(90.0, 0.3, 2.0), (60.0, 0.2, -5.0)]
+    for a, x, b in cases:
+        J = jax.tree_util.tree_map(np.asarray, jm.simulate(
+            jm.Scenario(alpha_deg=a, x_imp=x, beta_deg=b), cfg))
+        R = ref.simulate({"alpha_deg": a, "x_imp": x, "beta_deg": b}, cfg)
+        assert R.status == int(J.status) == STATUS_OK
+        errs = {f: rel_err(getattr(R, f), getattr(J, f)) for f in FIELDS}
+        bad = {f: e for f, e in errs.items() if not e <= RTOL}
+        assert not bad, ((a, x, b), bad)
+        np.testing.assert_array_equal(R.saturated, J.saturated)
+        np.testing.assert_array_equal(R.detected, J.detected)
+        assert R.saturated.any()
+        rate = np.abs(np.diff(R.tau_cmd, axis=0)) / cfg.dt
+        assert rate.max() <= 1000.0 * (1 + 1e-9)
+        assert np.all(np.abs(R.tau_cmd) <= np.array([87.0, 87.0, 12.0]) * (1 + 1e-12))
 
 
 @pytest.mark.parametrize("name", TUNINGS)

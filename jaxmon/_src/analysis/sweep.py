@@ -121,6 +121,8 @@ class Summary(NamedTuple):
             >= 0 iff the verdict is Expected, computed from the same log.
         margin17: [B, T] the smallest (17) slack over every impact's window [rad/s] (+inf if
             never evaluated; ``jm.MonitorOutput.margin17``).
+        saturated_ms: [B] time with any joint's command at the arm's torque or torque-rate
+            limit [ms] (``jm.Log.saturated``).
         draws: [B, U] the scenario's model-uncertainty draws (scales / offsets; U = 0 without).
     """
 
@@ -132,6 +134,7 @@ class Summary(NamedTuple):
     first_impact_t: Any
     margin: Any
     margin17: Any
+    saturated_ms: Any
     draws: Any
 
 
@@ -155,6 +158,7 @@ def summarize(scenario: Scenario, tunings: Tuning, params: Params, config: SimCo
         first_impact_t=out.first_impact_t,
         margin=out.margin,
         margin17=out.margin17,
+        saturated_ms=jnp.sum(jnp.any(log.saturated, axis=1)) * (1e3 * config.dt),
         draws=draws,
     )
 
@@ -359,8 +363,8 @@ def _shapes(plan: batching.Plan, n_tunings: int, n_draws: int):
 
     def shapes(i: int) -> dict[str, tuple]:
         r = plan.rows(i)
-        return {f: (r,) if f == "status" else (r, n_draws) if f == "draws" else (r, n_tunings)
-                for f in Summary._fields}
+        return {f: (r,) if f in ("status", "saturated_ms") else (r, n_draws) if f == "draws"
+                else (r, n_tunings) for f in Summary._fields}
 
     return shapes
 
@@ -411,6 +415,7 @@ def _table(grid_points: dict[str, np.ndarray], seeds: int, names: Sequence[str],
         "first_impact_t": np.where(blank, np.nan, s.first_impact_t.reshape(-1).astype(np.float64)),
         "margin": np.where(blank, np.nan, s.margin.reshape(-1).astype(np.float64)),
         "margin17": np.where(blank, np.nan, s.margin17.reshape(-1).astype(np.float64)),
+        "saturated_ms": np.where(blank, np.nan, rep(np.asarray(s.saturated_ms, np.float64))),
         "status": rep(np.asarray(STATUS_NAMES)[s.status]),
     }
     assert tuple(cols) == RESULT_COLUMNS

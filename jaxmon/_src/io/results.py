@@ -23,7 +23,7 @@ import numpy as np
 #: Columns of a sweep's results table, in CSV order.
 RESULT_COLUMNS = (
     "scenario", "alpha_deg", "x_imp", "beta_deg", "seed", "tuning", "verdict", "inst", "post",
-    "n_impacts", "first_impact_t", "margin", "margin17", "status",
+    "n_impacts", "first_impact_t", "margin", "margin17", "saturated_ms", "status",
 )
 #: Columns of the expected-vs-beta summary, in CSV order.
 EVB_COLUMNS = (

@@ -56,6 +56,11 @@ class Body:
         D: [n] joint dampings [Nms/rad].
         plate_mass: () the flat end effector's mass [kg], at the plate centre (a payload: add it).
         plate_inertia: () its inertia about the joint axis through the plate centre [kg m^2].
+        tau_max: [n] joint torque limits [Nm] (the Panda's 87 / 12 Nm): the commanded joint
+            torque is saturated there.
+        dtau_max: [n] torque-rate limits [Nm/s] (libfranka's 1000 Nm/s): each command moves at
+            most dtau_max * dt from the previous one. The limits act in the robot, so the closed
+            loop reads ``world.robot``'s; ``believed``'s are the software's copy (unused by it).
     """
 
     B: Any
@@ -63,6 +68,8 @@ class Body:
     D: Any
     plate_mass: Any
     plate_inertia: Any
+    tau_max: Any
+    dtau_max: Any
 
 
 @pytree_dataclass
@@ -257,6 +264,8 @@ def numpy_defaults(robot_name: str = "panda_planar") -> Params:
             D=a([joints[j]["D"] for j in names]),
             plate_mass=a(split["plate_mass"]),
             plate_inertia=a(split["plate_inertia"]),
+            tau_max=a([joints[j]["tau_max"] for j in names]),
+            dtau_max=a([joints[j]["dtau_max"] for j in names]),
         )
 
     c, k, m, t, z = d["control"], d["contact"], d["monitor"], d["task"], d["noise"]
@@ -379,6 +388,7 @@ def set_leaf(params: Params, name: str, value: Any) -> Params:
 _POSITIVE = (
     "believed.B", "believed.K", "believed.plate_mass", "believed.plate_inertia",
     "world.robot.B", "world.robot.K", "world.robot.plate_mass", "world.robot.plate_inertia",
+    "believed.tau_max", "believed.dtau_max", "world.robot.tau_max", "world.robot.dtau_max",
     "world.k_c", "world.delta0", "control.K_x", "task.speed", "task.t_d", "task.t_f",
     "monitor.K_O", "monitor.r_b", "control.t_interim",
 )  # fmt: skip
@@ -396,7 +406,7 @@ def validate(params: Params, n: int | None = None) -> None:
     shapes = {"control.K_x": (3,), "control.D_x": (3,)}
     for name, v in lv.items():
         a = np.asarray(v, float)
-        if name.endswith((".B", ".K", ".D")):
+        if name.endswith((".B", ".K", ".D", ".tau_max", ".dtau_max")):
             want = (n,) if n is not None else a.shape
             if a.ndim != 1 or a.shape != want:
                 raise ValueError(f"Params.{name} has shape {a.shape}; allowed: [n_joints]")

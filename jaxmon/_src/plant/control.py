@@ -227,4 +227,33 @@ def torque_control(
     return tau_cmd + ctl.k_T * (tau_cmd - tau_J) - ctl.k_S * dtau_J
 
 
-__all__ = ["Phase", "contact_wrench", "dead_zone", "impedance", "lies_flat", "torque_control"]
+def limit_torque(
+    tau_cmd: jax.Array, tau_last: jax.Array, tau_max: jax.Array, dtau_max: jax.Array, dt
+) -> tuple[jax.Array, jax.Array]:
+    """The Panda's limits on a commanded joint torque: libfranka's rate limit, then saturation.
+
+    ``tau = clip(tau_last + clip(tau_cmd - tau_last, -dtau_max dt, dtau_max dt), -tau_max,
+    tau_max)``: libfranka's ``limitRate`` (kMaxTorqueRate, one step of dt from the last command
+    sent) and the joint torque limits. Where no limit binds the command passes unchanged, bit
+    for bit (selects, not arithmetic).
+
+    Args:
+        tau_cmd: [n] the controller's command [Nm].
+        tau_last: [n] the command sent one step earlier (already limited) [Nm].
+        tau_max: [n] joint torque limits [Nm]; dtau_max: [n] torque-rate limits [Nm/s].
+        dt: the command period [s].
+
+    Returns:
+        (tau [n], limited [n] bool: a limit changed joint i's command).
+    """
+    step = dtau_max * dt
+    d = tau_cmd - tau_last
+    rated = jnp.where(d > step, tau_last + step, jnp.where(d < -step, tau_last - step, tau_cmd))
+    tau = jnp.where(rated > tau_max, tau_max, jnp.where(rated < -tau_max, -tau_max, rated))
+    return tau, tau != tau_cmd
+
+
+__all__ = [
+    "Phase", "contact_wrench", "dead_zone", "impedance", "lies_flat", "limit_torque",
+    "torque_control",
+]

@@ -32,7 +32,14 @@ from jaxmon._src.monitor.monitor import MonitorInput, MonitorOutput, run_monitor
 from jaxmon._src.monitor.observer import observer_init, observer_step
 from jaxmon._src.plant import rfj
 from jaxmon._src.plant.contact import surface_normal_xz
-from jaxmon._src.plant.control import Phase, contact_wrench, impedance, lies_flat, torque_control
+from jaxmon._src.plant.control import (
+    Phase,
+    contact_wrench,
+    impedance,
+    lies_flat,
+    limit_torque,
+    torque_control,
+)
 from jaxmon._src.plant.trajectory import Plan, plan, planar_chain, planar_ik, references
 from jaxmon._src.pytree import is_traced
 
@@ -52,6 +59,11 @@ class Log(NamedTuple):
         r: [T, n] momentum observer residual (eq. 6).
         q_d, qd_d: [T, n] post-impact joint reference (extended before t_d), eq. (14)'s qd_d.
         contact_force: [T, n_c] true corner normal forces.
+        tau_cmd: [T, n] the commanded joint torque handed to the joint torque loop (what
+            libfranka sends, its ``tau_J_d``; after the arm's limits with
+            ``SimConfig.arm_limits``) [Nm].
+        saturated: [T, n] bool, joint i's command at step k was beyond the arm's torque or
+            torque-rate limit (and limited, with ``SimConfig.arm_limits``).
         detected: [T] bool, the in-loop detector fired (eq. 9).
         post: [T] bool, the controller has left the ante-impact mode (interim or post).
         phase: [T] int, the controller mode (``jaxmon._src.plant.control.Phase``: ante, interim,
@@ -71,6 +83,8 @@ class Log(NamedTuple):
     q_d: jax.Array
     qd_d: jax.Array
     contact_force: jax.Array
+    tau_cmd: jax.Array
+    saturated: jax.Array
     detected: jax.Array
     post: jax.Array
     phase: jax.Array
@@ -103,6 +117,7 @@ class _Carry(NamedTuple):
     # [2] re-anchoring of the post-impact reference's (x, z), set in POST's first t_anchor
     x_shift: jax.Array
     t_post: jax.Array  # time the controller entered POST (inf before)
+    tau_last: jax.Array  # [n] the joint torque command sent one step earlier (limited)
 
 
 def believed_robot(robot: Robot, params: Params, config: SimConfig) -> Robot:
@@ -202,6 +217,7 @@ def closed_loop(scenario: Scenario, config: SimConfig, params: Params | None = N
     cc_model = planar.with_last_body(cc_static, robot.pp)  # believed
     cc_true = planar.with_last_body(cc_static, pparams.pp)  # world
     half_length = 0.5 * abs(cc_static.corners[-1][0] - cc_static.corners[0][0])
+    w_robot = params.world.robot  # the arm's own torque and torque-rate limits
 
     def closed_loop_step(c: _Carry, xs):
         tk, ax, av, aa, px, pv, pa, nz = xs
@@ -245,12 +261,19 @@ def closed_loop(scenario: Scenario, config: SimConfig, params: Params | None = N
         tau_cmd = impedance(
             ctl, terms, phase, (ax, av, aa), (px, pv, pa), (f_n, m_ext), B_theta, half_length
         )
+        # the arm's limits on the command (libfranka's rate limit, the joint torque limits):
+        # applied with config.arm_limits, else only marked where the command is beyond them
+        tau_lim, limited = limit_torque(
+            tau_cmd, c.tau_last, w_robot.tau_max, w_robot.dtau_max, config.dt
+        )
+        if config.arm_limits:
+            tau_cmd = tau_lim
         tau_act = torque_control(ctl, tau_cmd, tau_J, dtau_J)
         # 5. plant (and the contact forces at t_k)
         s_next, F_now = rfj.integrate(cc_true, pparams, s, tau_act, h, config.substeps)
-        out = (q_m, qd_m, th_m, tau_J, dtau_J, r, F_now, dout.impact, post, phase,
-               jnp.max(jnp.abs(s.qd)))
-        return _Carry(s_next, obs, det, phase, t_first, x_shift, t_post), out
+        out = (q_m, qd_m, th_m, tau_J, dtau_J, r, F_now, tau_cmd, limited, dout.impact, post,
+               phase, jnp.max(jnp.abs(s.qd)))
+        return _Carry(s_next, obs, det, phase, t_first, x_shift, t_post, tau_cmd), out
 
     def step(c: _Carry, xs):
         # the physics' fusion barriers (jaxmon._src.perf) take the scan's time t_k: runtime,
@@ -263,10 +286,12 @@ def closed_loop(scenario: Scenario, config: SimConfig, params: Params | None = N
     carry0 = _Carry(
         state0, observer_init(n, dtype), detector_init(n, dtype), jnp.zeros((), jnp.int32),
         jnp.asarray(jnp.inf, dtype), jnp.zeros(2, dtype), jnp.asarray(jnp.inf, dtype),
+        # at rest at q0 the previous command held the arm: the believed gravity torque
+        planar.gravity(robot.pp, q0),
     )
     xs = (t, refs.ante_x, refs.ante_v, refs.ante_a, refs.post_x, refs.post_v, refs.post_a, noise)
     _, outs = jax.lax.scan(step, carry0, xs)
-    q, qd, theta, tau_J, dtau_J, r, F, detected, post, phase, qd_max = outs
+    q, qd, theta, tau_J, dtau_J, r, F, tau_cmd, saturated, detected, post, phase, qd_max = outs
 
     alpha = jnp.asarray(scenario.alpha_deg, dtype)
     in_limits = jnp.all((refs.q_d >= robot.lower) & (refs.q_d <= robot.upper)) & jnp.all(
@@ -300,7 +325,8 @@ def closed_loop(scenario: Scenario, config: SimConfig, params: Params | None = N
     status = jnp.where(invalid, STATUS_INVALID, jnp.where(diverged, STATUS_DIVERGED, STATUS_OK))
     return Log(
         t=t, q=q, qd=qd, theta=theta, tau_J=tau_J, dtau_J=dtau_J, r=r, q_d=refs.q_d, qd_d=refs.qd_d,
-        contact_force=F, detected=detected, post=post, phase=phase,
+        contact_force=F, tau_cmd=tau_cmd, saturated=saturated, detected=detected, post=post,
+        phase=phase,
         t_d=jnp.asarray(params.task.t_d, dtype),
         q_d_impact=pl.q_imp, r_b=r_b, status=status.astype(jnp.int32), plan=pl,
     )
