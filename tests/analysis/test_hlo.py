@@ -30,6 +30,8 @@ import os
 import subprocess
 import sys
 
+import pytest
+
 #: today's counts (see the module docstring)
 STEP_FUSIONS = 125
 SUBSTEP_FUSIONS = 42
@@ -76,6 +78,7 @@ print(json.dumps(dict(
 """
 
 
+@pytest.mark.slow  # compiles and counts the closed loop's HLO (~8 s); .ci/run
 def test_fusions_per_closed_loop_step_do_not_grow():
     env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
     p = subprocess.run([sys.executable, "-c", CODE], capture_output=True, text=True, env=env,

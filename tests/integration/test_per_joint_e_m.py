@@ -306,6 +306,7 @@ def logs():
     return tune_mod.simulate_logs(GRID, config=CONFIG)
 
 
+@pytest.mark.slow  # two sweeps (~6 s); .ci/run
 def test_sweep_per_joint_equal_is_scalar_and_manifest_lists_it(tmp_path):
     tu = jm.tuning("fig7b")
     res = jm.sweep({"scalar": tu, "pj": tu.replace(e_m=[float(tu.e_m)] * N),

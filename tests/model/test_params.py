@@ -176,6 +176,7 @@ def test_reference_takes_the_same_params():
     assert np.max(np.abs(np.asarray(l0.q) - lj.q)) > 1e-4
 
 
+@pytest.mark.slow  # a reverse pass and a closed loop per leaf (~30 s); .ci/run
 def test_grad_every_leaf_matches_finite_differences():
     """jax.grad of the soft margin w.r.t. every float leaf of Params vs central differences
     (directional, along a fixed pattern for array leaves). noise.* only sets the levels of a
