@@ -14,14 +14,15 @@ the fresh draws that hold it exactly (100 % / 0 %). The narrowest held B is that
 with the fresh curve's ambiguous strip on each side: the betas strictly between its 100 % range
 and the beta from which it stays at 0 %, times the beta step.
 
-    python experiments/robust_tuning.py [--grid FILE.toml|small] [--seeds 6] [--scales 0,0.5,1,2]
+    python experiments/robust_tuning.py [--grid FILE.toml|small] [--seeds 12] [--scales 0,0.5,1,2]
         [--quantile 1] [--tolerance 2] [--out out/robust_tuning] [--full-search]
 
-Defaults: alpha 60 / 90 / 120 deg x x_imp 0.3 m x beta -10 .. 10 step 1 (63 points), 6 draws tuned
-on + 6 fresh per scale, a reduced search (a 1, 18, 50; m_max 1, 5, 15; m_c 0, 2, 15, 30; xi 0.05,
+Defaults: alpha 60 / 90 / 120 deg x x_imp 0.3 m x beta -10 .. 10 step 1 (63 points), 12 draws tuned
+on + 12 fresh per scale, a reduced search (a 1, 18, 50; m_max 1, 5, 15; m_c 0, 2, 15, 30; xi 0.05,
 0.1: 72 candidates, holding the nominal tuner's optima for bands 0, 2, 4); ``--full-search``
-takes the tuner's default 3500. About 5-10 min on 2 shared cores (4 scales x 2 x 378 simulated
-scenarios, one compilation of the closed loop per scale). Writes ``robust_tuning.csv`` (one row
+takes the tuner's default 3500. About 1 min on 2 cores (4 scales x 2 x 756 simulated
+scenarios, one compilation of the closed loop per scale; with 6 draws a side the narrowest
+band moves by a band or so between runs of other seeds). Writes ``robust_tuning.csv`` (one row
 per scale and band tried; ``narrowest`` marks the answer) and ``robust_tuning.png``; prints the
 table.
 """
@@ -131,7 +132,7 @@ def figure(rows: list[dict], scales: list[float], title: str, beta_max: float):
     ax2.set_ylabel("Expected on the fresh draws [%]")
     ax2.set_ylim(-3, 103)
     ax2.grid(True, lw=0.3, alpha=0.6)
-    ax2.legend(loc="center right", fontsize=6, frameon=False)
+    ax2.legend(loc="center left", bbox_to_anchor=(1.02, 0.5), fontsize=6, frameon=False)
     top = beta_max + 0.5
     labeled: set[str] = set()
     for y, s in enumerate(scales):
@@ -156,6 +157,7 @@ def figure(rows: list[dict], scales: list[float], title: str, beta_max: float):
         bar(zp, top, "#d9d9d9", "0 % Expected")
         ax.text(top + 0.3, y, f"B = {b:g}", va="center", fontsize=8)
     ax.set_yticks(range(len(scales)), [f"x {s:g}" for s in scales])
+    ax.set_ylim(-0.6, len(scales) - 0.4)
     ax.set_ylabel("default uncertainty scaled")
     ax.set_xlabel(r"$\beta$ [deg] (fresh draws)")
     ax.set_xlim(-top, top + 2.5)
@@ -174,8 +176,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--grid", default=None,
                    help="small, paper or a grid TOML file (default: alpha 60/90/120, x_imp 0.3, "
                         "beta -10..10 step 1)")
-    p.add_argument("--seeds", type=int, default=6,
-                   help="draws tuned on, and fresh ones (default 6)")
+    p.add_argument("--seeds", type=int, default=12,
+                   help="draws tuned on, and fresh ones (default 12)")
     p.add_argument("--quantile", type=float, default=1.0, help="the tuner's --quantile (default 1)")
     p.add_argument("--tolerance", type=float, default=2.0,
                    help="T [%%]: held on the fresh draws if >= 100 - T %% Expected inside and <= T "
@@ -244,9 +246,11 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{s:>6g} {'none':>12}   (tried B = {tried or '-'})")
             continue
         r = sel[0]
+        lo, hi = r["fresh_always_lo_deg"], r["fresh_always_hi_deg"]
+        always = "none" if math.isnan(lo) else f"{lo:g} .. {hi:g}"
         print(f"{s:>6g} {r['band_deg']:>12g} {r['fresh_in_band_percent']:>13.1f}% "
               f"{r['fresh_out_percent']:>14.1f}% "
-              f"{r['fresh_always_lo_deg']:>6g} .. {r['fresh_always_hi_deg']:<4g} "
+              f"{always:>13} "
               f"{r['fresh_zero_from_neg_deg']:>5g} / {r['fresh_zero_from_pos_deg']:<5g} "
               f"{r['fresh_strip_neg_deg']:>7g} / {r['fresh_strip_pos_deg']:<6g} "
               f"{r['strict_fresh_draws']:>3d}/{args.seeds}")
