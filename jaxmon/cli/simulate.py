@@ -69,6 +69,13 @@ def register(parser: argparse.ArgumentParser) -> None:
         "command (jm.SimConfig(arm_limits=True))",
     )
     parser.add_argument(
+        "--substeps",
+        type=int,
+        metavar="N",
+        help="plant steps per 1 ms control step (default 10 from models/closed_loop.toml; "
+        "with friction 40: docs/fidelity.md)",
+    )
+    parser.add_argument(
         "--json",
         action="store_true",
         help="print one JSON object (scenario, status, verdict, times, margin ...) instead of text",
@@ -93,6 +100,8 @@ def _check_args(args: argparse.Namespace) -> None:
         raise UsageError(f"--alpha = {args.alpha:g}; allowed: 0 < alpha < 180 (deg)")
     if args.seed < 0:
         raise UsageError(f"--seed = {args.seed}; allowed: an integer >= 0")
+    if args.substeps is not None and args.substeps < 1:
+        raise UsageError(f"--substeps = {args.substeps}; allowed: an integer >= 1")
     if args.log is not None and args.log.suffix.lower() != ".csv":
         raise UsageError(f"--log {str(args.log)!r}: the file name must end in .csv")
 
@@ -110,6 +119,8 @@ def run(args: argparse.Namespace) -> int:
     _check_args(args)
     tuning = _tuning(jm, args.tuning)
     config = jm.SimConfig(arm_limits=args.arm_limits)
+    if args.substeps is not None:
+        config = config.replace(substeps=args.substeps)
     params = params_from_args(args, config)
     scenario = jm.Scenario(
         alpha_deg=args.alpha, x_imp=args.x_imp, beta_deg=args.beta, seed=args.seed

@@ -72,6 +72,9 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=float, metavar="S",
                         help="simulated time per scenario [s] "
                              "(default from models/closed_loop.toml)")
+    parser.add_argument("--substeps", type=int, metavar="N",
+                        help="plant steps per 1 ms control step (default 10 from "
+                             "models/closed_loop.toml; with friction 40: docs/fidelity.md)")
     parser.add_argument("--cpu-devices", type=int, metavar="N",
                         help="split the CPU into N XLA devices to shard over (default: 1 per core "
                              "when no accelerator is used; results are the same for any N)")
@@ -149,7 +152,11 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     dist = distributed_args(args)
+    if args.substeps is not None and not args.substeps >= 1:
+        raise UsageError(f"--substeps {args.substeps}; allowed: an integer >= 1")
     config = SimConfig(dtype=args.dtype, arm_limits=args.arm_limits)
+    if args.substeps is not None:
+        config = config.replace(substeps=args.substeps)
     out = args.out or (
         f"out/sweep-{grid.name if grid.name in GRID_NAMES else pathlib.Path(grid.name).stem}")
     try:

@@ -17,10 +17,12 @@ velocity-product terms),
     C qd + g = sum_i m_i Jc_i^T (a_c,i + (0, g)),      a_c,i = d(Jc_i)/dt qd
              = -sum_{j < i} omega_j^2 Rot(psi_j) l_j - omega_i^2 Rot(psi_i) d_i.
 
-Contact (frictionless Hunt-Crossley, as ``jaxmon._src.plant.contact`` documents it): penetration
-delta = -(P - S) . n of a corner P below the plane through S with unit normal n, rate
-ddelta = -J_N qd, and F = k_c s^(3/2) max(0, 1 + c_hc ddelta) with the softplus gap
-s = delta0 log(1 + exp(delta / delta0)).
+Contact (Hunt-Crossley with regularised Coulomb friction, as ``jaxmon._src.plant.contact``
+documents it): penetration delta = -(P - S) . n of a corner P below the plane through S with
+unit normal n, rate ddelta = -J_N qd, and F = k_c s^(3/2) max(0, 1 + c_hc ddelta) with the
+softplus gap s = delta0 log(1 + exp(delta / delta0)); the corner's velocity along the surface's
+in-plane direction t = (n_z, -n_x) is v_t = J_T qd, its friction force
+F_t = -mu F v_t / sqrt(v_t^2 + v_s^2), and tau_ext = sum_c J_N,c^T F_c + J_T,c^T F_t,c.
 
 The plant, eq. (1): M qdd + C qd + g = tau_J + D (thd - qd) + tau_ext,
 B thdd = tau_act - tau_J - D (thd - qd), tau_J = K (theta - q), one semi-implicit Euler step:
@@ -41,6 +43,7 @@ __all__ = [
     "PlanarChain",
     "PlantParams",
     "contact_forces",
+    "contact_torques",
     "integrate",
     "planar_chain",
     "planar_dynamics",
@@ -367,6 +370,8 @@ class PlantParams:
         B, K, D: [n] motor inertia, joint stiffness (model error included), joint damping.
         surf: (x, z) a point of the surface; normal: (n_x, n_z) its upward unit normal.
         k_c, c_hc, delta0: Hunt-Crossley stiffness, damping and softplus width.
+        mu, v_stick: Coulomb friction coefficient and the friction law's regularisation speed
+            [m/s].
     """
 
     B: tuple
@@ -377,6 +382,8 @@ class PlantParams:
     k_c: float
     c_hc: float
     delta0: float
+    mu: float = 0.0
+    v_stick: float = 0.01
 
 
 def _softplus_gap(delta: float, delta0: float) -> float:
@@ -393,7 +400,7 @@ def _hunt_crossley(delta: float, ddelta: float, p: PlantParams) -> float:
 
 
 def _contact(ch: PlanarChain, p: PlantParams, cs: list, sn: list, o: list, qd) -> tuple:
-    """Corner forces F [n_c] and tau_ext = sum_c J_N,c^T F_c [n]."""
+    """Corner normal forces F [n_c] and tau_ext = sum_c J_N,c^T F_c + J_T,c^T F_t,c [n]."""
     n = ch.n
     nx, nz = p.normal
     sx, sz = p.surf
@@ -409,8 +416,13 @@ def _contact(ch: PlanarChain, p: PlantParams, cs: list, sn: list, o: list, qd) -
         ddelta = -sum(a * b for a, b in zip(JN, qd))
         f = _hunt_crossley(delta, ddelta, p)
         F.append(f)
+        # along t = (n_z, -n_x): t . (s_j perp(P - o_j)) = -s_j (P - o_j) . n
+        JT = [-ch.s[j] * ((Px - o[j][0]) * nx + (Pz - o[j][1]) * nz) for j in range(n)]
+        v_t = sum(a * b for a, b in zip(JT, qd))
+        f_t = -p.mu * f * v_t / math.sqrt(v_t * v_t + p.v_stick * p.v_stick)
         for j in range(n):
             tau[j] += JN[j] * f
+            tau[j] += JT[j] * f_t
     return F, tau
 
 
@@ -418,6 +430,12 @@ def contact_forces(ch: PlanarChain, p: PlantParams, q, qd) -> list:
     """Corner normal forces [n_c] at the state (q, qd)."""
     _, cs, sn = _angles(ch, q)
     return _contact(ch, p, cs, sn, _origins(ch, cs, sn), qd)[0]
+
+
+def contact_torques(ch: PlanarChain, p: PlantParams, q, qd) -> list:
+    """The contact's joint torques tau_ext [n] at the state (q, qd): normal and friction."""
+    _, cs, sn = _angles(ch, q)
+    return _contact(ch, p, cs, sn, _origins(ch, cs, sn), qd)[1]
 
 
 def integrate(

@@ -181,6 +181,8 @@ def _read_defaults() -> dict:
         "k_c": float(k["k_c"]),
         "c_hc": float(k["c_hc"]),
         "delta0": float(k["delta0"]),
+        "mu": float(k["mu"]),
+        "v_stick": float(k["v_stick"]),
         "K_O": float(m["K_O"]),
         "r_b": float(m["r_b"]),
         "noise_q": float(z["q"]),
@@ -231,6 +233,8 @@ class SimConfig:
     k_c: float = _D["k_c"]
     c_hc: float = _D["c_hc"]
     delta0: float = _D["delta0"]
+    mu: float = _D["mu"]
+    v_stick: float = _D["v_stick"]
     K_O: float = _D["K_O"]
     r_b: float = _D["r_b"]
     noise_q: float = _D["noise_q"]
@@ -316,7 +320,8 @@ _PARAM_FIELDS = {
     **{f: f"task.{f}" for f in ("x_origin", "z_imp", "speed", "t_d", "t_f", "approach",
                                 "post_slide")},
     **{f: f"control.{f}" for f in ("K_x", "D_x", "f_press", "k_T", "k_S", *_MODE_CONSTANTS)},
-    "k_c": "world.k_c", "c_hc": "world.c_hc", "delta0": "world.delta0",
+    "k_c": "world.k_c", "c_hc": "world.c_hc", "delta0": "world.delta0", "mu": "world.mu",
+    "v_stick": "world.v_stick",
     "K_O": "monitor.K_O", "r_b": "monitor.r_b",
     "noise_q": "noise.q", "noise_qd": "noise.qd", "noise_tau": "noise.tau_J",
 }  # fmt: skip
@@ -525,6 +530,8 @@ def _plant_params(robot, sc: Scenario, cfg: SimConfig, surface_dz: float = 0.0) 
         k_c=cfg.k_c * sc.k_contact_scale,
         c_hc=cfg.c_hc,
         delta0=cfg.delta0,
+        mu=cfg.mu,
+        v_stick=cfg.v_stick,
     )
 
 

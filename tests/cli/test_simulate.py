@@ -151,6 +151,9 @@ def test_tuning_file_noise_and_seed(tmp_path, capsys):
         (["--seed", "-1"], "--seed"),
         (["--log", "out.txt"], ".csv"),
         (["--alpha", "ninety"], "invalid float"),
+        (["--substeps", "0"], "--substeps = 0; allowed: an integer >= 1"),
+        (["--param", "world.mu=-0.1"], "Params.world.mu = -0.1; allowed: >= 0"),
+        (["--param", "world.v_stick=0"], "Params.world.v_stick = 0.0; allowed: > 0"),
     ],
 )
 def test_bad_input_one_line_exit_2(argv, needle, capsys, tmp_path, monkeypatch):

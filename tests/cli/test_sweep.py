@@ -58,6 +58,8 @@ def files(tmp_path_factory):
         (["sweep", "--param", "control.f_press"], "--param 'control.f_press'; allowed: NAME=VALUE"),
         (["sweep", "--param", "world.robot.K[0]=-5"], "allowed: > 0"),
         (["sweep", "--param", "control.f_press=abc"], "'abc' is not a number"),
+        (["sweep", "--substeps", "0"], "--substeps 0; allowed: an integer >= 1"),
+        (["sweep", "--param", "world.mu=-1"], "Params.world.mu = -1.0; allowed: >= 0"),
     ],
 )
 def test_bad_input_one_line_exit_2(argv, match, capsys):

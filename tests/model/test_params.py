@@ -211,3 +211,24 @@ def test_grad_every_leaf_matches_finite_differences():
     assert nonzero >= 15  # the margin does depend on most physical numbers
 
 
+
+
+@pytest.mark.slow  # a reverse pass and 4 closed loops (~25 s); .ci/run
+def test_grad_wrt_friction_matches_finite_differences():
+    """d mu / d world.mu and d world.v_stick with friction acting (mu = 0.2): jax.grad of the
+    soft margin vs central differences; the margin does depend on both."""
+    tu = jm.tuning("fig7b")
+    cfg = jm.SimConfig(checkpoint=True, duration=0.4)
+    sc = jm.Scenario(alpha_deg=90.0, x_imp=0.3, beta_deg=-1.0).as_arrays()
+    T = 0.02
+    p0 = set_leaf(set_leaf(jm.default_params(cfg), "task.t_d", 0.2503), "task.t_f", 0.6003)
+    p0 = set_leaf(p0, "world.mu", 0.2)
+    f = jax.jit(lambda p: jm.margin(tu, sc, T, cfg, params=p, max_window=15))
+    g = leaves(jax.jit(jax.grad(lambda p: jm.margin(tu, sc, T, cfg, params=p, max_window=15)))(p0))
+    for name in ("world.mu", "world.v_stick"):
+        v = float(np.asarray(leaves(p0)[name]))
+        h = 1e-6 * v
+        fd = float(f(set_leaf(p0, name, v + h)) - f(set_leaf(p0, name, v - h))) / (2 * h)
+        ad = float(g[name])
+        np.testing.assert_allclose(ad * v, fd * v, rtol=2e-3, atol=2e-6, err_msg=name)
+        assert abs(ad * v) > 1e-3, (name, ad)

@@ -13,7 +13,11 @@ Independent references:
   rebounds slower than 1/c_hc whatever its speed, at the speed v1 of the exact relation
   c v0 - ln(1 + c v0) = -c v1 - ln(1 - c v1); integrated here with a small NumPy RK4 on the
   JAX force, to 1e-3 relative (the softplus tail and the integrator are far below that);
-- ``jax.grad`` against central finite differences and the hand derivative, to 1e-6 relative.
+- ``jax.grad`` against central finite differences and the hand derivative, to 1e-6 relative;
+- friction: the regularised Coulomb law against its hand formula (1e-14), its bounds and limits
+  (|F_t| <= mu F, -> mu F against the slip, slope mu F / v_stick at stick), and the friction
+  torques of the planar Panda J_T^T F_t built here from ``jm.corner_jacobians`` (the 3-D robot
+  functions) and against ``jaxmon.reference.plant.contact_torques`` (NumPy), to 1e-10.
 """
 
 import math
@@ -25,8 +29,9 @@ import pytest
 
 import jaxmon as jm
 from jaxmon import reference as ref
-from jaxmon._src.plant.contact import hunt_crossley, softplus_gap, surface_normal_xz
-from jaxmon.reference.plant import PlantParams, contact_forces
+from jaxmon._src.plant import rfj
+from jaxmon._src.plant.contact import friction, hunt_crossley, softplus_gap, surface_normal_xz
+from jaxmon.reference.plant import PlantParams, contact_forces, contact_torques
 
 _P = jm.default_params().world
 K_C, C_HC, DELTA0 = float(_P.k_c), float(_P.c_hc), float(_P.delta0)
@@ -163,3 +168,53 @@ def test_gradients_match_finite_differences_and_hand_derivative(delta):
 def test_gradient_finite_where_the_gap_underflows():
     g = jax.grad(lambda a: hunt_crossley(a, 0.0, K_C, C_HC, DELTA0))(jnp.asarray(-1.0))
     assert np.isfinite(float(g)) and float(g) == 0.0
+
+
+def test_friction_law_hand_formula_bounds_and_limits():
+    mu, vs, fn = 0.4, 0.01, 50.0
+    v = np.array([-1.0, -0.05, -0.01, -1e-4, 0.0, 1e-4, 0.01, 0.05, 1.0])
+    F = np.asarray(jax.jit(friction)(v, fn, mu, vs))
+    np.testing.assert_allclose(F, -mu * fn * v / np.sqrt(v**2 + vs**2), rtol=1e-14, atol=0)
+    assert np.all(np.abs(F) <= mu * fn)  # never beyond Coulomb's cone
+    assert np.all(np.sign(F) == -np.sign(v))  # always against the slip (0 at v = 0)
+    assert abs(F[-1]) == pytest.approx(mu * fn, rel=1e-4)  # sliding at 1 m/s: mu F_n
+    # at stick: a viscous slope mu F_n / v_stick, with finite derivatives everywhere
+    slope = jax.grad(lambda x: friction(x, fn, mu, vs))(0.0)
+    assert float(slope) == pytest.approx(-mu * fn / vs, rel=1e-14)
+    assert float(friction(0.3, fn, 0.0, vs)) == 0.0  # mu = 0: exactly frictionless
+
+
+@pytest.mark.parametrize("beta", [0.0, 0.08])
+def test_friction_torques_match_jacobians_and_reference(planar, beta):
+    """tau_ext with friction = sum_c J_N,c^T F_c + J_T,c^T F_t,c at a pose of the planar Panda,
+    the Jacobians from the 3-D robot functions; and the NumPy reference's torques."""
+    mu, vs = 0.4, 0.01
+    q = np.array([0.3, -1.8, 1.9])
+    qd = np.array([0.2, -0.4, 0.3])
+    n = np.asarray(surface_normal_xz(jnp.asarray(beta)))
+    t = np.array([n[1], -n[0]])
+    P = np.asarray(jm.corner_positions(planar, jnp.asarray(q)))[:, [0, 2]]
+    J = np.asarray(jm.corner_jacobians(planar, jnp.asarray(q)))[:, [0, 2], :]
+    surf = P[0] + 1e-3 * n
+    delta = -(P - surf) @ n
+    JN, JT = np.einsum("d,cdn->cn", n, J), np.einsum("d,cdn->cn", t, J)
+    F = np.asarray(hc(delta, -(JN @ qd)))
+    vt = JT @ qd
+    Ft = -mu * F * vt / np.sqrt(vt**2 + vs**2)
+    hand = JN.T @ F + JT.T @ Ft
+    assert F[0] > 10.0 and abs(Ft[0]) > 1.0  # corner 0 presses and slides
+
+    p = rfj.PlantParams(planar.pp, *(jnp.zeros(3),) * 3, jnp.asarray(surf), jnp.asarray(n),
+                        jnp.asarray(K_C), jnp.asarray(C_HC), DELTA0, jnp.asarray(mu),
+                        jnp.asarray(vs))  # fmt: skip
+    F_jax, tau = rfj.contact(p, jnp.asarray(q), jnp.asarray(qd))
+    np.testing.assert_allclose(F_jax, F, rtol=1e-10, atol=1e-300)
+    np.testing.assert_allclose(tau, hand, rtol=1e-10, atol=1e-10)
+    ch = ref.planar_chain(ref.load_robot("panda_planar", "flat"))
+    z = (0.0, 0.0, 0.0)
+    rp = PlantParams(z, z, z, tuple(surf), tuple(n), K_C, C_HC, DELTA0, mu, vs)
+    np.testing.assert_allclose(contact_torques(ch, rp, q.tolist(), qd.tolist()), hand,
+                               rtol=1e-10, atol=1e-10)
+    # mu = 0: the frictionless torques, exactly
+    _, tau0 = rfj.contact(p._replace(mu=jnp.asarray(0.0)), jnp.asarray(q), jnp.asarray(qd))
+    np.testing.assert_allclose(tau0, JN.T @ F, rtol=1e-10, atol=1e-10)

@@ -43,8 +43,9 @@ def test_integrate_matches_array_step_and_reference(planar):
     cc = planar_mod.chain_consts(planar.pp)
     ch = ref_plant.planar_chain(ref.load_robot("panda_planar"))
     tau = jnp.array([3.0, -1.0, 0.5])
-    for beta in (0.0, 4.0):
+    for beta, mu in ((0.0, 0.0), (4.0, 0.0), (4.0, 0.5)):  # frictionless, then with friction
         p, s = _setup(planar, beta)  # the corners start 1e-4 rad off the surface: contact forces
+        p = p._replace(mu=jnp.asarray(mu))
         F0, _ = rfj.contact(p, s.q, s.qd, planar_mod.kinematics(p.pp, s.q))
         arr = s
         for _ in range(30):
@@ -56,7 +57,8 @@ def test_integrate_matches_array_step_and_reference(planar):
         # the independent NumPy reference (its own planar model, Hunt-Crossley law and solve)
         f = lambda v: tuple(np.asarray(v, float).tolist())  # noqa: E731
         rp = ref_plant.PlantParams(f(p.B), f(p.K), f(p.D), f(p.surf_point), f(p.normal),
-                                   float(p.k_c), float(p.c_hc), float(p.delta0))  # fmt: skip
+                                   float(p.k_c), float(p.c_hc), float(p.delta0), float(p.mu),
+                                   float(p.v_stick))  # fmt: skip
         x = tuple(list(f(v)) for v in s)
         np.testing.assert_allclose(F, ref_plant.contact_forces(ch, rp, x[0], x[1]), rtol=1e-10,
                                    atol=1e-9)  # fmt: skip

@@ -142,6 +142,29 @@ def test_arm_limits_agree_with_jax():
         assert np.all(np.abs(R.tau_cmd) <= np.array([87.0, 87.0, 12.0]) * (1 + 1e-12))
 
 
+def test_friction_agrees_with_jax():
+    """With friction (``world.mu`` 0.4) both closed loops agree to RTOL, with the same detected
+    steps and verdicts; and friction does act: the post-impact slide is slower than without."""
+    params = jm.set_leaf(jm.default_params(CFG), "world.mu", 0.4)
+    for a, x, b in [(90.0, 0.3, 2.0), (60.0, 0.3, -4.0)]:
+        sc = jm.Scenario(alpha_deg=a, x_imp=x, beta_deg=b)
+        J = jax.tree_util.tree_map(np.asarray, jm.simulate(sc, CFG, params))
+        R = ref.simulate({"alpha_deg": a, "x_imp": x, "beta_deg": b}, CFG, params)
+        assert R.status == int(J.status) == STATUS_OK
+        errs = {f: rel_err(getattr(R, f), getattr(J, f)) for f in FIELDS}
+        bad = {f: e for f, e in errs.items() if not e <= RTOL}
+        assert not bad, ((a, x, b), bad)
+        np.testing.assert_array_equal(R.detected, J.detected)
+        assert R.detected.any()
+        for name in TUNINGS:
+            jv = jm.classify(jm.tuning(name), J).verdict
+            assert int(ref.classify(name, R).verdict) == int(jv), ((a, x, b), name)
+        J0 = jax.tree_util.tree_map(np.asarray, jm.simulate(sc, CFG))
+        post = J.phase == int(ref.Phase.POST)
+        lag = np.abs(J.qd - J.qd_d)[post].max(), np.abs(J0.qd - J0.qd_d)[post].max()
+        assert lag[0] > 2 * lag[1], ((a, x, b), lag)  # the frictionless reference misses more
+
+
 @pytest.mark.parametrize("name", TUNINGS)
 def test_verdicts_agree_with_jax(jax_batch, ref_logs, name):
     out = jax_batch[1][name]

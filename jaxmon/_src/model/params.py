@@ -83,6 +83,10 @@ class World:
         delta0: softplus width of the smoothed penetration [m].
         surface_dz: true surface height minus the planned one [m] (adds to
             ``Scenario.z_offset``).
+        mu: Coulomb friction coefficient of the plate's corners on the surface [1] (0:
+            frictionless, the paper's simulation).
+        v_stick: regularisation speed of the friction law [m/s]
+            (``jaxmon._src.plant.contact.friction``).
     """
 
     robot: Body
@@ -90,6 +94,8 @@ class World:
     c_hc: Any
     delta0: Any
     surface_dz: Any
+    mu: Any
+    v_stick: Any
 
 
 @pytree_dataclass
@@ -274,7 +280,7 @@ def numpy_defaults(robot_name: str = "panda_planar") -> Params:
         believed=body(),
         world=World(
             robot=body(), k_c=a(k["k_c"]), c_hc=a(k["c_hc"]), delta0=a(k["delta0"]),
-            surface_dz=a(surface.get("dz", 0.0)),
+            surface_dz=a(surface.get("dz", 0.0)), mu=a(k["mu"]), v_stick=a(k["v_stick"]),
         ),
         control=Control(**{f.name: a(c[f.name]) for f in dataclasses.fields(Control)}),
         monitor=Monitor(K_O=a(m["K_O"]), r_b=a(m["r_b"])),
@@ -389,13 +395,13 @@ _POSITIVE = (
     "believed.B", "believed.K", "believed.plate_mass", "believed.plate_inertia",
     "world.robot.B", "world.robot.K", "world.robot.plate_mass", "world.robot.plate_inertia",
     "believed.tau_max", "believed.dtau_max", "world.robot.tau_max", "world.robot.dtau_max",
-    "world.k_c", "world.delta0", "control.K_x", "task.speed", "task.t_d", "task.t_f",
-    "monitor.K_O", "monitor.r_b", "control.t_interim",
+    "world.k_c", "world.delta0", "world.v_stick", "control.K_x", "task.speed", "task.t_d",
+    "task.t_f", "monitor.K_O", "monitor.r_b", "control.t_interim",
 )  # fmt: skip
 #: leaves that must be >= 0
 _NONNEG = (
-    "believed.D", "world.robot.D", "world.c_hc", "control.D_x", "control.f_press", "control.k_T",
-    "control.t_interim_min", "control.D_int", "control.rho_flat", "control.f_flat",
+    "believed.D", "world.robot.D", "world.c_hc", "world.mu", "control.D_x", "control.f_press",
+    "control.k_T", "control.t_interim_min", "control.D_int", "control.rho_flat", "control.f_flat",
     "control.D_phi_free", "task.approach", "noise.q", "noise.qd", "noise.tau_J",
 )  # fmt: skip
 

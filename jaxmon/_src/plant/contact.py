@@ -1,4 +1,4 @@
-"""Frictionless Hunt-Crossley contact of the plate's corners with an inclined plane.
+"""Hunt-Crossley contact of the plate's corners with an inclined plane, with Coulomb friction.
 
 Normal force of corner i with penetration delta_i = -(p_i - P_s) . n and its rate ddelta_i:
 
@@ -11,7 +11,20 @@ its gradients exist everywhere (the paper's "exponentially extended" Hunt-Crossl
 [36] was not available to us: this is our own smooth extension). s^(3/2) is written with a safe
 square root (double ``where``) so that reverse-mode gradients are finite when s underflows to 0.
 The clamp max(0, .) removes the sticky (pulling) force of the damping term during fast separation.
-Contact torques: tau_ext = sum_i J_i^T n F_i (eq. 1).
+
+Friction, tangential force of corner i with tangential speed v_t,i (regularised Coulomb):
+
+    F_t,i = -mu F_i v_t,i / sqrt(v_t,i^2 + v_s^2).
+
+|F_t| <= mu F_i always, -> mu F_i against the slip for |v_t| >> v_s, and a viscous
+-(mu F_i / v_s) v_t near v_t = 0: the law is smooth (every derivative exists, needed for the
+margin's gradients), has no stick state to switch, and a sticking corner creeps at a speed of
+order v_s instead of staying put. Its stiffest part is the viscous slope mu F / v_s, which the
+explicit plant step must resolve: ``models/closed_loop.toml [contact]`` says where v_s comes from
+and which step it needs. With mu = 0 the force is exactly 0 and the plant the frictionless one.
+
+Contact torques: tau_ext = sum_i J_N,i^T F_i + J_T,i^T F_t,i (eq. 1), J_N,i = n^T J_i,
+J_T,i = t^T J_i with the in-plane tangent t.
 """
 
 from __future__ import annotations
@@ -40,3 +53,14 @@ def hunt_crossley(delta: jax.Array, ddelta: jax.Array, k_c, c_hc, delta0: float)
 def surface_normal_xz(beta: jax.Array) -> jax.Array:
     """Unit normal (x, z) of the plane of inclination ``beta`` (rad), pointing up."""
     return jnp.stack([-jnp.sin(beta), jnp.cos(beta)])
+
+
+def friction(v_t: jax.Array, f_n: jax.Array, mu, v_stick) -> jax.Array:
+    """Regularised Coulomb friction F_t = -mu f_n v_t / sqrt(v_t^2 + v_stick^2) [N].
+
+    Args:
+        v_t: tangential speed of the contact point [m/s].
+        f_n: its normal force (>= 0) [N].
+        mu: friction coefficient; v_stick: regularisation speed (> 0) [m/s].
+    """
+    return -mu * f_n * v_t * jax.lax.rsqrt(v_t * v_t + v_stick * v_stick)

@@ -26,7 +26,7 @@ import jax.numpy as jnp
 
 from jaxmon._src import perf
 from jaxmon._src.model import planar
-from jaxmon._src.plant.contact import hunt_crossley
+from jaxmon._src.plant.contact import friction, hunt_crossley
 
 
 class PlantState(NamedTuple):
@@ -44,6 +44,8 @@ class PlantParams(NamedTuple):
     Attributes:
         pp: planar chain constants; B, K, D: [n]; surf_point: [2] a point of the surface (x, z);
         normal: [2] its unit normal; k_c, c_hc: Hunt-Crossley constants; delta0: softplus width.
+        mu: Coulomb friction coefficient [1] (0: frictionless); v_stick: the regularisation
+            speed of the friction law [m/s] (``jaxmon._src.plant.contact.friction``).
     """
 
     pp: planar.PlanarParams
@@ -55,6 +57,8 @@ class PlantParams(NamedTuple):
     k_c: jax.Array
     c_hc: jax.Array
     delta0: float
+    mu: jax.Array | float = 0.0
+    v_stick: jax.Array | float = 0.01
 
 
 def spd_solve_list(A: list, b: list) -> list:
@@ -85,7 +89,8 @@ def spd_solve(A: jax.Array, b: jax.Array) -> jax.Array:
 
 
 def _contact(c, p: PlantParams, kin: planar.Chain, qd: list):
-    """Corner normal forces [n_c] and contact torques tau_ext = sum_i J_i^T n F_i [n] (lists)."""
+    """Corner normal forces [n_c] and contact torques [n] (lists):
+    tau_ext = sum_i J_N,i^T F_i + J_T,i^T F_t,i (normal Hunt-Crossley, tangential friction)."""
     n = len(c.mass)
     o = kin.o
     nx, nz = p.normal[0], p.normal[1]
@@ -100,8 +105,13 @@ def _contact(c, p: PlantParams, kin: planar.Chain, qd: list):
         ddelta = -sum(JN[j] * qd[j] for j in range(n))
         F = hunt_crossley(delta, ddelta, p.k_c, p.c_hc, p.delta0)
         forces.append(F)
+        # the tangent t = (n_z, -n_x) (along the surface, uphill for beta > 0):
+        # t . (s_j perp(P - o_j)) = -s_j (P - o_j) . n
+        JT = [-c.s[j] * ((P[0] - o[j][0]) * nx + (P[1] - o[j][1]) * nz) for j in range(n)]
+        F_t = friction(sum(JT[j] * qd[j] for j in range(n)), F, p.mu, p.v_stick)
         for j in range(n):
             tau_ext[j] = tau_ext[j] + JN[j] * F
+            tau_ext[j] = tau_ext[j] + JT[j] * F_t  # exactly + 0 when mu = 0
     return forces, tau_ext
 
 

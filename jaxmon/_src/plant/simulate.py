@@ -131,8 +131,9 @@ def plant_params(
     robot: Robot, scenario: Scenario, config: SimConfig, params: Params | None = None
 ) -> rfj.PlantParams:
     """The TRUE plant of a scenario (``params.world``): the world's B, K (times the scenario's
-    K_scale), D and plate, its contact constants (k_c times k_contact_scale), the surface through
-    the desired impact point with inclination beta, raised by surface_dz + z_offset."""
+    K_scale), D and plate, its contact constants (k_c times k_contact_scale; friction mu,
+    v_stick), the surface through the desired impact point with inclination beta, raised by
+    surface_dz + z_offset."""
     params = resolve(params, config)
     w = params.world
     dt = config.jdtype
@@ -151,6 +152,8 @@ def plant_params(
         k_c=w.k_c * jnp.asarray(scenario.k_contact_scale, dt),
         c_hc=jnp.asarray(w.c_hc, dt),
         delta0=w.delta0,
+        mu=w.mu,
+        v_stick=w.v_stick,
     )
 
 
