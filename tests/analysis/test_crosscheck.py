@@ -61,6 +61,11 @@ def test_mujoco_c_quantities_inside_tolerance(tilted):
     (rfj6,) = [r for q, r in by.items()
                if q.startswith("rfj qd_j6 after oscillations") and q.endswith("Hunt-Crossley")]
     assert rfj6.abs_err < 1e-9
+    # friction on MuJoCo's kinematics: round-off too, and it does act on the run
+    fric = [r for q, r in by.items() if "+ friction" in q]
+    assert len(fric) == 3 and all(r.abs_err < 1e-9 for r in fric), fric
+    effect = float(fric[0].note.split("up to ")[1].split(" rad/s")[0])
+    assert effect > 1e-3, fric[0].note
     # beta = +5 deg: the front corner touches first, at the same plant step in both
     assert by["first_corner"].jaxmon == by["first_corner"].mujoco == 1.0
     assert by["t_first_contact"].abs_err == 0.0

@@ -21,7 +21,9 @@ explicit joint damping (``eulerdamp`` disabled), exactly ``rfj.step``'s method. 
    are identical before contact: tolerance one plant step), and the joint velocity once the
    contact has settled (``SETTLE`` after both corners touched) with jaxmon's impact map
    eq. (4) (``log.plan.qd_plus``, beta = 0 only: for beta != 0 the impact is sequential, not
-   the simultaneous one eq. (4) models) and with jaxmon's Hunt-Crossley simulation.
+   the simultaneous one eq. (4) models) and with jaxmon's Hunt-Crossley simulation; and the
+   same run with friction (``MU_SLIDE``): jaxmon's rigid plant with its contact and friction
+   laws against the same laws evaluated on MuJoCo's kinematics (round-off).
 3. ``rfj_impact``: the same impact on the flexible plant (no gravity, zero motor torque): the
    link velocity after the joint oscillations (``RFJ_AFTER`` after first contact), jaxmon's
    RFJ + Hunt-Crossley vs the MuJoCo flexible scene (MuJoCo C only).
@@ -75,6 +77,8 @@ SETTLE = 0.002
 #: impact runs: steps (0.25 s: contact after <= 0.14 s for |beta| <= 15 deg), plot window [s]
 IMPACT_STEPS = 2500
 IMPACT_AFTER = 0.03
+#: friction coefficient of the impact run with friction (the laws of ``jaxmon._src.plant.contact``)
+MU_SLIDE = 0.3
 #: flexible impact: compare the link velocity this long after first contact [s]
 RFJ_AFTER = 0.15
 #: default scenarios (alpha_deg, x_imp, beta_deg)
@@ -94,6 +98,8 @@ TOL = {
     "corner": (0.0, "-", "same corner"),
     "qd_map": (2e-3, "rad/s", "instantaneous eq. (4) vs MuJoCo's ~0.3 ms soft contact + sliding"),
     "qd_hc": (1e-8, "rad/s", "same contact law and integrator on MuJoCo's kinematics: round-off"),
+    "qd_fric": (1e-8, "rad/s", "same contact and friction laws and integrator on MuJoCo's "
+                "kinematics: round-off"),
     "qd_mjx": (1e-6, "rad/s", "MJX vs MuJoCo C: same solver, float64"),
     "rfj_qd": (1e-8, "rad/s", "RFJ + Hunt-Crossley on the rotor scene: round-off"),
 }
@@ -232,26 +238,32 @@ def _corner_of_contacts(model, data, info) -> list[int]:
     return sorted(out)
 
 
-def hunt_crossley_qfrc(model, data, info, point_xz, normal_xz, k_c, c_hc, delta0) -> np.ndarray:
-    """jaxmon's Hunt-Crossley law evaluated on MuJoCo's kinematics: qfrc [nv] of the corners.
+def hunt_crossley_qfrc(model, data, info, point_xz, normal_xz, k_c, c_hc, delta0, mu=0.0,
+                       v_stick=0.01) -> np.ndarray:
+    """jaxmon's contact law evaluated on MuJoCo's kinematics: qfrc [nv] of the corners.
 
     An independent evaluation of ``rfj.contact`` (corner positions and velocities from
-    ``mj_kinematics`` / ``mj_jacSite``, the law of ``jaxmon._src.plant.contact`` written in NumPy),
-    applied through ``qfrc_applied`` with MuJoCo's own contacts disabled.
+    ``mj_kinematics`` / ``mj_jacSite``, the laws of ``jaxmon._src.plant.contact`` written in
+    NumPy: Hunt-Crossley along the normal, regularised Coulomb friction with ``mu`` and
+    ``v_stick`` along the surface's in-plane tangent), applied through ``qfrc_applied`` with
+    MuJoCo's own contacts disabled.
     """
     mujoco.mj_kinematics(model, data)
     mujoco.mj_comPos(model, data)
     n3 = np.array([normal_xz[0], 0.0, normal_xz[1]])
+    t3 = np.array([normal_xz[1], 0.0, -normal_xz[0]])
     P3 = np.array([point_xz[0], 0.0, point_xz[1]])
     qfrc = np.zeros(model.nv)
     jac = np.zeros((3, model.nv))
     for sid in info.corner_sites:
         mujoco.mj_jacSite(model, data, jac, None, sid)
+        v = jac @ data.qvel
         delta = -(data.site_xpos[sid] - P3) @ n3
-        ddelta = -n3 @ (jac @ data.qvel)
         s = delta0 * np.logaddexp(0.0, delta / delta0)
-        F = k_c * s**1.5 * max(0.0, 1.0 + c_hc * ddelta)
-        qfrc += jac.T @ n3 * F
+        F = k_c * s**1.5 * max(0.0, 1.0 + c_hc * -(n3 @ v))
+        v_t = t3 @ v
+        F_t = -mu * F * v_t / math.sqrt(v_t * v_t + v_stick * v_stick)
+        qfrc += jac.T @ (n3 * F + t3 * F_t)
     return qfrc
 
 
@@ -259,8 +271,8 @@ def mujoco_run(model, info, data, n: int, ctrl: np.ndarray | None = None, hc=Non
     """``n`` mj_step calls; returns q [n, 3], qd [n, 3] after each step and, per step, the
     corners in contact at the state before it (MuJoCo detects contacts at the step's start).
 
-    ``hc``: (point_xz, normal_xz, k_c, c_hc, delta0) to use jaxmon's Hunt-Crossley law instead
-    of MuJoCo's contacts (disabled then); "in contact" is then a positive penetration.
+    ``hc``: (point_xz, normal_xz, k_c, c_hc, delta0[, mu, v_stick]) to use jaxmon's contact law
+    instead of MuJoCo's contacts (disabled then); "in contact" is then a positive penetration.
     """
     if hc is not None:
         model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
@@ -526,6 +538,16 @@ def check_scenario(
     dh = mujoco.MjData(mh)
     hi.set(dh, q_s, qd_s)
     _, qdh, _ = mujoco_run(mh, hi, dh, n_imp, hc=hc)
+    # and with friction: the corners slide along the surface once landed (alpha != 90: the
+    # approach has a tangential component), and the law stops or slows them
+    p_f = p0._replace(mu=jnp.asarray(MU_SLIDE, p0.k_c.dtype))
+    qdjf = np.asarray(jaxmon_rigid_impact(p_f, B_theta, q_s, qd_s, n_imp)[1])
+    mh2, hi2 = scene_mjmodel("rigid")
+    mh2.opt.gravity[:] = 0.0
+    dh2 = mujoco.MjData(mh2)
+    hi2.set(dh2, q_s, qd_s)
+    _, qdhf, _ = mujoco_run(mh2, hi2, dh2, n_imp, hc=hc + (MU_SLIDE, float(p.v_stick)))
+    fric_effect = float(np.abs(qdjf[-1] - qdj[-1]).max())
     # settled velocity: SETTLE after both corners touched (MuJoCo soft contact)
     kb = _both(touch_m)
     ks = min(kb + round(SETTLE / H), n_imp - 1) if kb >= 0 else n_imp - 1
@@ -551,6 +573,17 @@ def check_scenario(
         )
         rows.append(_finish(r, "qd_hc", np.abs(qdh[:, i] - qdj[:, i]).max()))
         rows[-1].note = "abs_err: max over the run; " + rows[-1].note
+        r = Row(
+            lab,
+            f"qd_{nm} end of impact run, Hunt-Crossley + friction mu {MU_SLIDE:g}",
+            "rad/s",
+            "jaxmon",
+            jaxmon=qdjf[-1, i],
+            mujoco_hc=qdhf[-1, i],
+        )
+        rows.append(_finish(r, "qd_fric", np.abs(qdhf[:, i] - qdjf[:, i]).max()))
+        rows[-1].note = (f"abs_err: max over the run; friction moves the final qd by up to "
+                         f"{fric_effect:.3g} rad/s; " + rows[-1].note)
         if beta == 0.0:
             r = Row(
                 lab,
