@@ -33,8 +33,8 @@ import sys
 import pytest
 
 #: today's counts (see the module docstring)
-STEP_FUSIONS = 125
-SUBSTEP_FUSIONS = 42
+STEP_FUSIONS = 128
+SUBSTEP_FUSIONS = 44
 MONITOR_FUSIONS = 29
 #: the sweep's margin has no loop: it reads the classifier's envelope (eq. 15-16)
 MARGIN_LOOPS = 0
