@@ -314,12 +314,12 @@ class SceneInfo:
 
     Attributes:
         kind: "flexible" or "rigid".
-        joint_names: the link joints (panda_joint2, 4, 6), jaxmon's q order.
+        joint_names: the link joints (panda_joint2, 4, 6; "panda": 1 .. 7), jaxmon's q order.
         q_qpos, q_dof: [n] qpos / dof address of each link joint. Rigid: q itself. Flexible:
             the spring deflection phi = q - theta (the link body hangs from its rotor body).
         theta_qpos, theta_dof: [n] qpos / dof address of each rotor joint (flexible), else empty.
         actuators: [n] motor ids (torque on the link joint, rigid; on the rotor, flexible).
-        corner_sites: [2] site ids of the plate's contact corners (jaxmon's corner order).
+        corner_sites: [n_c] site ids of the plate's contact corners (jaxmon's corner order).
         plate_geom, platform_geom: geom ids; platform_mocap: mocap index of the platform.
     """
 
@@ -367,10 +367,10 @@ def _joint_params(name: str) -> dict[str, float]:
     return _read_toml("panda_flexible.toml")["joints"][name]
 
 
-def scene_xml(kind: str = "rigid", k_T: float | None = None) -> str:
-    """MJCF text of the planar Panda contact scene, generated from the URDF model.
+def scene_xml(kind: str = "rigid", k_T: float | None = None, robot: str = "panda_planar") -> str:
+    """MJCF text of the Panda contact scene, generated from the URDF model.
 
-    Every number is written at full precision from the compiled ``panda_mjmodel("panda_planar",
+    Every number is written at full precision from the compiled ``panda_mjmodel(robot,
     meshes=False)`` (``MjSpec.to_xml`` writes 6 digits), so the inertias are those of the URDF
     to round-off (MuJoCo's principal axes). The scene adds:
 
@@ -383,7 +383,8 @@ def scene_xml(kind: str = "rigid", k_T: float | None = None) -> str:
     - ``kind="rigid"``: link joints with ``armature = B / (1 + k_T)`` (M_r of the planned impact
       map under the joint torque controller); motors act on the link joints.
     - the plate as a box geom (frictionless, ``condim=1``, ``CONTACT_SOLREF`` / ``_SOLIMP``),
-      sites ``corner0``, ``corner1`` (jaxmon's contact corners) and ``ee``;
+      sites ``corner0``, ``corner1`` (``panda``: to ``corner3``; jaxmon's contact corners) and
+      ``ee``;
     - a mocap body ``platform`` with a plane geom: set its pose per scenario (``set_platform``);
       only the plate and the platform collide.
     - options: step 1e-4 s, Euler (semi-implicit, as ``rfj.step``) with ``eulerdamp`` disabled
@@ -392,13 +393,15 @@ def scene_xml(kind: str = "rigid", k_T: float | None = None) -> str:
     Args:
         kind: "flexible" or "rigid".
         k_T: joint torque controller gain for the rigid armature; default from closed_loop.toml.
+        robot: "panda_planar" (joints 2, 4, 6; the scene files of ``SCENE_FILES``) or "panda"
+            (all 7 joints, the four-corner plate).
     """
     if kind not in SCENE_KINDS:
         raise ValueError(f"unknown scene kind {kind!r}; allowed: {', '.join(SCENE_KINDS)}")
     if k_T is None:
         k_T = float(_read_toml("closed_loop.toml")["control"]["k_T"])
-    m, info = panda_mjmodel("panda_planar", "flat", meshes=False)
-    root = ET.Element("mujoco", model=f"panda_planar_{kind}_scene")
+    m, info = panda_mjmodel(robot, "flat", meshes=False)
+    root = ET.Element("mujoco", model=f"{robot}_{kind}_scene")
     ET.SubElement(
         root,
         "compiler",
@@ -533,9 +536,9 @@ def scene_xml(kind: str = "rigid", k_T: float | None = None) -> str:
     return head + ET.tostring(root, encoding="unicode") + "\n"
 
 
-def scene_info(model: mujoco.MjModel, kind: str) -> SceneInfo:
-    """Locate jaxmon's quantities in a compiled scene of ``kind``."""
-    active, _ = active_and_locked("panda_planar")
+def scene_info(model: mujoco.MjModel, kind: str, robot: str = "panda_planar") -> SceneInfo:
+    """Locate jaxmon's quantities in a compiled scene of ``kind`` of ``robot``."""
+    active, _ = active_and_locked(robot)
     jid = lambda n: mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, n)
     links = [jid(j) for j in active]
     rotors = [jid(f"rotor_{j}") for j in active] if kind == "flexible" else []
@@ -551,29 +554,35 @@ def scene_info(model: mujoco.MjModel, kind: str) -> SceneInfo:
         theta_qpos=np.array([model.jnt_qposadr[j] for j in rotors], dtype=int),
         theta_dof=np.array([model.jnt_dofadr[j] for j in rotors], dtype=int),
         actuators=np.array([name2id(mujoco.mjtObj.mjOBJ_ACTUATOR, f"motor_{j}") for j in active]),
-        corner_sites=np.array([name2id(mujoco.mjtObj.mjOBJ_SITE, f"corner{i}") for i in range(2)]),
+        corner_sites=np.array([name2id(mujoco.mjtObj.mjOBJ_SITE, f"corner{i}")
+                               for i in range(2 if robot == "panda_planar" else 4)]),
         plate_geom=name2id(mujoco.mjtObj.mjOBJ_GEOM, "plate"),
         platform_geom=name2id(mujoco.mjtObj.mjOBJ_GEOM, "platform"),
         platform_mocap=int(model.body_mocapid[platform_body]),
     )
 
 
-def scene_mjmodel(kind: str = "rigid", from_file: bool = False) -> tuple[mujoco.MjModel, SceneInfo]:
+def scene_mjmodel(kind: str = "rigid", from_file: bool = False,
+                  robot: str = "panda_planar") -> tuple[mujoco.MjModel, SceneInfo]:
     """The compiled contact scene of ``kind`` ("flexible" or "rigid").
 
     Args:
         kind: see ``scene_xml``.
         from_file: load ``SCENE_FILES[kind]`` from models/ instead of generating it (the same
-            text when the file is up to date; ``tests/analysis/test_crosscheck.py`` checks that).
+            text when the file is up to date; ``tests/analysis/test_crosscheck.py`` checks that);
+            planar scenes only.
+        robot: "panda_planar" or "panda" (generated: the 7-joint scenes have no file).
     """
     if kind not in SCENE_KINDS:
         raise ValueError(f"unknown scene kind {kind!r}; allowed: {', '.join(SCENE_KINDS)}")
+    if from_file and robot != "panda_planar":
+        raise ValueError(f"from_file: the scene files are the planar ones, not {robot!r}'s")
     model = (
         mujoco.MjModel.from_xml_path(str(SCENE_FILES[kind]))
         if from_file
-        else mujoco.MjModel.from_xml_string(scene_xml(kind))
+        else mujoco.MjModel.from_xml_string(scene_xml(kind, robot=robot))
     )
-    return model, scene_info(model, kind)
+    return model, scene_info(model, kind, robot)
 
 
 def platform_pose(point_xz, beta: float) -> tuple[np.ndarray, np.ndarray]:
