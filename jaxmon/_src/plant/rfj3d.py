@@ -20,8 +20,10 @@ v_t,c = v_c - (n . v_c) n:
     F_t,c = -mu F_c v_t,c / sqrt(|v_t,c|^2 + v_stick^2),
     tau_ext = sum_c J_c^T (n F_c + F_t,c).
 
-In the plane x-z (gamma = 0, the out-of-plane joints at rest) this is the planar plant's law,
-corner for corner.
+In the plane x-z (gamma = 0, joints 1, 3, 5 at 0 and 7 at the planar task's value) each of the
+planar plant's two corners is a pair of these four, one on each side of the plate's width: with
+the same k_c the in-plane joints get exactly twice the planar contact torques, so a 3-D loop
+that is to match the planar one takes k_c / 2 per corner.
 """
 
 from __future__ import annotations
