@@ -13,8 +13,10 @@ from collections.abc import Sequence
 
 from jaxmon._src.analysis.crosscheck import (
     SCENARIOS,
+    SCENARIOS_3D,
     Mjx,
     Row,
+    check_panda,
     check_scenario,
     plot_impact,
     scenario_label,
@@ -32,28 +34,43 @@ def register(parser: argparse.ArgumentParser) -> None:
         "--scenario",
         action="append",
         default=None,
-        metavar="ALPHA,X_IMP,BETA",
-        help="a scenario (deg, m, deg); repeat for several (default: 5 built-in ones)",
+        metavar="ALPHA,X_IMP,BETA[,GAMMA]",
+        help="a scenario (deg, m, deg[, deg: --robot panda]); repeat for several (default: 5 "
+        "built-in ones, 3 with --robot panda)",
+    )
+    parser.add_argument(
+        "--robot",
+        choices=("panda_planar", "panda"),
+        default="panda_planar",
+        help="panda_planar (default): the planar scenes, MuJoCo C and MJX; panda: the 7-joint "
+        "flexible plant in 3-D with the four-corner plate against the 7-joint scenes, MuJoCo C",
     )
 
 
-def _parse_scenarios(items: Sequence[str] | None) -> list[tuple[float, float, float]]:
+def _parse_scenarios(items: Sequence[str] | None, robot: str = "panda_planar") -> list[tuple]:
+    full = robot == "panda"
     if not items:
-        return list(SCENARIOS)
+        return list(SCENARIOS_3D if full else SCENARIOS)
+    need = "ALPHA,X_IMP,BETA[,GAMMA] (three or four numbers)" if full else (
+        "ALPHA,X_IMP,BETA (three numbers; GAMMA with --robot panda)")
     out = []
     for it in items:
         try:
-            a, x, b = (float(v) for v in it.split(","))
+            vals = [float(v) for v in it.split(",")]
         except ValueError:
-            raise UsageError(f"--scenario {it!r}: need ALPHA,X_IMP,BETA (three numbers)") from None
-        if not (0 < a < 180 and 0.15 <= x <= 0.45 and -15 <= b <= 15) or not all(
-            map(math.isfinite, (a, x, b))
+            raise UsageError(f"--scenario {it!r}: need {need}") from None
+        if len(vals) not in ((3, 4) if full else (3,)):
+            raise UsageError(f"--scenario {it!r}: need {need}")
+        a, x, b = vals[:3]
+        g = vals[3] if len(vals) == 4 else 0.0
+        if not (0 < a < 180 and 0.15 <= x <= 0.45 and -15 <= b <= 15 and -15 <= g <= 15) or not all(
+            map(math.isfinite, vals)
         ):
             raise UsageError(
                 f"--scenario {it!r}: allowed 0 < alpha < 180, 0.15 <= x_imp <= 0.45, "
-                "-15 <= beta <= 15"
+                "-15 <= beta <= 15" + (", -15 <= gamma <= 15" if full else "")
             )
-        out.append((a, x, b))
+        out.append((a, x, b, g) if full else (a, x, b))
     return out
 
 
@@ -62,16 +79,21 @@ def run(args: argparse.Namespace) -> int:
     import jax
 
     jax.config.update("jax_enable_x64", True)
-    scenarios = _parse_scenarios(args.scenario)
+    scenarios = _parse_scenarios(args.scenario, args.robot)
     out = pathlib.Path(args.out)
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise UsageError(f"--out {args.out!r}: {exc.strerror}") from None
-    runner = None if args.no_mjx else Mjx()
+    full = args.robot == "panda"
+    runner = None if args.no_mjx or full else Mjx()
     t0 = time.perf_counter()
     rows: list[Row] = []
-    for a, x, b in scenarios:
+    for sc in scenarios:
+        if full:
+            rows += check_panda(*sc).rows
+            continue
+        a, x, b = sc
         res = check_scenario(a, x, b, use_mjx=runner is not None, mjx_runner=runner)
         rows += res.rows
         if not args.no_plots:
@@ -86,7 +108,7 @@ def run(args: argparse.Namespace) -> int:
         f", MJX float64 compile {runner.compile_s:.1f} s, "
         f"{runner.steps / max(runner.run_s, 1e-9):.0f} steps/s"
         if runner is not None
-        else ", MJX skipped"
+        else (", MJX: the planar scenes only" if full else ", MJX skipped")
     )
     print(
         f"crosscheck: {n_pass}/{len(rows)} quantities inside tolerance over "

@@ -96,3 +96,21 @@ def test_rollout_rate_runs():
         assert np.abs(d.qvel).max() > 0.05 and not np.allclose(d.qpos, s0[i][1 : 1 + m.nq])
 
 
+
+
+@pytest.mark.slow  # 7-joint scans and MuJoCo steps in Python (~25 s); .ci/run
+@pytest.mark.parametrize("scenario", [(90.0, 0.3, 0.0, 0.0), (90.0, 0.3, 4.0, 6.0)])
+def test_panda_quantities_inside_tolerance(scenario):
+    """The 7-joint checks: free motion and the frictional slide to round-off, the four-corner
+    eq. (4) against MuJoCo's soft contact where the plate lands flat."""
+    res = cc.check_panda(*scenario)
+    bad = [(r.quantity, r.abs_err, r.tol) for r in res.rows if not r.passed]
+    assert not bad, bad
+    by = {r.quantity: r for r in res.rows}
+    assert by["free q_j1(t=0.2s)"].abs_err < 1e-10
+    slide = [r for q, r in by.items() if "landing and slide" in q]
+    assert len(slide) == 7 and max(r.abs_err for r in slide) < 1e-9
+    jumps = [r for q, r in by.items() if "jump vs eq. (4), four corners" in q]
+    assert len(jumps) == (7 if scenario[2:] == (0.0, 0.0) else 0)
+    # the landing loads the plate: the largest corner force is in the notes
+    assert float(slide[0].note.split("largest corner force ")[1].split(" N")[0]) > 50.0

@@ -41,6 +41,10 @@ def test_cli_with_mjx(tmp_path, capsys):
         (["--scenario", "90,0.3,20"], "-15 <= beta <= 15"),
         (["--scenario", "90,0.3,0", "--scenario", "90;0.3;0"], "need ALPHA,X_IMP,BETA (three"),
         (["--bogus"], "unrecognized arguments: --bogus"),
+        (["--scenario", "90,0.3,0,2"], "GAMMA with --robot panda"),
+        (["--robot", "panda", "--scenario", "90,0.3,0,20"], "-15 <= gamma <= 15"),
+        (["--robot", "panda", "--scenario", "90,0.3"], "three or four numbers"),
+        (["--robot", "ur5"], "invalid choice: 'ur5'"),
     ],
 )
 def test_bad_arguments_one_line(argv, match):

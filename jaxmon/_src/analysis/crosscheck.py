@@ -59,9 +59,9 @@ from jaxmon._src.model import planar
 from jaxmon._src.model.impact_map import impact_map
 from jaxmon._src.model.mjcf import platform_pose, scene_mjmodel, set_platform
 from jaxmon._src.model.params import default_params
-from jaxmon._src.model.robot import load_robot
+from jaxmon._src.model.robot import PLANAR_Q7, corner_jacobians, load_robot
 from jaxmon._src.model.scenario import Scenario, SimConfig
-from jaxmon._src.plant import rfj
+from jaxmon._src.plant import rfj, rfj3d
 from jaxmon._src.plant.simulate import initial_state, plant_params
 from jaxmon._src.plant.trajectory import plan, planar_chain, planar_ik, planar_jacobian
 
@@ -651,6 +651,206 @@ def check_scenario(
             rows[-1].note = "abs_err: max over the run; " + rows[-1].note
         traces["rfj"] = {"t": np.arange(1, n_rfj + 1) * H, "jaxmon": qdj, "mujoco_hc": qdm}
     return ScenarioResult(rows, traces)
+
+
+# --------------------------------------------------------------------------------------------
+# The 7-joint Panda: the 3-D plant (jaxmon._src.plant.rfj3d) against the 7-joint scenes
+# --------------------------------------------------------------------------------------------
+
+#: default 7-joint scenarios (alpha_deg, x_imp, beta_deg, gamma_deg); eq. (4) is compared where
+#: the plate lands flat (beta = gamma = 0), the frictional slide everywhere
+SCENARIOS_3D = (
+    (90.0, 0.3, 0.0, 0.0),
+    (70.0, 0.3, 0.0, 0.0),
+    (90.0, 0.3, 4.0, 6.0),
+)
+#: free motion torque amplitudes [Nm] of the 7 joints
+FREE_AMP_3D = (3.0, 4.0, 2.0, 3.0, 1.0, 1.0, 0.5)
+#: frictional slide: duration [s]
+SLIDE_T = 0.05
+TOL.update({
+    "free3d": (1e-6, "rad", "same ODE and integrator on the 7-joint rotor scene: round-off"),
+    "qd_map3d": (2e-3, "rad/s", "instantaneous eq. (4), four corners (rank 3) vs MuJoCo's soft "
+                 "contact"),
+    "qd_fric3d": (1e-8, "rad/s", "same contact and friction laws and integrator on MuJoCo's "
+                  "7-joint kinematics: round-off"),
+})  # fmt: skip
+
+
+def panda_state(q3, qd3=None) -> tuple[np.ndarray, np.ndarray]:
+    """The 7-joint (q, qd) of the planar configuration of the planar (q, qd): joints 1, 3, 5 at
+    0, joint 7 at the planar task's value, at rest out of the plane."""
+    q3 = np.asarray(q3, float)
+    qd3 = np.zeros(3) if qd3 is None else np.asarray(qd3, float)
+    q = np.array([0.0, q3[0], 0.0, q3[1], 0.0, q3[2], PLANAR_Q7])
+    return q, np.array([0.0, qd3[0], 0.0, qd3[1], 0.0, qd3[2], 0.0])
+
+
+def contact_qfrc_3d(model, data, info, point, normal, k_c, c_hc, delta0, mu, v_stick):
+    """jaxmon's contact laws (``rfj3d.contact``) on MuJoCo's kinematics, written in NumPy: the
+    generalised force [nv] of every corner's Hunt-Crossley force and regularised friction."""
+    mujoco.mj_kinematics(model, data)
+    mujoco.mj_comPos(model, data)
+    n = np.asarray(normal, float)
+    qfrc = np.zeros(model.nv)
+    jac = np.zeros((3, model.nv))
+    for sid in info.corner_sites:
+        mujoco.mj_jacSite(model, data, jac, None, sid)
+        v = jac @ data.qvel
+        delta = -(data.site_xpos[sid] - point) @ n
+        s = delta0 * np.logaddexp(0.0, delta / delta0)
+        F = k_c * s**1.5 * max(0.0, 1.0 - c_hc * (n @ v))
+        v_t = v - (n @ v) * n
+        F_t = -mu * F * v_t / math.sqrt(v_t @ v_t + v_stick * v_stick)
+        qfrc += jac.T @ (n * F + F_t)
+    return qfrc
+
+
+def _touching_3d(data, info) -> list[int]:
+    """Corners (0 .. 3) touching now in MuJoCo's own contacts: the nearest corner site."""
+    out = set()
+    corners = data.site_xpos[info.corner_sites]
+    for i in range(data.ncon):
+        c = data.contact[i]
+        if c.dist < 0:
+            out.add(int(np.argmin(np.linalg.norm(corners - c.pos, axis=1))))
+    return sorted(out)
+
+
+@jax.jit
+def _rfj3d_scan(robot, p, s0, tau):
+    def body(s, u):
+        s = rfj3d.step(robot, p, s, u, H)
+        return s, (s.q, s.qd)
+
+    return jax.lax.scan(body, s0, tau)[1]
+
+
+def _rfj3d_run(robot, p, s0, tau):
+    """rfj3d.step under ``tau`` [N, n]: (q, qd) after each step, NumPy (one compilation per
+    length of ``tau``, shared by the scenarios)."""
+    return [np.asarray(x) for x in _rfj3d_scan(robot, p, s0, tau)]
+
+
+def check_panda(alpha: float, x_imp: float, beta: float, gamma: float) -> ScenarioResult:
+    """The 7-joint checks of one scenario: free motion of the flexible plant, the velocity jump
+    against eq. (4) with four corners (flat landings), a landing and slide with friction."""
+    lab = scenario_label(alpha, x_imp, beta) + f" gamma={gamma:+g}"
+    robot3, config, pl, p3, _ = _setup(alpha, x_imp, beta)
+    robot = load_robot("panda")
+    params = default_params(config)
+    w = params.world
+    names = tuple(f"j{i}" for i in range(1, 8))
+    rows: list[Row] = []
+    deg = math.pi / 180
+    n_vec = np.asarray(rfj3d.surface_normal(beta * deg, gamma * deg))
+    sp = np.asarray(p3.surf_point)
+    point = np.array([sp[0], 0.0, sp[1]])
+
+    def plant(point, normal, mu=0.0):
+        return rfj3d.PlantParams(robot.B, robot.K, robot.D, jnp.asarray(point),
+                                 jnp.asarray(normal), w.k_c, w.c_hc, w.delta0,
+                                 jnp.asarray(mu, w.k_c.dtype), w.v_stick)  # fmt: skip
+
+    # 1. free motion of the flexible plant from the start pose, no contact
+    q0, _ = panda_state(planar_ik(planar_chain(robot3), pl.P0))
+    p_free = plant(point - np.array([0.0, 0.0, 1.0]), [0.0, 0.0, 1.0])
+    s0 = rfj3d.rest_state(robot, p_free, jnp.asarray(q0))
+    n_free = round(FREE_T / H)
+    t = np.arange(n_free) * H
+    g0 = np.asarray(rfj3d.gravity_3d(robot, jnp.asarray(q0)))
+    tau = g0 + np.outer(np.sin(2 * np.pi * t / FREE_PERIOD), FREE_AMP_3D)
+    qj, _ = _rfj3d_run(robot, p_free, s0, jnp.asarray(tau))
+    mf, fi = scene_mjmodel("flexible", robot="panda")
+    df = mujoco.MjData(mf)
+    fi.set(df, *(np.asarray(x) for x in s0))
+    mujoco.mj_forward(mf, df)
+    qm = np.zeros((n_free, 7))
+    for k in range(n_free):
+        df.ctrl[fi.actuators] = tau[k]
+        mujoco.mj_step(mf, df)
+        qm[k] = fi.get(df)[0]
+    for i, nm in enumerate(names):
+        r = Row(lab, f"free q_{nm}(t={FREE_T:g}s)", "rad", "jaxmon", jaxmon=qj[-1, i],
+                mujoco=qm[-1, i])
+        rows.append(_finish(r, "free3d", np.abs(qm[:, i] - qj[:, i]).max()))
+        rows[-1].note = "abs_err: max over the trajectory; " + rows[-1].note
+
+    # the approach: 3 mm (plus the tilt's share) before the planned impact pose, the planned
+    # approach velocity; the planar task's at gamma = 0, joints 1, 3, 5, 7 at rest
+    chain = planar_chain(robot3)
+    V = np.asarray(pl.V_imp)
+    approach = 0.003 + 0.15 * abs(math.sin(beta * deg)) + 0.1 * abs(math.sin(gamma * deg))
+    q3 = planar_ik(chain, jnp.asarray(np.asarray(pl.P_imp) - approach * V / np.linalg.norm(V)))
+    qd3 = np.linalg.solve(np.asarray(planar_jacobian(chain, q3)), V)
+    q_s, qd_s = panda_state(q3, qd3)
+    B_theta = np.asarray(robot.B) / (1.0 + float(params.control.k_T))
+
+    # 2. the velocity jump against eq. (4): rigid scene (M + B / (1 + k_T)), no gravity, MuJoCo's
+    #    soft contact; flat landings only (four corners at once: rank-3 normal constraints)
+    if beta == 0.0 and gamma == 0.0:
+        mr, ri = scene_mjmodel("rigid", robot="panda")
+        mr.opt.gravity[:] = 0.0
+        dr = mujoco.MjData(mr)
+        set_platform(dr, ri, sp, 0.0)
+        ri.set(dr, q_s, qd_s)
+        mujoco.mj_forward(mr, dr)
+        k_all, pre = -1, None
+        for k in range(IMPACT_STEPS):
+            before = ri.get(dr)
+            mujoco.mj_step(mr, dr)
+            touch = _touching_3d(dr, ri)
+            if pre is None and touch:
+                pre = before
+            if len(touch) == 4:
+                k_all = k
+                break
+        for _ in range(round(SETTLE / H)):
+            mujoco.mj_step(mr, dr)
+        qd_after = ri.get(dr)[1]
+        q_pre, qd_pre = (np.asarray(x) for x in pre)
+        JN = np.einsum("d,cdn->cn", n_vec, np.asarray(corner_jacobians(robot, jnp.asarray(q_pre))))
+        qd_map, _ = impact_map(robot, jnp.asarray(q_pre), jnp.asarray(qd_pre), jnp.asarray(JN),
+                               jnp.asarray(B_theta))
+        for i, nm in enumerate(names):
+            r = Row(lab, f"qd_{nm} jump vs eq. (4), four corners (t_all + {SETTLE * 1e3:g} ms)",
+                    "rad/s", "impact_map", impact_map=float(qd_map[i]), mujoco=qd_after[i])
+            rows.append(_finish(r, "qd_map3d"))
+            rows[-1].note = (f"all four corners touching {k_all + 1} steps after the start; "
+                             f"qd_minus {qd_pre[i]:+.5f}; " + rows[-1].note)
+
+    # 3. the landing and slide with friction on the tilted plane: flexible scene with MuJoCo's
+    #    contacts off and jaxmon's laws on its kinematics, gravity on, the motors holding g(q_s)
+    p_f = plant(point, n_vec, MU_SLIDE)
+    s_s = rfj3d.rest_state(robot, p_f, jnp.asarray(q_s))._replace(
+        qd=jnp.asarray(qd_s), theta_d=jnp.asarray(qd_s))
+    n_sl = round(SLIDE_T / H)
+    tau = np.tile(np.asarray(rfj3d.gravity_3d(robot, jnp.asarray(q_s))), (n_sl, 1))
+    _, qdj = _rfj3d_run(robot, p_f, s_s, jnp.asarray(tau))
+    ms, si = scene_mjmodel("flexible", robot="panda")
+    ms.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
+    ds = mujoco.MjData(ms)
+    si.set(ds, *(np.asarray(x) for x in s_s))
+    mujoco.mj_forward(ms, ds)
+    qdm = np.zeros((n_sl, 7))
+    f_max = 0.0
+    for k in range(n_sl):
+        ds.ctrl[si.actuators] = tau[k]
+        ds.qfrc_applied[:] = contact_qfrc_3d(ms, ds, si, point, n_vec, float(w.k_c),
+                                             float(w.c_hc), float(w.delta0), MU_SLIDE,
+                                             float(w.v_stick))  # fmt: skip
+        mujoco.mj_step(ms, ds)
+        qdm[k] = si.get(ds)[1]
+        if k % 10 == 0:
+            F, _, _ = rfj3d.contact(robot, p_f, jnp.asarray(si.get(ds)[0]), jnp.asarray(qdm[k]))
+            f_max = max(f_max, float(np.max(np.asarray(F))))
+    for i, nm in enumerate(names):
+        r = Row(lab, f"qd_{nm} landing and slide, friction mu {MU_SLIDE:g} (t = {SLIDE_T:g} s)",
+                "rad/s", "jaxmon", jaxmon=qdj[-1, i], mujoco_hc=qdm[-1, i])
+        rows.append(_finish(r, "qd_fric3d", np.abs(qdm[:, i] - qdj[:, i]).max()))
+        rows[-1].note = (f"abs_err: max over the run; largest corner force {f_max:.0f} N; "
+                         + rows[-1].note)
+    return ScenarioResult(rows, {})
 
 
 # --------------------------------------------------------------------------------------------
