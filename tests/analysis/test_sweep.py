@@ -102,6 +102,7 @@ def test_invalid_scenarios_are_flagged_not_classified(result):
     assert evb["beta_deg"].tolist() == [-2.0, 2.0, -2.0, 2.0]
 
 
+@pytest.mark.slow  # every row re-simulated one scenario at a time (~10 s); .ci/run
 def test_rows_match_single_scenario_simulate_and_classify(result):
     t = result.table
     for seed, alpha, beta in ((0, 100.0, -2.0), (1, 80.0, 2.0)):
@@ -139,6 +140,7 @@ def test_noise_seeds_differ(result):
     assert m0.shape == m1.shape and not np.array_equal(m0, m1)
 
 
+@pytest.mark.slow  # three sweeps into one folder (~8 s); .ci/run
 def test_out_dir_resume_and_settings_check(tmp_path, result):
     out = tmp_path / "run"
     res = jm.sweep(TUNINGS, GRID, seeds=2, **KW, out_dir=out)

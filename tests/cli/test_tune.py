@@ -33,6 +33,7 @@ def test_cli_bad_input_exits_2(capsys, args, match):
     assert len(err.splitlines()) == 1 and match in err and err.startswith("jaxmon tune: error:")
 
 
+@pytest.mark.slow  # a tune and a sweep through the CLI (~7 s); .ci/run
 def test_cli_writes_loadable_tuning_that_sweep_runs(tmp_path, capsys):
     grid = tmp_path / "g.toml"
     grid.write_text("alpha_deg = [80, 100]\nx_imp = 0.3\n"

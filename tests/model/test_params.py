@@ -86,6 +86,7 @@ def test_leaf_access_and_errors():
         jm.simulate(jm.Scenario(), CFG, set_leaf(p, "task.t_d", 0.7))
 
 
+@pytest.mark.slow  # closed loops compiled and vmapped over Params (~6 s); .ci/run
 def test_changed_value_no_recompile_and_vmap():
     sc = jm.Scenario(alpha_deg=90.0, x_imp=0.3, beta_deg=2.0).as_arrays()
     cfg = CFG.replace(duration=0.35)

@@ -182,6 +182,7 @@ def test_surface_normal():
     assert n[1] == pytest.approx(math.sin(0.2), rel=1e-15)  # gamma < 0: lower on the -y side
 
 
+@pytest.mark.slow  # a 7-joint scan compiled (~5 s); .ci/run
 def test_energy_bounded_first_order(panda):
     """h = 2e-4 and 1e-4 s in one compiled scan (h traced), compared over the same 0.05 s."""
     p = _params(panda, [0.0, 0.0, -2.0], [0.0, 0.0, 1.0])._replace(D=jnp.zeros(7))
