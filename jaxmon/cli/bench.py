@@ -9,7 +9,7 @@ import json
 import os
 import pathlib
 
-from jaxmon._src.analysis.bench import measure
+from jaxmon._src.analysis.bench import measure, panda_plant
 from jaxmon.cli import UsageError
 from jaxmon.runtime import setup_runtime
 
@@ -24,6 +24,9 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-float32", action="store_true", help="skip the float32 sweep")
     parser.add_argument("--cpu-devices", type=int, metavar="N",
                         help="XLA CPU devices of the sweeps (default: one per core)")
+    parser.add_argument("--robot", choices=("panda_planar", "panda"), default="panda_planar",
+                        help="panda_planar (default): the paper sweep; panda: the 7-joint 3-D "
+                             "plant against MuJoCo C on the 7-joint scene (the plant only)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -34,6 +37,21 @@ def run(args: argparse.Namespace) -> int:
         parent = pathlib.Path(args.out).expanduser().resolve().parent
         if not parent.is_dir() or not os.access(parent, os.W_OK):
             raise UsageError(f"--out {args.out}: folder {str(parent)!r} is not writable")
+    if args.robot == "panda":
+        setup_runtime(x64=True, cpu_devices=args.cpu_devices or os.cpu_count() or 1,
+                      cache=False)
+        r = panda_plant(16 if args.quick else 256, 0.005 if args.quick else 0.05)
+        print(f"7-joint flexible plant, {r['n_scenarios']} scenarios x {r['n_steps']} steps of "
+              f"{r['plant_dt']:g} s (the closed loop on it does not exist yet):\n"
+              f"  jaxmon rfj3d (vmap, {r['devices']} CPU devices): {r['jaxmon']:.3g} "
+              "scenario-steps/s "
+              f"(compile {r['compile_s']:.1f} s)\n"
+              f"  MuJoCo C rollout ({r['nthread']} threads): {r['mujoco']:.3g} scenario-steps/s\n"
+              f"  ratio jaxmon / MuJoCo C: {r['ratio']:.3g}")
+        if args.out:
+            pathlib.Path(args.out).write_text(json.dumps(r, indent=1, default=float) + "\n")
+            print(f"wrote {args.out}")
+        return 0
     grid = args.grid or ("small" if args.quick else "paper")
     n_cpu = args.cpu_devices or os.cpu_count() or 1
     do_f32 = not (args.quick or args.no_float32)

@@ -71,3 +71,20 @@ def test_bench_quick_smoke(tmp_path):
     assert not any("_normal" in k for k in cold["loops"]), list(cold["loops"])
     assert res["mujoco"]["final_state_finite"] and res["mjx"]["finite"]
     assert set(res["ratios"]) == {"mujoco", "reference_1core", "reference_all_cores", "mjx"}
+
+
+@pytest.mark.slow  # a 7-joint plant compiled, MuJoCo rollouts (~20 s); .ci/run
+def test_bench_panda_quick_smoke(tmp_path):
+    """``bench --robot panda --quick``: both plants step the same scenarios, the rates and their
+    ratio are reported (no timing is asserted)."""
+    out = tmp_path / "panda.json"
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    r = subprocess.run([sys.executable, "-m", "jaxmon.cli", "bench", "--robot", "panda",
+                        "--quick", "--out", str(out)], capture_output=True, text=True, env=env,
+                       timeout=QUICK_TIMEOUT_S, check=False)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "ratio jaxmon / MuJoCo C" in r.stdout
+    res = json.loads(out.read_text())
+    assert res["n_scenarios"] == 16 and res["n_steps"] == 50 and res["final_finite"]
+    assert res["jaxmon"] > 0 and res["mujoco"] > 0
+    assert res["ratio"] == pytest.approx(res["jaxmon"] / res["mujoco"])

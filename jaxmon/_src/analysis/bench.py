@@ -35,6 +35,7 @@ after; measure on an idle machine.
 
 from __future__ import annotations
 
+import copy
 import json
 import math
 import os
@@ -66,7 +67,11 @@ from jaxmon._src.analysis.sweep import (
     sweep_block,
 )
 from jaxmon._src.model.params import default_params
+from jaxmon._src.model.robot import load_robot
 from jaxmon._src.model.scenario import Scenario, SimConfig
+from jaxmon._src.plant import rfj3d
+from jaxmon._src.plant.simulate import plant_params
+from jaxmon._src.plant.trajectory import plan, planar_chain, planar_ik, planar_jacobian
 
 #: tunings of the paper's Fig. 7 (the sweep classifies each scenario with all of them)
 TUNINGS = ("fig7a", "fig7b", "fig7c")
@@ -343,6 +348,104 @@ def measure(grid: str = "paper", n_cpu: int | None = None, quick: bool = False,
     )
     result["quick"] = bool(quick)
     return result
+
+
+def panda_plant(n_scenarios: int = 256, duration: float = 0.05,
+                nthread: int | None = None) -> dict[str, Any]:
+    """The 7-joint flexible plant in 3-D (``rfj3d``) against MuJoCo C stepping the same 7-joint
+    flexible scene (``mujoco.rollout`` on ``nthread`` threads) at the same plant step.
+
+    The scenarios: approach angles alpha 60 .. 120 deg at x_imp 0.3 m, each started 3 mm before
+    its planned impact pose with the planned approach velocity (the planar configuration: joints
+    1, 3, 5 at 0, 7 at the planar task's value), the motors holding the start pose's gravity
+    torque, the plate landing within the run. jaxmon: ``jit(vmap(fori_loop(rfj3d.step)))`` of
+    all of them, the batch split over the CPU devices (``jaxmon bench`` makes one per core),
+    contact and friction (mu 0.3) on; MuJoCo: its own soft contact (frictionless). Only the
+    plant: the 7-joint closed loop does not exist yet.
+
+    Returns:
+        ``jaxmon`` and ``mujoco`` scenario-steps per second, their ``ratio``, and the sizes.
+    """
+    # deferred (MuJoCo): the sweep workers import this module and measure their peak RSS
+    import mujoco  # noqa: PLC0415
+    from mujoco import rollout  # noqa: PLC0415
+
+    from jaxmon._src.analysis.crosscheck import H, panda_state  # noqa: PLC0415
+    from jaxmon._src.model.mjcf import scene_mjmodel  # noqa: PLC0415
+
+    nthread = nthread or os.cpu_count() or 1
+    config = SimConfig()
+    robot3, robot = load_robot("panda_planar"), load_robot("panda")
+    w = default_params(config).world
+    chain = planar_chain(robot3)
+
+    @jax.jit
+    @jax.vmap
+    def start(alpha):  # 3 mm before the planned impact pose, at the planned approach velocity
+        sc = Scenario(alpha_deg=alpha, x_imp=0.3, beta_deg=0.0)
+        pl = plan(robot3, sc, config)
+        V = pl.V_imp
+        q3 = planar_ik(chain, pl.P_imp - 0.003 * V / jnp.linalg.norm(V))
+        sp = plant_params(robot3, sc, config).surf_point
+        return q3, jnp.linalg.solve(planar_jacobian(chain, q3), V), sp
+
+    q3s, qd3s, sps = (np.asarray(x) for x in start(jnp.linspace(60.0, 120.0, n_scenarios)))
+    pairs = [panda_state(q3, qd3) for q3, qd3 in zip(q3s, qd3s)]
+    qs = jnp.asarray(np.array([q for q, _ in pairs]))
+    qds = jnp.asarray(np.array([qd for _, qd in pairs]))
+    points = jnp.asarray(np.stack([sps[:, 0], np.zeros(n_scenarios), sps[:, 1]], axis=1))
+    n_steps = max(1, round(duration / H))
+
+    def one(q, qd, point):
+        p = rfj3d.PlantParams(robot.B, robot.K, robot.D, point, jnp.array([0.0, 0.0, 1.0]),
+                              w.k_c, w.c_hc, w.delta0, jnp.asarray(0.3), w.v_stick)
+        s = rfj3d.rest_state(robot, p, q)._replace(qd=qd, theta_d=qd)
+        tau = rfj3d.gravity_3d(robot, q)
+        s = jax.lax.fori_loop(0, n_steps, lambda i, x: rfj3d.step(robot, p, x, tau, H), s)
+        return s.q
+
+    f = jax.jit(jax.vmap(one))
+    devs = jax.devices()
+    if len(devs) > 1 and n_scenarios % len(devs) == 0:  # the batch split over the CPU devices
+        shard = jax.sharding.NamedSharding(jax.sharding.Mesh(np.array(devs), ("b",)),
+                                           jax.sharding.PartitionSpec("b"))
+        qs, qds, points = (jax.device_put(x, shard) for x in (qs, qds, points))
+    t0 = time.perf_counter()
+    jax.block_until_ready(f(qs, qds, points))
+    compile_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    out = jax.block_until_ready(f(qs, qds, points))
+    wall_j = time.perf_counter() - t0
+
+    model, info = scene_mjmodel("flexible", robot="panda")
+    d = mujoco.MjData(model)
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    states = np.zeros((n_scenarios, mujoco.mj_stateSize(model, spec)))
+    ctrl = np.zeros((n_scenarios, n_steps, model.nu))
+    pbody = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "platform")
+    models = []
+    g = np.asarray(jax.jit(jax.vmap(lambda q: rfj3d.gravity_3d(robot, q)))(qs))
+    theta = np.asarray(qs) + g / np.asarray(robot.K)  # at rest: K (theta - q) = g(q)
+    for i in range(n_scenarios):
+        mujoco.mj_resetData(model, d)
+        info.set(d, np.asarray(qs[i]), np.asarray(qds[i]), theta[i], np.asarray(qds[i]))
+        mujoco.mj_getState(model, d, states[i], spec)
+        ctrl[i, :, info.actuators] = g[i][:, None]
+        mi = copy.copy(model)
+        mi.body_pos[pbody] = np.asarray(points[i])
+        models.append(mi)
+    datas = [mujoco.MjData(model) for _ in range(nthread)]
+    with rollout.Rollout(nthread=nthread) as r:
+        r.rollout(models, datas, states, ctrl, nstep=n_steps)  # warm-up (thread pool)
+        t0 = time.perf_counter()
+        r.rollout(models, datas, states, ctrl, nstep=n_steps)
+        wall_m = time.perf_counter() - t0
+    steps = n_scenarios * n_steps
+    rate_j, rate_m = steps / wall_j, steps / wall_m
+    return dict(jaxmon=rate_j, mujoco=rate_m, ratio=rate_j / rate_m, n_scenarios=n_scenarios,
+                devices=len(devs),
+                n_steps=n_steps, plant_dt=H, nthread=nthread, compile_s=compile_s,
+                final_finite=bool(np.all(np.isfinite(np.asarray(out)))))
 
 
 def _cpu_name() -> str:

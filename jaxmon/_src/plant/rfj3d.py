@@ -43,7 +43,7 @@ from jaxmon._src.model.robot import (
     mass_matrix_3d,
 )
 from jaxmon._src.plant.contact import hunt_crossley
-from jaxmon._src.plant.rfj import PlantState
+from jaxmon._src.plant.rfj import PlantState, spd_solve
 
 
 class PlantParams(NamedTuple):
@@ -109,7 +109,7 @@ def accelerations(robot: Robot, p: PlantParams, s: PlantState, tau_act: jax.Arra
     F, _, tau_ext = contact(robot, p, s.q, s.qd)
     tau_J = p.K * (s.theta - s.q)
     tau_D = p.D * (s.theta_d - s.qd)  # = D K^-1 dtau_J
-    qdd = jnp.linalg.solve(M, tau_J + tau_D + tau_ext - h)
+    qdd = spd_solve(M, tau_J + tau_D + tau_ext - h)  # unrolled Cholesky: fuses under vmap
     thdd = (tau_act - tau_J - tau_D) / p.B
     return qdd, thdd, F
 
