@@ -6,8 +6,10 @@ matrix, kinematics), with ``codegen`` the observer's generated straight-line ter
 ``observer`` the momentum observer; ``tuning`` the classifier's thresholds; ``monitor`` the
 impact detector, envelope filter and Algorithm 1, with an online :class:`Monitor` for a 1 kHz
 loop (``online``: :class:`OnlineMonitor`, observer included); ``plant`` (planar kinematics,
-dynamics, Hunt-Crossley contact, the flexible-joint plant), ``trajectory`` (reference spreading,
-the impact map) and ``simulate`` (the closed loop, :func:`simulate` and :func:`classify`).
+dynamics, Hunt-Crossley contact, the flexible-joint plant), ``plant3d`` (the whole arm's
+flexible-joint plant in 3-D with the four-corner plate and friction), ``trajectory`` (reference
+spreading, the impact map) and ``simulate`` (the closed loop, :func:`simulate` and
+:func:`classify`).
 
 ``import jaxmon.reference`` runs ``jaxmon/__init__.py`` first, which imports nothing of JAX (its
 exports are lazy), so the reference loads without JAX (``tests/integration/test_imports.py`` checks

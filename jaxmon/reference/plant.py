@@ -44,6 +44,7 @@ __all__ = [
     "PlantParams",
     "contact_forces",
     "contact_torques",
+    "hunt_crossley",
     "integrate",
     "planar_chain",
     "planar_dynamics",
@@ -392,11 +393,16 @@ def _softplus_gap(delta: float, delta0: float) -> float:
     return delta0 * (max(x, 0.0) + math.log1p(math.exp(-abs(x))))
 
 
-def _hunt_crossley(delta: float, ddelta: float, p: PlantParams) -> float:
-    s = _softplus_gap(delta, p.delta0)
+def hunt_crossley(delta: float, ddelta: float, k_c: float, c_hc: float, delta0: float) -> float:
+    """Normal force F = k_c s^(3/2) max(0, 1 + c_hc ddelta), s the softplus gap (floats)."""
+    s = _softplus_gap(delta, delta0)
     s15 = s * math.sqrt(s) if s > 0.0 else 0.0
-    damp = 1.0 + p.c_hc * ddelta
-    return p.k_c * s15 * (damp if not damp < 0.0 else 0.0)  # max(0, damp), NaN kept
+    damp = 1.0 + c_hc * ddelta
+    return k_c * s15 * (damp if not damp < 0.0 else 0.0)  # max(0, damp), NaN kept
+
+
+def _hunt_crossley(delta: float, ddelta: float, p: PlantParams) -> float:
+    return hunt_crossley(delta, ddelta, p.k_c, p.c_hc, p.delta0)
 
 
 def _contact(ch: PlanarChain, p: PlantParams, cs: list, sn: list, o: list, qd) -> tuple:
