@@ -6,8 +6,8 @@ Independent references:
   robot="panda")``: a rotor body per joint, the link on a spring hinge; the same ODE and the same
   semi-implicit Euler step): free motion under the same motor torques, to 1e-9 rad over 0.05 s;
 - the same scene with MuJoCo's contacts off and jaxmon's contact laws (Hunt-Crossley and
-  regularised Coulomb friction) written here in NumPy on MuJoCo's kinematics (``mj_jacSite``),
-  applied through ``qfrc_applied``: the plate landing on a plane tilted in and out of the
+  regularised Coulomb friction) written in NumPy on MuJoCo's kinematics (``mj_jacSite``;
+  ``crosscheck.contact_qfrc_3d``), applied through ``qfrc_applied``: the plate landing on a plane tilted in and out of the
   approach plane (beta 4 deg, gamma 6 deg) and sliding with friction, to 1e-8 rad/s;
 - the planar plant (``rfj.contact``) in the planar configuration: the four corners are the
   planar plant's two, each doubled across the plate's width, so the in-plane joints' contact
@@ -27,6 +27,7 @@ import numpy as np
 import pytest
 
 import jaxmon as jm
+from jaxmon._src.analysis import crosscheck as cc
 from jaxmon._src.model import mjcf
 from jaxmon._src.model import planar as planar_mod
 from jaxmon._src.plant import rfj, rfj3d
@@ -75,24 +76,12 @@ def _mujoco(s0, tau, hc=None):
         m.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
         point, n, mu, vs = (np.asarray(x, float) for x in hc)
     mujoco.mj_forward(m, d)
-    jac = np.zeros((3, m.nv))
     out_q, out_qd = [], []
     for u in tau:
         d.ctrl[info.actuators] = u
-        if hc is not None:
-            mujoco.mj_kinematics(m, d)
-            mujoco.mj_comPos(m, d)
-            qfrc = np.zeros(m.nv)
-            for sid in info.corner_sites:
-                mujoco.mj_jacSite(m, d, jac, None, sid)
-                v = jac @ d.qvel
-                delta = -(d.site_xpos[sid] - point) @ n
-                s = DELTA0 * np.logaddexp(0.0, delta / DELTA0)
-                F = K_C * s**1.5 * max(0.0, 1.0 - C_HC * (n @ v))
-                v_t = v - (n @ v) * n
-                F_t = -mu * F * v_t / math.sqrt(v_t @ v_t + vs * vs)
-                qfrc += jac.T @ (n * F + F_t)
-            d.qfrc_applied[:] = qfrc
+        if hc is not None:  # the laws in NumPy on MuJoCo's kinematics (mj_jacSite)
+            d.qfrc_applied[:] = cc.contact_qfrc_3d(m, d, info, point, n, K_C, C_HC, DELTA0,
+                                                   float(mu), float(vs))
         mujoco.mj_step(m, d)
         q, qd, _, _ = info.get(d)
         out_q.append(q)

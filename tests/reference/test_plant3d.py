@@ -47,6 +47,7 @@ def test_surface_normal(beta, gamma):
                                np.asarray(rfj3d.surface_normal(beta, gamma)), rtol=0, atol=1e-15)
 
 
+@pytest.mark.slow  # a 7-joint scan compiled and 300 NumPy steps (~6 s); .ci/run
 def test_landing_with_friction_agrees(models):
     robot, rmodel = models
     n, point, qd0 = _setup(robot)
