@@ -7,8 +7,9 @@ Independent references:
   semi-implicit Euler step): free motion under the same motor torques, to 1e-9 rad over 0.05 s;
 - the same scene with MuJoCo's contacts off and jaxmon's contact laws (Hunt-Crossley and
   regularised Coulomb friction) written in NumPy on MuJoCo's kinematics (``mj_jacSite``;
-  ``crosscheck.contact_qfrc_3d``), applied through ``qfrc_applied``: the plate landing on a plane tilted in and out of the
-  approach plane (beta 4 deg, gamma 6 deg) and sliding with friction, to 1e-8 rad/s;
+  ``crosscheck.contact_qfrc_3d``), applied through ``qfrc_applied``: the plate landing on a
+  plane tilted in and out of the approach plane (beta 4 deg, gamma 6 deg) and sliding with
+  friction, to 1e-8 rad/s;
 - the planar plant (``rfj.contact``) in the planar configuration: the four corners are the
   planar plant's two, each doubled across the plate's width, so the in-plane joints' contact
   torques are exactly twice the planar ones and the out-of-plane joints' cancel;
