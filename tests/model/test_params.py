@@ -233,3 +233,15 @@ def test_grad_wrt_friction_matches_finite_differences():
         ad = float(g[name])
         np.testing.assert_allclose(ad * v, fd * v, rtol=2e-3, atol=2e-6, err_msg=name)
         assert abs(ad * v) > 1e-3, (name, ad)
+
+
+def test_leaf_lower_bound_is_validates_range():
+    from jaxmon._src.model.params import leaf_lower_bound
+
+    assert leaf_lower_bound("world.mu") == (0.0, False)
+    assert leaf_lower_bound("world.v_stick") == (0.0, True)
+    assert leaf_lower_bound("world.k_c") == (0.0, True)
+    assert leaf_lower_bound("world.surface_dz") is None
+    for name, bad in (("world.mu", -1e-9), ("world.v_stick", 0.0)):
+        with pytest.raises(ValueError, match=name.replace(".", r"\.")):
+            validate(set_leaf(jm.default_params(), name, bad), n=3)

@@ -176,6 +176,13 @@ def test_no_draws_and_other_specs(tmp_path):
         ({"world.k_c": {"dist": "lognormal", "spread": 0.0}},
          r"dist = 'lognormal' needs spread > 0"),
         ({"world.k_c": {"dist": "uniform", "low": 1.2, "high": 0.8}}, r"allowed: both given, low"),
+        # an additive draw must keep a leaf where Params allows it
+        ({"world.mu": {"dist": "normal_abs", "spread": 0.1}},
+         r"^uncertainty: \[world.mu\] dist = 'normal_abs' can draw it below 0; it must stay >= 0"),
+        ({"world.robot.D[2]": {"dist": "uniform_abs", "low": -100.0, "high": 1.0}},
+         r"low = -100 draws -\d.*; allowed: nominal \+ low >= 0$"),
+        ({"world.v_stick": {"dist": "uniform_abs", "low": -0.01, "high": 0.01}},
+         r"draws 0 \(nominal 0.01 \+ low\); allowed: nominal \+ low > 0$"),
     ],
 )
 def test_bad_specs_name_the_value(spec, match):
@@ -187,3 +194,15 @@ def test_missing_file():
     with pytest.raises(ValueError, match=r"^uncertainty file 'nope.toml' not found; allowed: "
                                          r"default, none or a TOML file$"):  # fmt: skip
         load_uncertainty("nope.toml")
+
+
+def test_friction_drawn_from_zero():
+    """world.mu, nominal 0: uniform_abs from 0 draws coefficients inside [0, 0.3], seed 0 nominal,
+    and the drawn value reaches the plant's params."""
+    u = load_uncertainty({"world.mu": {"dist": "uniform_abs", "low": 0.0, "high": 0.3}})
+    p0 = jm.default_params()
+    mus = []
+    for seed in range(6):
+        d = u.draw(seed)
+        mus.append(float(u.apply(p0, d).world.mu))
+    assert mus[0] == 0.0 and all(0.0 <= m <= 0.3 for m in mus) and len(set(mus[1:])) == 5

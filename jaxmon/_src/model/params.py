@@ -406,6 +406,16 @@ _NONNEG = (
 )  # fmt: skip
 
 
+def leaf_lower_bound(path: str) -> tuple[float, bool] | None:
+    """The range ``validate`` allows a leaf (``path`` without an index): (0, True) for > 0,
+    (0, False) for >= 0, None for any finite value."""
+    if path in _POSITIVE:
+        return 0.0, True
+    if path in _NONNEG:
+        return 0.0, False
+    return None
+
+
 def validate(params: Params, n: int | None = None) -> None:
     """Raise ValueError naming the first bad leaf (non-finite, wrong shape, out of range)."""
     lv = leaves(params)

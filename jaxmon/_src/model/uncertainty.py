@@ -26,7 +26,14 @@ uniform_abs   nominal + low + (high - low) u                offset_<leaf>
 ``uniform`` takes ``low`` / ``high`` (relative scales, e.g. 0.8 / 1.2) or ``spread`` (then
 1 - spread .. 1 + spread); ``uniform_abs`` takes ``low`` / ``high`` offsets in the leaf's unit.
 A leaf entry is named ``"world.robot.K[1]"`` (that joint alone). The relative distributions
-need a nonzero nominal value.
+need a nonzero nominal value. An additive draw must stay where ``jm.Params`` allows the leaf: a
+leaf that must be >= 0 or > 0 (a damping, ``world.mu``, a stiffness) takes ``uniform_abs`` with
+nominal + low inside that range, never ``normal_abs``; e.g. friction drawn between 0 and 0.3::
+
+    ["world.mu"]
+    dist = "uniform_abs"
+    low = 0.0
+    high = 0.3
 
 Seed 0 is the nominal model (every scale exactly 1, every offset exactly 0). Seed s >= 1 draws
 from ``fold_in(PRNGKey(s), STREAM)``: a stream independent of the sensor noise's (which uses
@@ -48,7 +55,14 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxmon import models
-from jaxmon._src.model.params import Params, default_params, get_leaf, parse_name, set_leaf
+from jaxmon._src.model.params import (
+    Params,
+    default_params,
+    get_leaf,
+    leaf_lower_bound,
+    parse_name,
+    set_leaf,
+)
 
 #: fold_in constant of the model-uncertainty stream (the sensor noise uses PRNGKey(seed) itself)
 STREAM = 0x6D6F64  # "mod"
@@ -179,9 +193,23 @@ def _spread(name: str, body: Any, params: Params, where: str) -> Spread:
         if dist == "uniform" and low <= 0:
             raise ValueError(f"{where}: [{name}] low = {low}; allowed: > 0 (a relative scale)")
         s = Spread(name, dist, low=low, high=high)
-    if s.relative and np.any(np.asarray(get_leaf(params, name)) == 0):
+    nominal = np.asarray(get_leaf(params, name))
+    if s.relative and np.any(nominal == 0):
         raise ValueError(f"{where}: [{name}] has nominal value 0, which a relative dist cannot "
                          "move; allowed there: normal_abs, uniform_abs")  # fmt: skip
+    # an additive draw must stay where the leaf is allowed (a relative one keeps its sign)
+    bound = leaf_lower_bound(parse_name(name, params)[0])
+    if bound is not None and not s.relative:
+        what = "> 0" if bound[1] else ">= 0"
+        if dist == "normal_abs":
+            raise ValueError(f"{where}: [{name}] dist = 'normal_abs' can draw it below 0; it must "
+                             f"stay {what}: allowed there a relative dist or uniform_abs with "
+                             "nominal + low within it")  # fmt: skip
+        least = float(np.min(nominal)) + s.low
+        if least < 0 or (bound[1] and least == 0):
+            raise ValueError(f"{where}: [{name}] low = {s.low:g} draws {least:g} (nominal "
+                             f"{float(np.min(nominal)):g} + low); allowed: nominal + low "
+                             f"{what}")  # fmt: skip
     return s
 
 
