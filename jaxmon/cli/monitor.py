@@ -64,6 +64,13 @@ def register(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="exit with the verdict: 0 Expected, 1 Unexpected, 3 YetUnknown (2: bad input)",
     )
+    parser.add_argument(
+        "--robot",
+        choices=("panda_planar", "panda"),
+        default=None,
+        help="the arm the log must be of: panda (all seven joints, e.g. a libfranka log) or "
+        "panda_planar (joints 2, 4, 6); default: the sidecar's robot, unchecked",
+    )
 
 
 def add_log_flags(parser: argparse.ArgumentParser) -> None:
@@ -116,6 +123,11 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--plot {str(args.plot)!r}: the file name must end in .png")
     tuning = _tuning(args.tuning)
     log = read_log_args(args, args.log, args.sidecar)
+    want = getattr(args, "robot", None)
+    if want is not None and log.robot != want:
+        raise UsageError(f"--robot {want}: {args.log} is a log of {log.robot!r} ({log.n} joints, "
+                         f"its sidecar's robot); allowed: a log of {want}'s "
+                         f"{7 if want == 'panda' else 3} joints")
     if args.reference is not None:
         log = _with_reference(args.reference, log)
     try:

@@ -281,12 +281,35 @@ def test_bad_log_exit_2_one_line(case, tmp_path):
         (["--tuning", "fig9z"], "unknown tuning"),
         (["--plot", "x.pdf"], ".png"),
         (["--sidecar", "nope.json"], "nope.json not found"),
+        (["--robot", "panda"], "is a log of 'panda_planar' (3 joints, its sidecar's robot); "
+                               "allowed: a log of panda's 7 joints"),
+        (["--robot", "ur5"], "invalid choice: 'ur5'"),
     ],
 )
 def test_bad_arguments(argv, needle, tmp_path):
     path = _good(tmp_path)
     rc, _, err = _run(["monitor", str(path), *argv])
     assert rc == 2 and len(err.strip().splitlines()) == 1 and needle in err, err
+
+
+def test_robot_flag_accepts_the_logs_own_arm(tmp_path):
+    path = _good(tmp_path)
+    rc, out, err = _run(["monitor", str(path), "--robot", "panda_planar", "--json"])
+    assert rc == 0 and '"verdict"' in out, err
+    # a log of all seven joints (the arm at rest at a pose, no impact): --robot panda reads it,
+    # --robot panda_planar refuses it
+    q = np.array([0.0, -0.5, 0.0, -2.2, 0.0, 1.8, 0.8])
+    seven = tmp_path / "seven.csv"
+    cols = ["time"] + [f"{c}_{i}" for c in ("q", "dq", "tau_J") for i in range(1, 8)]
+    rows = [[k * 1e-3, *q, *np.zeros(7), *np.zeros(7)] for k in range(300)]
+    seven.write_text(",".join(cols) + "\n" + "\n".join(",".join(f"{v:.9g}" for v in r)
+                                                      for r in rows) + "\n")
+    seven.with_suffix(".json").write_text(json.dumps(
+        {"robot": "panda", "t_d": 0.1, "q_d": q.tolist(), "r_b": 5740.0, "K_O": 100.0}))
+    rc, out, err = _run(["monitor", str(seven), "--robot", "panda", "--json"])
+    assert rc == 0 and json.loads(out)["verdict"] == "YetUnknown", (out, err)
+    rc, _, err = _run(["monitor", str(seven), "--robot", "panda_planar"])
+    assert rc == 2 and "is a log of 'panda' (7 joints" in err and err.count("\n") == 1, err
 
 
 def test_no_such_log(tmp_path):
