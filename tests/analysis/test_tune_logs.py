@@ -3,11 +3,10 @@ draws), the batched per-scenario thresholds against ``jm.margin_parts``' ``need_
 flipping exactly at them, and the memory estimate of the held-out logs."""
 
 import importlib
-from typing import NamedTuple
 
 import numpy as np
 import pytest
-from tune_cases import CONFIG, GRID
+from tune_cases import CONFIG, GRID, SyntheticLog
 
 import jaxmon as jm
 from jaxmon._src.analysis.margin import margin_parts
@@ -22,25 +21,9 @@ def logs(tune_logs_tiny):
     return tune_logs_tiny
 
 
-class _Log(NamedTuple):
-    t: object
-    r: object
-    q: object
-    qd: object
-    qd_d: object
-    t_d: object
-    q_d_impact: object
-    r_b: object
-    status: object
-
-    def monitor_input(self):
-        return MonitorInput(self.t, self.r, self.q, self.qd, self.qd_d, self.t_d,
-                            self.q_d_impact, self.r_b)
-
-
 def _log(logs, s):
     e = logs.e_vel[s]
-    return _Log(logs.t, logs.r[s], logs.q[s], e, np.zeros_like(e), logs.t_d, logs.q_d[s],
+    return SyntheticLog(logs.t, logs.r[s], logs.q[s], e, np.zeros_like(e), logs.t_d, logs.q_d[s],
                 logs.r_b, logs.status[s])
 
 

@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 from _cli import run_cli
-from tune_cases import DURATION
+from tune_cases import DURATION, GRID_TOML
 
 import jaxmon as jm
 from jaxmon.cli import main
@@ -36,8 +36,7 @@ def test_cli_bad_input_exits_2(capsys, args, match):
 @pytest.mark.slow  # a tune and a sweep through the CLI (~7 s); .ci/run
 def test_cli_writes_loadable_tuning_that_sweep_runs(tmp_path, capsys):
     grid = tmp_path / "g.toml"
-    grid.write_text("alpha_deg = [80, 100]\nx_imp = 0.3\n"
-                    "beta_deg = {start = -3, stop = 3, step = 1}\n")
+    grid.write_text(GRID_TOML)
     out = tmp_path / "tuned"
     rc = main(["tune", "--band", "1", "--grid", str(grid), "--out", str(out), "--duration",
                str(DURATION), "--a", "18,100", "--m-max", "5,15", "--m-c", "0,15,30", "--xi",

@@ -14,12 +14,12 @@ the sweep, the tuner and the NumPy reference.
 
 import importlib
 import json
-from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from tune_cases import CONFIG, DURATION, GRID, GRID_TOML, SyntheticLog
 
 import jaxmon as jm
 from jaxmon._src.analysis.margin import margin_parts
@@ -31,22 +31,6 @@ tune_mod = importlib.import_module("jaxmon._src.analysis.tune")
 
 N = 3
 E, U, Y = int(jm.Mode.Expected), int(jm.Mode.Unexpected), int(jm.Mode.YetUnknown)
-
-
-class _Log(NamedTuple):
-    t: object
-    r: object
-    q: object
-    qd: object
-    qd_d: object
-    t_d: object
-    q_d_impact: object
-    r_b: object
-    status: object
-
-    def monitor_input(self):
-        return jm.MonitorInput(self.t, self.r, self.q, self.qd, self.qd_d, self.t_d,
-                               self.q_d_impact, self.r_b)
 
 
 def _tuning(e_m, **kw):
@@ -65,7 +49,7 @@ def _constructed(c=(0.05, -0.2, 0.1), T=200, k_imp=60):
     qd = qd_d + np.asarray(c)
     q_d = np.array([0.1, -0.2, 0.3])
     q = np.broadcast_to(q_d, (T, N)).copy()
-    return _Log(t, r, q, qd, qd_d, float(t[k_imp]), q_d, np.full(N, 100.0), 0)
+    return SyntheticLog(t, r, q, qd, qd_d, float(t[k_imp]), q_d, np.full(N, 100.0), 0)
 
 
 def _run(tu, lg, **kw):
@@ -238,7 +222,7 @@ def test_jax_equals_reference_with_per_joint_e_m(n, count):
     assert E in seen and U in seen, seen
     # and the hard margin's sign is the verdict (jaxmon._src.analysis.margin, decided logs)
     for tu, a, _ in cases[:40]:
-        lg = _Log(*a, status=0)
+        lg = SyntheticLog(*a, status=0)
         p = margin_parts(tu, lg, max_window=16)
         v = int(_run(tu, lg, max_window=16).verdict)
         assert (float(p.mu) >= 0) == (v == E)
@@ -295,15 +279,12 @@ def test_soft_margin_gradient_wrt_per_joint_e_m_vs_finite_differences():
 # ------------------------------------------------------------------------------------------
 # simulated logs: sweep and tuner
 
-DURATION = 0.45
-CONFIG = jm.SimConfig(duration=DURATION)
-GRID = jm.Grid((80.0, 100.0), (0.3,), (-3.0, -2.0, -1.0, 0.0, 1.0, 2.0, 3.0), name="tiny")
 SEARCH = {"a": [18.0, 100.0], "m_max": [5, 15], "m_c": [0, 15], "xi": [0.075, 0.1]}
 
 
-@pytest.fixture(scope="module")
-def logs():
-    return tune_mod.simulate_logs(GRID, config=CONFIG)
+@pytest.fixture
+def logs(tune_logs_tiny):
+    return tune_logs_tiny
 
 
 @pytest.mark.slow  # two sweeps (~6 s); .ci/run
@@ -350,7 +331,7 @@ def test_tune_per_joint_vs_scalar(logs):
     need = []
     for s in np.flatnonzero(inb):
         e = logs.e_vel[s]
-        lg = _Log(logs.t, logs.r[s], logs.q[s], e, np.zeros_like(e), logs.t_d, logs.q_d[s],
+        lg = SyntheticLog(logs.t, logs.r[s], logs.q[s], e, np.zeros_like(e), logs.t_d, logs.q_d[s],
                   logs.r_b, logs.status[s])
         need.append(np.asarray(margin_parts(tu, lg).need_e_m_joint))
     m = np.max(need, axis=0)
@@ -359,8 +340,7 @@ def test_tune_per_joint_vs_scalar(logs):
 
 def test_cli_tune_per_joint_writes_n_values_and_a_table(tmp_path, capsys):
     grid = tmp_path / "g.toml"
-    grid.write_text("alpha_deg = [80, 100]\nx_imp = 0.3\n"
-                    "beta_deg = {start = -3, stop = 3, step = 1}\n")
+    grid.write_text(GRID_TOML)
     out = tmp_path / "tuned"
     rc = main(["tune", "--band", "1", "--grid", str(grid), "--out", str(out), "--duration",
                str(DURATION), "--a", "18,100", "--m-max", "5,15", "--m-c", "0,15", "--xi",
