@@ -10,9 +10,9 @@ import json
 
 import numpy as np
 import pytest
+from log_cases import sidecar_meta
 
 from jaxmon._src.io.logs import (
-    LOG_FORMAT,
     RATE_TOL,
     LogError,
     read_robot_log,
@@ -23,17 +23,6 @@ from jaxmon._src.io.logs import (
 N, T = 3, 30
 
 
-def _meta(**over):
-    m = {
-        "format": LOG_FORMAT,
-        "robot": "panda_planar",
-        "t_d": 0.01,
-        "q_d": [0.3, -2.0, 2.4],
-        "r_b": 6000.0,
-        "K_O": [100.0, 90.0, 80.0],
-    }
-    m.update(over)
-    return m
 
 
 def _signals(rng, prefixes=("q", "dq", "tau_J", "dtau_J", "theta", "q_d", "dq_d")):
@@ -44,7 +33,7 @@ def test_round_trip_exact(tmp_path, rng):
     t = np.arange(T) * 1e-3
     sig = _signals(rng)
     p = tmp_path / "a.csv"
-    write_log_csv(p, t, sig, _meta())
+    write_log_csv(p, t, sig, sidecar_meta())
     lg = read_robot_log(p)
     np.testing.assert_array_equal(lg.t, t)
     for prefix in ("q", "dq", "tau_J", "dtau_J", "theta", "q_d", "dq_d"):
@@ -61,7 +50,7 @@ def test_column_order_free_extra_columns_ignored(tmp_path, rng):
     t = np.arange(T) * 1e-3
     sig = _signals(rng, ("q", "dq", "tau_J"))
     p = tmp_path / "b.csv"
-    write_log_csv(p, t, sig, _meta())
+    write_log_csv(p, t, sig, sidecar_meta())
     # shuffle the columns and add unknown ones (libfranka logs carry many more fields)
     lines = p.read_text().splitlines()
     cols = lines[0].split(",")
@@ -83,7 +72,7 @@ def test_missing_optional_columns(tmp_path, rng):
     t = np.arange(T) * 1e-3
     sig = _signals(rng, ("q", "dq", "tau_J"))
     p = tmp_path / "c.csv"
-    write_log_csv(p, t, sig, _meta())
+    write_log_csv(p, t, sig, sidecar_meta())
     lg = read_robot_log(p)
     want = np.zeros((T, N))
     want[1:] = np.diff(sig["tau_J"], axis=0) / np.diff(t)[:, None]  # causal backward difference
@@ -98,7 +87,7 @@ def test_fixed_rate_tolerance(tmp_path, rng, jitter, ok):
     t = np.arange(T) * 1e-3
     t[10] += jitter * 1e-3
     p = tmp_path / "d.csv"
-    write_log_csv(p, t, _signals(rng, ("q", "dq", "tau_J")), _meta(dt=1e-3))
+    write_log_csv(p, t, _signals(rng, ("q", "dq", "tau_J")), sidecar_meta(dt=1e-3))
     if ok:
         assert read_robot_log(p).n_samples == T
     else:
@@ -109,18 +98,18 @@ def test_fixed_rate_tolerance(tmp_path, rng, jitter, ok):
 def test_sidecar_dt_must_match(tmp_path, rng):
     t = np.arange(T) * 2e-3  # a 500 Hz log whose sidecar says 1 kHz
     p = tmp_path / "e.csv"
-    write_log_csv(p, t, _signals(rng, ("q", "dq", "tau_J")), _meta(dt=1e-3))
+    write_log_csv(p, t, _signals(rng, ("q", "dq", "tau_J")), sidecar_meta(dt=1e-3))
     with pytest.raises(LogError, match=r"sample 1\), column time: step .* dt = 0.001 s"):
         read_robot_log(p)
     # without dt in the sidecar the median step is the rate
-    write_log_csv(p, t, _signals(rng, ("q", "dq", "tau_J")), _meta())
+    write_log_csv(p, t, _signals(rng, ("q", "dq", "tau_J")), sidecar_meta())
     assert read_robot_log(p).dt == pytest.approx(2e-3)
 
 
 def test_duplicate_column(tmp_path, rng):
     t = np.arange(T) * 1e-3
     p = tmp_path / "f.csv"
-    write_log_csv(p, t, _signals(rng, ("q", "dq", "tau_J")), _meta())
+    write_log_csv(p, t, _signals(rng, ("q", "dq", "tau_J")), sidecar_meta())
     lines = p.read_text().splitlines()
     p.write_text("\n".join([lines[0] + ",q_1"] + [s + ",0" for s in lines[1:]]) + "\n")
     with pytest.raises(LogError, match="column 'q_1' appears twice"):

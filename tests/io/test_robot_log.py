@@ -8,9 +8,9 @@ import json
 
 import numpy as np
 import pytest
+from log_cases import sidecar_meta
 
 from jaxmon._src.io.robot_log import (
-    LOG_FORMAT,
     MAX_MISSING_FRACTION,
     LogError,
     backward_difference,
@@ -21,19 +21,6 @@ from jaxmon._src.io.robot_log import (
     read_sidecar,
     sidecar_path,
 )
-
-
-def _meta(**over):
-    m = {
-        "format": LOG_FORMAT,
-        "robot": "panda_planar",
-        "t_d": 0.01,
-        "q_d": [0.3, -2.0, 2.4],
-        "r_b": 6000.0,
-        "K_O": [100.0, 90.0, 80.0],
-    }
-    m.update(over)
-    return m
 
 
 def test_sidecar_infinity_r_b_and_full_panda(tmp_path, rng):
@@ -61,7 +48,7 @@ def test_sidecar_infinity_r_b_and_full_panda(tmp_path, rng):
 )
 def test_sidecar_values_checked(tmp_path, over, needle):
     p = tmp_path / "s.json"
-    p.write_text(json.dumps(_meta(**over)))
+    p.write_text(json.dumps(sidecar_meta(**over)))
     with pytest.raises(LogError) as exc:
         read_sidecar(p)
     msg = str(exc.value)
@@ -70,12 +57,12 @@ def test_sidecar_values_checked(tmp_path, over, needle):
 
 def test_sidecar_defaults_and_path(tmp_path):
     p = tmp_path / "run.json"
-    p.write_text(json.dumps(_meta()))
+    p.write_text(json.dumps(sidecar_meta()))
     m = read_sidecar(p)
     assert m["n"] == 3 and m["r_b"].tolist() == [6000.0] * 3 and m["K_O"].tolist() == [100, 90, 80]
     assert sidecar_path(tmp_path / "run.csv") == p and sidecar_path("a/b.c.csv").name == "b.c.json"
     with pytest.raises(LogError, match=r"key 'q_d' has 2 entries; the robot has n = 3 joints$"):
-        p.write_text(json.dumps(_meta(q_d=[0.1, 0.2])))
+        p.write_text(json.dumps(sidecar_meta(q_d=[0.1, 0.2])))
         read_sidecar(p)
 
 
