@@ -125,8 +125,12 @@ class Row:
     note: str = ""
 
 
-def _finish(row: Row, tol_key: str, abs_err: float | None = None) -> Row:
-    """Fill errors (max over the non-reference columns) and the verdict."""
+def _finish(row: Row, tol_key: str, abs_err: float | None = None, over: str | None = None) -> Row:
+    """Fill errors (max over the non-reference columns, or ``abs_err``) and the verdict.
+
+    ``over``: what ``abs_err`` is the maximum over ("the run", "the trajectory"), said first in
+    the note; the row's own note, if any, follows it, then the tolerance's reason.
+    """
     tol, _, why = TOL[tol_key]
     ref = getattr(row, row.reference)
     others = [
@@ -141,6 +145,8 @@ def _finish(row: Row, tol_key: str, abs_err: float | None = None) -> Row:
     row.tol = tol
     row.passed = bool(np.isfinite(err) and err <= tol)
     row.note = (row.note + "; " if row.note else "") + why
+    if over is not None:
+        row.note = f"abs_err: max over {over}; " + row.note
     return row
 
 
@@ -442,8 +448,7 @@ def check_scenario(
         r = Row(
             lab, f"free q_{nm}(t={FREE_T:g}s)", "rad", "jaxmon", jaxmon=qj[-1, i], mujoco=qm[-1, i]
         )
-        rows.append(_finish(r, "free", np.abs(qm[:, i] - qj[:, i]).max()))
-        rows[-1].note = "abs_err: max over the trajectory; " + rows[-1].note
+        rows.append(_finish(r, "free", np.abs(qm[:, i] - qj[:, i]).max(), over="the trajectory"))
         r = Row(
             lab,
             f"free theta_{nm}(t={FREE_T:g}s)",
@@ -452,8 +457,8 @@ def check_scenario(
             jaxmon=thj[-1, i],
             mujoco=thm[-1, i],
         )
-        rows.append(_finish(r, "free", np.abs(thm[:, i] - thj[:, i]).max()))
-        rows[-1].note = "abs_err: max over the trajectory; " + rows[-1].note
+        rows.append(_finish(r, "free", np.abs(thm[:, i] - thj[:, i]).max(),
+                            over="the trajectory"))
         if runner is not None:
             k = MJX_FREE_STEPS - 1
             err = max(
@@ -469,9 +474,9 @@ def check_scenario(
                 mjx=qx[k, i],
             )
             rows.append(
-                _finish(r, "free_mjx", max(err, np.abs(qm[: k + 1, i] - qj[: k + 1, i]).max()))
+                _finish(r, "free_mjx", max(err, np.abs(qm[: k + 1, i] - qj[: k + 1, i]).max()),
+                        over="the trajectory (q and theta)")
             )
-            rows[-1].note = "abs_err: max over the trajectory (q and theta); " + rows[-1].note
     traces["free"] = {"t": t, "jaxmon": qj, "mujoco": qm}
 
     # 2. rigid impact, no gravity, no controller
@@ -571,8 +576,7 @@ def check_scenario(
             jaxmon=qdj[-1, i],
             mujoco_hc=qdh[-1, i],
         )
-        rows.append(_finish(r, "qd_hc", np.abs(qdh[:, i] - qdj[:, i]).max()))
-        rows[-1].note = "abs_err: max over the run; " + rows[-1].note
+        rows.append(_finish(r, "qd_hc", np.abs(qdh[:, i] - qdj[:, i]).max(), over="the run"))
         r = Row(
             lab,
             f"qd_{nm} end of impact run, Hunt-Crossley + friction mu {MU_SLIDE:g}",
@@ -580,10 +584,9 @@ def check_scenario(
             "jaxmon",
             jaxmon=qdjf[-1, i],
             mujoco_hc=qdhf[-1, i],
+            note=f"friction moves the final qd by up to {fric_effect:.3g} rad/s",
         )
-        rows.append(_finish(r, "qd_fric", np.abs(qdhf[:, i] - qdjf[:, i]).max()))
-        rows[-1].note = (f"abs_err: max over the run; friction moves the final qd by up to "
-                         f"{fric_effect:.3g} rad/s; " + rows[-1].note)
+        rows.append(_finish(r, "qd_fric", np.abs(qdhf[:, i] - qdjf[:, i]).max(), over="the run"))
         if beta == 0.0:
             r = Row(
                 lab,
@@ -617,8 +620,7 @@ def check_scenario(
                 mujoco=qdm[ks, i],
                 mjx=qdx[ks, i],
             )
-            rows.append(_finish(r, "qd_mjx", err))
-            rows[-1].note = "abs_err: max over the run; " + rows[-1].note
+            rows.append(_finish(r, "qd_mjx", err, over="the run"))
     traces["impact"] = {
         "t": np.arange(1, n_imp + 1) * H,
         "k_contact": kj,
@@ -647,8 +649,7 @@ def check_scenario(
                 jaxmon=qdj[-1, i],
                 mujoco_hc=qdm[-1, i],
             )
-            rows.append(_finish(r, "rfj_qd", np.abs(qdm[:, i] - qdj[:, i]).max()))
-            rows[-1].note = "abs_err: max over the run; " + rows[-1].note
+            rows.append(_finish(r, "rfj_qd", np.abs(qdm[:, i] - qdj[:, i]).max(), over="the run"))
         traces["rfj"] = {"t": np.arange(1, n_rfj + 1) * H, "jaxmon": qdj, "mujoco_hc": qdm}
     return ScenarioResult(rows, traces)
 
@@ -773,8 +774,7 @@ def check_panda(alpha: float, x_imp: float, beta: float, gamma: float) -> Scenar
     for i, nm in enumerate(names):
         r = Row(lab, f"free q_{nm}(t={FREE_T:g}s)", "rad", "jaxmon", jaxmon=qj[-1, i],
                 mujoco=qm[-1, i])
-        rows.append(_finish(r, "free3d", np.abs(qm[:, i] - qj[:, i]).max()))
-        rows[-1].note = "abs_err: max over the trajectory; " + rows[-1].note
+        rows.append(_finish(r, "free3d", np.abs(qm[:, i] - qj[:, i]).max(), over="the trajectory"))
 
     # the approach: 3 mm (plus the tilt's share) before the planned impact pose, the planned
     # approach velocity; the planar task's at gamma = 0, joints 1, 3, 5, 7 at rest
@@ -846,10 +846,9 @@ def check_panda(alpha: float, x_imp: float, beta: float, gamma: float) -> Scenar
             f_max = max(f_max, float(np.max(np.asarray(F))))
     for i, nm in enumerate(names):
         r = Row(lab, f"qd_{nm} landing and slide, friction mu {MU_SLIDE:g} (t = {SLIDE_T:g} s)",
-                "rad/s", "jaxmon", jaxmon=qdj[-1, i], mujoco_hc=qdm[-1, i])
-        rows.append(_finish(r, "qd_fric3d", np.abs(qdm[:, i] - qdj[:, i]).max()))
-        rows[-1].note = (f"abs_err: max over the run; largest corner force {f_max:.0f} N; "
-                         + rows[-1].note)
+                "rad/s", "jaxmon", jaxmon=qdj[-1, i], mujoco_hc=qdm[-1, i],
+                note=f"largest corner force {f_max:.0f} N")
+        rows.append(_finish(r, "qd_fric3d", np.abs(qdm[:, i] - qdj[:, i]).max(), over="the run"))
     return ScenarioResult(rows, {})
 
 
