@@ -32,7 +32,7 @@ from jaxmon.reference.robot import (
     mass_matrix,
 )
 
-__all__ = ["PlantParams3D", "accelerations", "contact", "integrate", "step", "surface_normal"]
+__all__ = ["PlantParams3D", "accelerations", "contact", "step", "surface_normal"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -105,10 +105,3 @@ def step(robot: RobotModel, p: PlantParams3D, x, tau_act, h: float) -> tuple:
     qd = qd + h * qdd
     thd = thd + h * thdd
     return q + h * qd, qd, th + h * thd, thd
-
-
-def integrate(robot: RobotModel, p: PlantParams3D, x, tau_act, h: float, substeps: int) -> tuple:
-    """``substeps`` steps with ``tau_act`` held."""
-    for _ in range(substeps):
-        x = step(robot, p, x, tau_act, h)
-    return x

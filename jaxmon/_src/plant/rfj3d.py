@@ -103,32 +103,23 @@ def contact(robot: Robot, p: PlantParams, q: jax.Array, qd: jax.Array):
 
 
 def accelerations(robot: Robot, p: PlantParams, s: PlantState, tau_act: jax.Array):
-    """(qdd, thdd, F) of eq. (1) at the state ``s`` under the motor torque ``tau_act``."""
+    """(qdd, thdd) of eq. (1) at the state ``s`` under the motor torque ``tau_act``."""
     M = mass_matrix_3d(robot, s.q)
     h = inverse_dynamics_3d(robot, s.q, s.qd, jnp.zeros_like(s.q))  # C qd + g
-    F, _, tau_ext = contact(robot, p, s.q, s.qd)
+    _, _, tau_ext = contact(robot, p, s.q, s.qd)
     tau_J = p.K * (s.theta - s.q)
     tau_D = p.D * (s.theta_d - s.qd)  # = D K^-1 dtau_J
     qdd = spd_solve(M, tau_J + tau_D + tau_ext - h)  # unrolled Cholesky: fuses under vmap
     thdd = (tau_act - tau_J - tau_D) / p.B
-    return qdd, thdd, F
+    return qdd, thdd
 
 
 def step(robot: Robot, p: PlantParams, s: PlantState, tau_act: jax.Array, h) -> PlantState:
     """One semi-implicit Euler step of length ``h`` [s] with the motor torque held."""
-    qdd, thdd, _ = accelerations(robot, p, s, tau_act)
+    qdd, thdd = accelerations(robot, p, s, tau_act)
     qd = s.qd + h * qdd
     thd = s.theta_d + h * thdd
     return PlantState(s.q + h * qd, qd, s.theta + h * thd, thd)
-
-
-def integrate(robot: Robot, p: PlantParams, s: PlantState, tau_act: jax.Array, h,
-              substeps: int) -> tuple[PlantState, jax.Array]:
-    """``substeps`` steps of length ``h``; returns the new state and the corner forces [n_c] at
-    the initial one."""
-    _, _, F = accelerations(robot, p, s, tau_act)
-    s = jax.lax.fori_loop(0, substeps, lambda i, x: step(robot, p, x, tau_act, h), s)
-    return s, F
 
 
 def rest_state(robot: Robot, p: PlantParams, q0: jax.Array) -> PlantState:
