@@ -76,7 +76,7 @@ STATUS_HELP = {
 }
 #: Default chunk size (scenarios vmapped together).
 CHUNK = 64
-#: Boundary search: step of the bracketing walk and the half-width around 0 it covers [deg].
+#: Boundary search: step of the bracketing walk and the half-width about 0 it covers [deg].
 BOUNDARY_STEP = 1.0
 BOUNDARY_RANGE = 10.0
 BOUNDARY_TOL = 1e-3
