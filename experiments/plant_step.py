@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import io
 import pathlib
 import sys
 import time
@@ -130,12 +131,11 @@ def main(argv: list[str] | None = None) -> int:
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     fields = list(rows[0])
-    with open(out / "plant_step.csv.tmp", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=fields)
-        w.writeheader()
-        w.writerows(rows)
-    write_atomic(out / "plant_step.csv", (out / "plant_step.csv.tmp").read_bytes())
-    (out / "plant_step.csv.tmp").unlink()
+    buf = io.StringIO(newline="")
+    w = csv.DictWriter(buf, fieldnames=fields)
+    w.writeheader()
+    w.writerows(rows)
+    write_atomic(out / "plant_step.csv", buf.getvalue().encode())
     print(f"\n{'mu':>4} {'v_stick':>8} {'h [s]':>8} {'h mu F/(v m_t)':>15} {'same verdict':>13} "
           f"{'not ok':>7} {'max |dmargin|':>14} {'median':>9} {'Expected':>9}")
     for mu, vs in friction:
