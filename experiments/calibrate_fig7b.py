@@ -194,7 +194,7 @@ def _batch(cases):
                        x_imp=jnp.array([x for _, x, _ in cases]),
                        beta_deg=jnp.array([b for _, _, b in cases]),
                        seed=jnp.zeros(n, jnp.uint32), noise_q=z, noise_qd=z, noise_tau=z,
-                       z_offset=z, K_scale=o, k_contact_scale=o)  # fmt: skip
+                       z_offset=z, K_scale=o, k_contact_scale=o, gamma_deg=z)  # fmt: skip
 
 
 #: item 3's relative error is taken against max(|eq. (4)'s prediction|, ITEM3_FLOOR |qd^-|): where

@@ -133,7 +133,8 @@ def main(argv: list[str] | None = None) -> int:
     nz = jm.default_params(config).noise  # the default sensor noise, every run
     full = {f: jnp.full(n, float(v)) for f, v in (
         ("alpha_deg", args.alpha), ("x_imp", args.x_imp), ("noise_q", nz.q), ("noise_qd", nz.qd),
-        ("noise_tau", nz.tau_J), ("z_offset", 0.0), ("K_scale", 1.0), ("k_contact_scale", 1.0))}
+        ("noise_tau", nz.tau_J), ("z_offset", 0.0), ("K_scale", 1.0), ("k_contact_scale", 1.0),
+        ("gamma_deg", 0.0))}
     sc = jm.Scenario(beta_deg=jnp.asarray(B), seed=jnp.asarray(S), **full)  # fmt: skip
     logs = _simulate_all(jm, jax, jnp, sc, config, unc, args.batch)
     t_sim = time.time() - t_start

@@ -25,6 +25,7 @@ def _batch(alpha, x_imp, beta):
         beta_deg=jnp.asarray(Bt.ravel(), float), seed=jnp.zeros(n, jnp.uint32),
         noise_q=jnp.zeros(n), noise_qd=jnp.zeros(n), noise_tau=jnp.zeros(n),
         z_offset=jnp.zeros(n), K_scale=jnp.ones(n), k_contact_scale=jnp.ones(n),
+        gamma_deg=jnp.zeros(n),
     )
 
 

@@ -20,7 +20,7 @@ def test_sensitivity_batch_matches_single():
         alpha_deg=np.full(n, 90.0), x_imp=np.full(n, 0.3), beta_deg=betas,
         seed=np.zeros(n, np.uint32), noise_q=np.zeros(n), noise_qd=np.zeros(n),
         noise_tau=np.zeros(n), z_offset=np.zeros(n), K_scale=np.ones(n),
-        k_contact_scale=np.ones(n),
+        k_contact_scale=np.ones(n), gamma_deg=np.zeros(n),
     )
     out = sensitivity(tu, scen, 0.02, cfg, chunk=2)
     assert out.mu.shape == (n,)

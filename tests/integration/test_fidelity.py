@@ -23,7 +23,7 @@ def _batch(cases):
     return jm.Scenario(
         alpha_deg=jnp.array([a for a, _, _ in cases]), x_imp=jnp.array([x for _, x, _ in cases]),
         beta_deg=jnp.array([b for _, _, b in cases]), seed=jnp.zeros(n, jnp.uint32), noise_q=z,
-        noise_qd=z, noise_tau=z, z_offset=z, K_scale=o, k_contact_scale=o,
+        noise_qd=z, noise_tau=z, z_offset=z, K_scale=o, k_contact_scale=o, gamma_deg=z,
     )
 
 

@@ -137,7 +137,7 @@ def _scenarios(points: dict[str, np.ndarray], idx: np.ndarray, dtype) -> Scenari
         alpha_deg=points["alpha_deg"][idx].astype(dtype), x_imp=points["x_imp"][idx].astype(dtype),
         beta_deg=points["beta_deg"][idx].astype(dtype), seed=np.zeros(n, np.uint32),
         noise_q=zeros, noise_qd=zeros, noise_tau=zeros, z_offset=zeros, K_scale=ones,
-        k_contact_scale=ones,
+        k_contact_scale=ones, gamma_deg=zeros,
     )
 
 

@@ -305,6 +305,8 @@ def scenario_arrays(grid_points: dict[str, np.ndarray], seeds: int, idx: np.ndar
         "z_offset": np.zeros(len(idx)),
         "K_scale": np.ones(len(idx)),
         "k_contact_scale": np.ones(len(idx)),
+        "gamma_deg": (grid_points["gamma_deg"][p] if "gamma_deg" in grid_points
+                      else np.zeros(len(idx))),
     }
     out = {k: v.astype(fdt) for k, v in cols.items()}
     out["seed"] = seed.astype(np.uint32)

@@ -104,7 +104,8 @@ class Control:
 
     Attributes: ``K_x`` [3], ``D_x`` [3], ``f_press``, ``k_T``, ``t_interim``, ``t_interim_min``,
     ``D_int``, ``rho_flat``, ``f_flat``, ``k_m``, ``k_m_post``, ``rho_post``, ``D_phi_post``,
-    ``D_phi_free``, ``D_t_post``, ``t_anchor``, ``interim_tangential``, ``k_S``: see
+    ``D_phi_free``, ``D_t_post``, ``t_anchor``, ``interim_tangential``, ``k_S``, and the 7-joint
+    loop's null-space posture gains ``K_null`` [Nm/rad], ``D_null`` [Nms/rad]: see
     models/closed_loop.toml [control].
     """
 
@@ -126,6 +127,8 @@ class Control:
     t_anchor: Any
     interim_tangential: Any
     k_S: Any
+    K_null: Any
+    D_null: Any
 
 
 @pytree_dataclass
@@ -260,7 +263,9 @@ def numpy_defaults(robot_name: str = "panda_planar") -> Params:
     d = _toml("closed_loop.toml")
     joints = _toml("panda_flexible.toml")["joints"]
     names = load_robot(robot_name, "flat").joint_names
-    split = plate_split(robot_name)
+    # the same plate on both arms; the 7-joint loop takes its plate from the merged URDF body
+    # (models/flat_end_effector.toml), so these two leaves act in the planar loop only
+    split = plate_split("panda_planar")
     a = lambda x: np.asarray(x, np.float64)  # noqa: E731
 
     def body() -> Body:
@@ -403,6 +408,7 @@ _NONNEG = (
     "believed.D", "world.robot.D", "world.c_hc", "world.mu", "control.D_x", "control.f_press",
     "control.k_T", "control.t_interim_min", "control.D_int", "control.rho_flat", "control.f_flat",
     "control.D_phi_free", "task.approach", "noise.q", "noise.qd", "noise.tau_J",
+    "control.K_null", "control.D_null",
 )  # fmt: skip
 
 

@@ -20,6 +20,8 @@ from jaxmon import models
 from jaxmon._src.pytree import pytree_dataclass
 
 CONFIG_FILE = models.path("closed_loop.toml")
+#: robots the closed loop simulates
+ROBOTS = ("panda_planar", "panda")
 
 
 @pytree_dataclass
@@ -39,6 +41,9 @@ class Scenario:
         K_scale: true joint stiffness / ``Params.world.robot.K`` (a per-scenario model error on
             top of the params' own world-vs-believed difference).
         k_contact_scale: true contact stiffness / ``Params.world.k_c``.
+        gamma_deg: true surface roll out of the approach plane, deg, -60 < gamma_deg < 60: the
+            surface turned by gamma about its own line in the approach plane (the 7-joint
+            ``SimConfig(robot="panda")`` only; the planar loop needs 0). The planner assumes 0.
     """
 
     alpha_deg: Any = 90.0
@@ -51,6 +56,7 @@ class Scenario:
     z_offset: Any = 0.0
     K_scale: Any = 1.0
     k_contact_scale: Any = 1.0
+    gamma_deg: Any = 0.0
 
     def validate(self, config: SimConfig | None = None) -> Scenario:
         """Check concrete values; raise ValueError naming the bad field and what is allowed."""
@@ -66,6 +72,14 @@ class Scenario:
             raise ValueError(f"Scenario.alpha_deg = {self.alpha_deg}; allowed: 0 < alpha_deg < 180")
         if not -60.0 < float(self.beta_deg) < 60.0:
             raise ValueError(f"Scenario.beta_deg = {self.beta_deg}; allowed: -60 < beta_deg < 60")
+        if not -60.0 < float(self.gamma_deg) < 60.0:
+            raise ValueError(
+                f"Scenario.gamma_deg = {self.gamma_deg}; allowed: -60 < gamma_deg < 60")
+        if float(self.gamma_deg) != 0.0 and config.robot != "panda":
+            raise ValueError(
+                f"Scenario.gamma_deg = {self.gamma_deg}; allowed: 0 with robot "
+                f"{config.robot!r} (a surface rolled out of the approach plane needs the 7-joint "
+                "robot 'panda')")
         for name in ("noise_q", "noise_qd", "noise_tau"):
             if float(getattr(self, name)) < 0:
                 raise ValueError(f"Scenario.{name} = {getattr(self, name)}; allowed: >= 0")
@@ -99,7 +113,8 @@ class SimConfig:
     and code paths. Every physical number is a leaf of ``jm.Params`` (``jm.default_params``).
 
     Attributes:
-        robot: the robot model (the closed loop supports ``"panda_planar"``).
+        robot: the robot model: ``"panda_planar"`` (the paper's planar task: joints 2 / 4 / 6)
+            or ``"panda"`` (all seven joints in 3-D, ``jaxmon._src.plant.simulate3d``).
         duration: simulated time [s] (fixes the log's length).
         dt: control / monitor / sensor period [s]; substeps: plant steps per control step.
         dtype: ``"float64"`` or ``"float32"``.
@@ -126,10 +141,10 @@ class SimConfig:
     arm_limits: bool = False
 
     def __post_init__(self) -> None:
-        if self.robot != "panda_planar":
+        if self.robot not in ROBOTS:
             raise ValueError(
-                f"SimConfig.robot = {self.robot!r}; the closed loop supports 'panda_planar' "
-                "(the paper's planar task)"
+                f"SimConfig.robot = {self.robot!r}; allowed: 'panda_planar' (the paper's planar "
+                "task), 'panda' (all seven joints in 3-D)"
             )
         if self.substeps < 1 or self.dt <= 0:
             raise ValueError("SimConfig: need dt > 0 and substeps >= 1")

@@ -104,7 +104,7 @@ class Log(NamedTuple):
 
 _FLOAT_FIELDS = (
     "alpha_deg", "x_imp", "beta_deg", "noise_q", "noise_qd", "noise_tau", "z_offset", "K_scale",
-    "k_contact_scale",
+    "k_contact_scale", "gamma_deg",
 )
 
 
@@ -187,6 +187,11 @@ def closed_loop(scenario: Scenario, config: SimConfig, params: Params | None = N
     Returns:
         The scenario's 1 kHz ``Log``.
     """
+    if config.robot == "panda":
+        # deferred: simulate3d imports this module (Log, the status codes)
+        from jaxmon._src.plant.simulate3d import closed_loop_3d
+
+        return closed_loop_3d(scenario, config, params)
     params = resolve(params, config)
     params = astype(params, config.jdtype)
     robot0 = config_robot(config)
@@ -315,6 +320,7 @@ def closed_loop(scenario: Scenario, config: SimConfig, params: Params | None = N
         ~params_finite
         | ~jnp.all(jnp.isfinite(jnp.stack(fields)))
         | ~(jnp.abs(beta) < 60.0)
+        | (jnp.asarray(scenario.gamma_deg, dtype) != 0)  # the planar loop's surface: gamma 0
         | ~noise_ok
         | ~scales_ok
         | ~((alpha > 0) & (alpha < 180))
@@ -354,7 +360,7 @@ def simulate(scenario: Scenario, config: SimConfig | None = None,
     params = resolve(params, config)
     if not is_traced((scenario, params)):
         scenario.validate(config)
-        validate(params, n=3)
+        validate(params, n=load_robot(config.robot).n)
         noisy = any(float(getattr(scenario, f)) > 0 for f in ("noise_q", "noise_qd", "noise_tau"))
         config = config.replace(sensor_noise=noisy)
         log = closed_loop(scenario, config, params)
@@ -362,7 +368,7 @@ def simulate(scenario: Scenario, config: SimConfig | None = None,
             raise ValueError(
                 f"scenario alpha_deg={scenario.alpha_deg}, x_imp={scenario.x_imp}, "
                 f"beta_deg={scenario.beta_deg} is not feasible: its reference trajectory leaves "
-                "the planar Panda's workspace or joint limits "
+                f"the {config.robot} Panda's workspace or joint limits "
                 "(x_imp allowed roughly 0.15 .. 0.45 m)"
             )
         return log
