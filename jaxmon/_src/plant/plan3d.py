@@ -58,10 +58,10 @@ from jaxmon._src.plant.rfj import spd_solve
 from jaxmon._src.plant.trajectory import (
     Plan,
     ante_reference,
+    plan,
     planar_chain,
     planar_ik,
     planar_jacobian,
-    plan,
     quintic_coeffs,
     quintic_eval,
 )
