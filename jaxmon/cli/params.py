@@ -68,7 +68,7 @@ def params_from_args(args: argparse.Namespace, config: SimConfig) -> Params:
         except ValueError as exc:
             raise UsageError(f"--param {item!r}: {exc}") from None
     try:
-        validate(params, n=3)
+        validate(params, n=7 if config.robot == "panda" else 3)
     except ValueError as exc:
         raise UsageError(f"--param: {exc}") from None
     return params

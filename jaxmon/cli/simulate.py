@@ -1,7 +1,11 @@
 """``jaxmon simulate``: simulate one scenario, classify it, print the verdict, write plots / a log.
 
-    jaxmon simulate --alpha 90 --x-imp 0.3 --beta 0 [--tuning fig7b|FILE.toml] [--seed N]
-                    [--noise] [--out DIR] [--log FILE.csv] [--json]
+    jaxmon simulate --alpha 90 --x-imp 0.3 --beta 0 [--gamma 0] [--robot panda_planar|panda]
+                    [--tuning fig7b|FILE.toml] [--seed N] [--noise] [--out DIR] [--log FILE.csv]
+                    [--json]
+
+``--robot panda`` simulates all seven joints in 3-D (the four-corner plate, a surface that
+``--gamma`` rolls out of the approach plane); the default is the paper's planar task.
 
 ``--out DIR`` writes ``fig4.png`` (residual, eq. 6-9) and ``fig6a.png`` (envelope of e_vel,
 eq. 14-17). ``--log FILE.csv`` writes the simulated scenario as a robot log (see
@@ -45,6 +49,15 @@ def register(parser: argparse.ArgumentParser) -> None:
         "--beta", type=float, default=0.0, help="true surface inclination [deg] (default 0)"
     )
     parser.add_argument(
+        "--gamma", type=float, default=0.0,
+        help="true surface roll out of the approach plane [deg] (default 0; --robot panda)",
+    )
+    parser.add_argument(
+        "--robot", choices=("panda_planar", "panda"), default="panda_planar",
+        help="panda_planar (default: the paper's planar task, joints 2 / 4 / 6) or panda (all "
+        "seven joints in 3-D)",
+    )
+    parser.add_argument(
         "--tuning",
         default="fig7b",
         help="classifier tuning: a paper name (fig7a..fig8b) or a TOML file",
@@ -82,10 +95,10 @@ def register(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def _tuning(jm, spec: str):
+def _tuning(jm, spec: str, n: int = 3):
     try:
         if spec.endswith(".toml") or pathlib.Path(spec).is_file():
-            return jm.load_tuning(spec).validate(n=3)  # a per-joint e_m: one per planar joint
+            return jm.load_tuning(spec).validate(n=n)  # a per-joint e_m: one per joint
         return jm.tuning(spec)
     except (ValueError, KeyError, OSError) as exc:
         msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
@@ -93,13 +106,17 @@ def _tuning(jm, spec: str):
 
 
 def _check_args(args: argparse.Namespace) -> None:
-    for flag, v in (("--alpha", args.alpha), ("--x-imp", args.x_imp), ("--beta", args.beta)):
+    for flag, v in (("--alpha", args.alpha), ("--x-imp", args.x_imp), ("--beta", args.beta),
+                    ("--gamma", args.gamma)):
         if not math.isfinite(v):
             raise UsageError(f"{flag} = {v} is not finite")
     if not 0.0 < args.alpha < 180.0:
         raise UsageError(f"--alpha = {args.alpha:g}; allowed: 0 < alpha < 180 (deg)")
     if args.seed < 0:
         raise UsageError(f"--seed = {args.seed}; allowed: an integer >= 0")
+    if args.gamma != 0.0 and args.robot != "panda":
+        raise UsageError(f"--gamma = {args.gamma:g}; allowed: 0 with --robot {args.robot} (a "
+                         "surface rolled out of the approach plane needs --robot panda)")
     if args.substeps is not None and args.substeps < 1:
         raise UsageError(f"--substeps = {args.substeps}; allowed: an integer >= 1")
     if args.log is not None and args.log.suffix.lower() != ".csv":
@@ -117,13 +134,14 @@ def run(args: argparse.Namespace) -> int:
     from jaxmon._src.plant.simulate import STATUS_NAMES, STATUS_OK
 
     _check_args(args)
-    tuning = _tuning(jm, args.tuning)
-    config = jm.SimConfig(arm_limits=args.arm_limits)
+    config = jm.SimConfig(robot=args.robot, arm_limits=args.arm_limits)
+    tuning = _tuning(jm, args.tuning, 7 if args.robot == "panda" else 3)
     if args.substeps is not None:
         config = config.replace(substeps=args.substeps)
     params = params_from_args(args, config)
     scenario = jm.Scenario(
-        alpha_deg=args.alpha, x_imp=args.x_imp, beta_deg=args.beta, seed=args.seed
+        alpha_deg=args.alpha, x_imp=args.x_imp, beta_deg=args.beta, seed=args.seed,
+        gamma_deg=args.gamma,
     )
     if args.noise:
         scenario = scenario_with_noise(scenario, config, params=params)
@@ -139,7 +157,8 @@ def run(args: argparse.Namespace) -> int:
     rep: dict[str, Any] = {
         "scenario": {
             "alpha_deg": args.alpha, "x_imp": args.x_imp, "beta_deg": args.beta,
-            "seed": args.seed, "noise": bool(args.noise),
+            "gamma_deg": args.gamma, "seed": args.seed, "noise": bool(args.noise),
+            "robot": args.robot,
         },
         "status": status,
         "tuning": args.tuning,
@@ -148,7 +167,9 @@ def run(args: argparse.Namespace) -> int:
     }
     say(
         f"scenario: alpha = {args.alpha:g} deg, x_imp = {args.x_imp:g} m, "
-        f"beta = {args.beta:g} deg, seed = {args.seed}, noise {'on' if args.noise else 'off'}"
+        f"beta = {args.beta:g} deg, "
+        + (f"gamma = {args.gamma:g} deg, " if args.robot == "panda" else "")
+        + f"seed = {args.seed}, noise {'on' if args.noise else 'off'}; robot {args.robot}"
     )
     if int(log.status) != STATUS_OK:
         say(f"status: {status} (not classified)")

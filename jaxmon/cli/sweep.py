@@ -22,7 +22,7 @@ from jaxmon._src.analysis.sweep import (
     resolve_tunings,
     sweep,
 )
-from jaxmon._src.model.scenario import SimConfig
+from jaxmon._src.model.scenario import ROBOTS, SimConfig
 from jaxmon._src.model.uncertainty import load_uncertainty
 from jaxmon._src.monitor.tuning import TUNING_NAMES
 from jaxmon.cli import UsageError
@@ -65,6 +65,9 @@ def register(parser: argparse.ArgumentParser) -> None:
                         help="seeds >= 1 without sensor noise (model draws only)")
     add_param_flag(parser)
     parser.add_argument("--dtype", choices=("float64", "float32"), default="float64")
+    parser.add_argument("--robot", choices=ROBOTS, default="panda_planar",
+                        help="panda_planar (default: the paper's planar task) or panda (all "
+                             "seven joints in 3-D)")
     parser.add_argument("--arm-limits", action="store_true",
                         help="apply the arm's torque (87 / 12 Nm) and torque-rate (1000 Nm/s) "
                              "limits to the command (jm.SimConfig(arm_limits=True)); "
@@ -154,7 +157,7 @@ def run(args: argparse.Namespace) -> int:
     dist = distributed_args(args)
     if args.substeps is not None and not args.substeps >= 1:
         raise UsageError(f"--substeps {args.substeps}; allowed: an integer >= 1")
-    config = SimConfig(dtype=args.dtype, arm_limits=args.arm_limits)
+    config = SimConfig(robot=args.robot, dtype=args.dtype, arm_limits=args.arm_limits)
     if args.substeps is not None:
         config = config.replace(substeps=args.substeps)
     out = args.out or (

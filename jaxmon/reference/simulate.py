@@ -130,6 +130,7 @@ class Scenario:
         noise_q, noise_qd, noise_tau: sensor noise standard deviations (rad, rad/s, Nm), >= 0.
         z_offset: true surface height minus the planned one [m].
         K_scale, k_contact_scale: true / nominal joint and contact stiffness, > 0.
+        gamma_deg: true surface roll out of the approach plane [deg]: 0 (this planar loop).
     """
 
     alpha_deg: float = 90.0
@@ -142,6 +143,7 @@ class Scenario:
     z_offset: float = 0.0
     K_scale: float = 1.0
     k_contact_scale: float = 1.0
+    gamma_deg: float = 0.0
 
 
 #: the [control] constants of the interim / post modes (floats)
@@ -452,6 +454,9 @@ def _field_problems(sc: Scenario) -> list[tuple[str, str]]:
         )
     if not -60.0 < sc.beta_deg < 60.0:
         out.append(("beta_deg", f"Scenario.beta_deg = {sc.beta_deg}; allowed: -60 < beta_deg < 60"))
+    if sc.gamma_deg != 0.0:
+        out.append(("gamma_deg", f"Scenario.gamma_deg = {sc.gamma_deg}; allowed: 0 (the planar "
+                                 "loop's surface)"))
     for nm in ("noise_q", "noise_qd", "noise_tau"):
         if getattr(sc, nm) < 0:
             out.append((nm, f"Scenario.{nm} = {getattr(sc, nm)}; allowed: >= 0"))

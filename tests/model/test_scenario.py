@@ -80,7 +80,7 @@ def test_validate_accepts_the_edges_inside():
 @pytest.mark.parametrize(
     ("kw", "match"),
     [
-        ({"robot": "panda"}, r"SimConfig.robot = 'panda'; the closed loop supports"),
+        ({"robot": "kuka"}, r"^SimConfig.robot = 'kuka'; allowed: 'panda_planar' \(the "),
         ({"dtype": "float16"}, r"^SimConfig.dtype = 'float16'; allowed: 'float64', 'float32'$"),
         ({"duration": 0.0}, r"^SimConfig.duration = 0.0; allowed: > 0$"),
         ({"duration": math.nan}, r"^SimConfig.duration = nan; allowed: > 0$"),

@@ -28,7 +28,7 @@ from jaxmon._src.model.params import Params, astype, planar_params, resolve, val
 from jaxmon._src.model.robot import Robot, load_robot
 from jaxmon._src.model.scenario import DEG, Scenario, SimConfig
 from jaxmon._src.monitor.detector import detector_init, detector_step
-from jaxmon._src.monitor.monitor import MonitorInput, MonitorOutput, run_monitor
+from jaxmon._src.monitor.monitor import MonitorOutput, run_monitor
 from jaxmon._src.monitor.observer import observer_init, observer_step
 from jaxmon._src.plant import rfj
 from jaxmon._src.plant.contact import surface_normal_xz
@@ -40,67 +40,17 @@ from jaxmon._src.plant.control import (
     limit_torque,
     torque_control,
 )
-from jaxmon._src.plant.trajectory import Plan, plan, planar_chain, planar_ik, references
+from jaxmon._src.plant.simlog import (
+    DIVERGED_QD,
+    STATUS_DIVERGED,
+    STATUS_INVALID,
+    STATUS_NAMES,
+    STATUS_OK,
+    Log,
+)
+from jaxmon._src.plant.simulate3d import closed_loop_3d
+from jaxmon._src.plant.trajectory import plan, planar_chain, planar_ik, references
 from jaxmon._src.pytree import is_traced
-
-#: status codes of a simulated scenario
-STATUS_OK, STATUS_DIVERGED, STATUS_INVALID = 0, 1, 2
-STATUS_NAMES = ("ok", "diverged", "invalid")
-#: joint speed above which a run counts as diverged [rad/s]
-DIVERGED_QD = 50.0
-
-
-class Log(NamedTuple):
-    """A simulated scenario at the 1 kHz rate.
-
-    Attributes:
-        t: [T] sample times.
-        q, qd, theta, tau_J, dtau_J: [T, n] sensor samples (noisy when the scenario asks).
-        r: [T, n] momentum observer residual (eq. 6).
-        q_d, qd_d: [T, n] post-impact joint reference (extended before t_d), eq. (14)'s qd_d.
-        contact_force: [T, n_c] true corner normal forces.
-        tau_cmd: [T, n] the commanded joint torque handed to the joint torque loop (what
-            libfranka sends, its ``tau_J_d``; after the arm's limits with
-            ``SimConfig.arm_limits``) [Nm].
-        saturated: [T, n] bool, joint i's command at step k was beyond the arm's torque or
-            torque-rate limit (and limited, with ``SimConfig.arm_limits``).
-        detected: [T] bool, the in-loop detector fired (eq. 9).
-        post: [T] bool, the controller has left the ante-impact mode (interim or post).
-        phase: [T] int, the controller mode (``jaxmon._src.plant.control.Phase``: ante, interim,
-            post).
-        t_d: () desired impact time; q_d_impact: [n] q_d(t_d); r_b: [n] detection threshold.
-        status: () int: 0 ok, 1 diverged, 2 invalid (see ``STATUS_NAMES``).
-        plan: the reference-spreading plan (impact map result included).
-    """
-
-    t: jax.Array
-    q: jax.Array
-    qd: jax.Array
-    theta: jax.Array
-    tau_J: jax.Array
-    dtau_J: jax.Array
-    r: jax.Array
-    q_d: jax.Array
-    qd_d: jax.Array
-    contact_force: jax.Array
-    tau_cmd: jax.Array
-    saturated: jax.Array
-    detected: jax.Array
-    post: jax.Array
-    phase: jax.Array
-    t_d: jax.Array
-    q_d_impact: jax.Array
-    r_b: jax.Array
-    status: jax.Array
-    plan: Plan
-
-    def monitor_input(self) -> MonitorInput:
-        """What the monitor reads of this log (``jm.run_monitor``, ``jm.margin_parts``)."""
-        return MonitorInput(
-            t=self.t, r=self.r, q=self.q, qd=self.qd, qd_d=self.qd_d, t_d=self.t_d,
-            q_d=self.q_d_impact, r_b=self.r_b,
-        )
-
 
 _FLOAT_FIELDS = (
     "alpha_deg", "x_imp", "beta_deg", "noise_q", "noise_qd", "noise_tau", "z_offset", "K_scale",
@@ -188,9 +138,6 @@ def closed_loop(scenario: Scenario, config: SimConfig, params: Params | None = N
         The scenario's 1 kHz ``Log``.
     """
     if config.robot == "panda":
-        # deferred: simulate3d imports this module (Log, the status codes)
-        from jaxmon._src.plant.simulate3d import closed_loop_3d
-
         return closed_loop_3d(scenario, config, params)
     params = resolve(params, config)
     params = astype(params, config.jdtype)
@@ -387,3 +334,10 @@ def classify(tuning, log: Log, *, max_window: int | None = None) -> MonitorOutpu
     out = run_monitor(tuning, log.monitor_input(), max_window=max_window)
     ok = jnp.asarray(log.status) == STATUS_OK
     return out._replace(margin=jnp.where(ok, out.margin, jnp.nan))
+
+
+__all__ = [
+    "DIVERGED_QD", "STATUS_DIVERGED", "STATUS_INVALID", "STATUS_NAMES", "STATUS_OK", "Log",
+    "believed_robot", "classify", "closed_loop", "config_robot", "initial_state", "plant_params",
+    "simulate",
+]

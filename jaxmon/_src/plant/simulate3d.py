@@ -44,7 +44,7 @@ from jaxmon._src.plant.control3d import (
 )
 from jaxmon._src.plant.plan3d import IN_PLANE, embed, plan_panda, reference_rotation, references_3d
 from jaxmon._src.plant.rfj import PlantState
-from jaxmon._src.plant.simulate import (
+from jaxmon._src.plant.simlog import (
     DIVERGED_QD,
     STATUS_DIVERGED,
     STATUS_INVALID,
