@@ -600,8 +600,8 @@ def impedance(ctl: dict, terms: ModelTerms, phase: int, ante: tuple, post: tuple
             e_t = Kp * (xp[:3] - p) + Dp * (vp[:3] - v)
             e_n = Kp * (xa[:3] - p) + ctl["D_int"] * (va[:3] - v)
             # g P e_t + n_p n_p . e_n, P = I - n_p n_p^T
-            f = ctl["interim_tangential"] * (e_t - n_p * float(n_p @ e_t)) + n_p * float(
-                n_p @ e_n)
+            f_t = e_t - n_p * float(n_p @ e_t)
+            f = ctl["interim_tangential"] * f_t + n_p * float(n_p @ e_n)
             for e in (t1, t2):
                 m = m + e * (ctl["k_m"] * float(e @ m_ext) - ctl["D_phi_free"] * float(e @ w))
         else:
@@ -671,7 +671,8 @@ class Plan3D:
         q_imp: [7] the desired impact configuration; qd_minus, qd_plus: [7] before / after eq.
             (4) with the four corners on the planned surface.
         impulses: [4] the minimum-norm normal impulses [N s].
-        planar_qd_plus: [3] the planar plan's qd_plus (joints 2, 4, 6).
+        planar_qd_plus: [3] the planar plan's qd_plus (joints 2, 4, 6; the TOML's plate), for
+            comparison only.
         planar: the planar :class:`jaxmon.reference.trajectory.Plan`.
         p_imp: [3] the plate centre at q_imp [m]; R_imp: [3, 3] its orientation.
         V_plus: [6] J(q_imp) qd_plus; null_plus: [7] (I - J^+ J) qd_plus.
@@ -824,7 +825,7 @@ def _problems(sc: Scenario3D) -> list[str]:
     return out
 
 
-def _nan_log(t: np.ndarray, refs: References3D | None, pl: Plan3D | None, r_b: float) -> Log:
+def _nan_log(t: np.ndarray, refs: References3D | None, pl: Plan3D | None, prm: Params3D) -> Log:
     T = t.shape[0]
     nan = np.full((T, 7), np.nan)
     return Log(
@@ -832,8 +833,9 @@ def _nan_log(t: np.ndarray, refs: References3D | None, pl: Plan3D | None, r_b: f
         r=nan.copy(), q_d=nan.copy() if refs is None else refs.q_d,
         qd_d=nan.copy() if refs is None else refs.qd_d, contact_force=np.full((T, 4), np.nan),
         tau_cmd=nan.copy(), saturated=np.zeros((T, 7), bool), detected=np.zeros(T, bool),
-        post=np.zeros(T, bool), phase=np.zeros(T, np.int32), t_d=math.nan,
-        q_d_impact=np.full(7, np.nan) if pl is None else pl.q_imp, r_b=np.full(7, r_b),
+        post=np.zeros(T, bool), phase=np.zeros(T, np.int32), t_d=float(prm.task["t_d"]),
+        q_d_impact=np.full(7, np.nan) if pl is None else pl.q_imp,
+        r_b=np.full(7, float(prm.monitor["r_b"])),
         status=STATUS_INVALID, plan=pl,
     )  # fmt: skip
 
@@ -863,7 +865,7 @@ def simulate3d(scenario: Any = None, config: Any = None, params: Any = None, *,
     if bad:
         if strict:
             raise ValueError(bad[0])
-        return _nan_log(t, None, None, float(prm.monitor["r_b"]))
+        return _nan_log(t, None, None, prm)
     base = load_robot("panda", "flat")
     b = prm.believed
     robot = _with_joints(base, b["B"], b["K"], b["D"])  # plan, control, observer
@@ -879,7 +881,7 @@ def simulate3d(scenario: Any = None, config: Any = None, params: Any = None, *,
             raise ValueError(
                 f"scenario alpha_deg={sc.alpha_deg}, x_imp={sc.x_imp} is not feasible: its "
                 "reference trajectory leaves the 7-joint Panda's workspace or joint limits")
-        return _nan_log(t, refs, pl, float(prm.monitor["r_b"]))
+        return _nan_log(t, refs, pl, prm)
     z = None
     if cfg.sensor_noise:
         stds = np.array([sc.noise_q, sc.noise_qd, sc.noise_q, sc.noise_tau])

@@ -3,11 +3,12 @@
 
 Agreement metric, per log field: max_k,i |ref - jax| / max(max_k,i |jax|, 1) <= 1e-8 over the
 whole 0.6 s run (float64, 10 plant substeps in both loops); the boolean fields (detected,
-saturated, post) and the mode are compared exactly. Measured: q, theta ~1e-13, qd, r, tau_cmd and
-the corner forces ~1e-11, dtau_J ~2e-10 at worst. The scenarios cover gamma = 0 and gamma != 0,
-mu = 0 and mu > 0; each run is checked to contain the impact, the interim and at least 0.1 s of
-the post mode, and the friction cases to slide under friction. The JAX loop compiles once per
-config (~15-20 s on 2 cores); the reference takes ~4.5 s per scenario.
+saturated, post) and the mode are compared exactly. Measured: q and theta below 1e-13; qd,
+tau_J, dtau_J, r, tau_cmd and the corner forces below ~1e-11; the plan and the references below
+1e-13. The scenarios cover gamma = 0 and gamma != 0, mu = 0 and mu > 0; each run is checked to
+contain the impact, the interim and at least 0.1 s of the post mode, and the friction cases to
+slide under friction. The JAX loop compiles once per config (~15-20 s on 2 cores); the
+reference takes ~4.5 s per scenario.
 """
 
 from __future__ import annotations
