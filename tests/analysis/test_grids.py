@@ -135,3 +135,22 @@ def test_get_grid_errors(tmp_path):
                  "x_imp = 0.3\nbeta_deg = 0\n")  # fmt: skip
     with pytest.raises(ValueError, match=r"has 1e\+06 values; allowed: at most 1000000$"):
         load_grid(p)
+
+
+def test_gamma_axis(tmp_path):
+    """The optional gamma_deg axis: innermost, absent from the points and the description when
+    it is the default (0,), read from a grid file."""
+    g = Grid((60.0, 90.0), (0.3,), (-2.0, 2.0), gamma_deg=(0.0, 4.0))
+    assert g.has_gamma and len(g) == 8
+    pts = g.points()
+    np.testing.assert_array_equal(pts["gamma_deg"], [0, 4, 0, 4, 0, 4, 0, 4])
+    np.testing.assert_array_equal(pts["beta_deg"], [-2, -2, 2, 2, -2, -2, 2, 2])
+    flat = Grid((60.0, 90.0), (0.3,), (-2.0, 2.0))
+    assert not flat.has_gamma and "gamma_deg" not in flat.points()
+    assert "gamma_deg" not in flat.as_dict() and g.as_dict()["gamma_deg"] == [0.0, 4.0]
+    f = tmp_path / "g.toml"
+    f.write_text("alpha_deg = 90\nx_imp = 0.3\nbeta_deg = 0\ngamma_deg = {start = -4, stop = 4, "
+                 "step = 4}\n")
+    assert get_grid(f).gamma_deg == (-4.0, 0.0, 4.0)
+    with pytest.raises(ValueError, match="gamma_deg = 61.0; allowed: -60 < gamma_deg < 60 deg"):
+        Grid((90.0,), (0.3,), (0.0,), gamma_deg=(61.0,))

@@ -154,6 +154,11 @@ def test_tuning_file_noise_and_seed(tmp_path, capsys):
         (["--substeps", "0"], "--substeps = 0; allowed: an integer >= 1"),
         (["--param", "world.mu=-0.1"], "Params.world.mu = -0.1; allowed: >= 0"),
         (["--param", "world.v_stick=0"], "Params.world.v_stick = 0.0; allowed: > 0"),
+        (["--gamma", "3"], "--gamma = 3; allowed: 0 with --robot panda_planar"),
+        (["--robot", "kuka"], "invalid choice: 'kuka'"),
+        (["--robot", "panda", "--gamma", "nan"], "--gamma = nan is not finite"),
+        (["--robot", "panda", "--gamma", "70"],
+         "Scenario.gamma_deg = 70.0; allowed: -60 < gamma_deg < 60"),
     ],
 )
 def test_bad_input_one_line_exit_2(argv, needle, capsys, tmp_path, monkeypatch):

@@ -60,6 +60,7 @@ def files(tmp_path_factory):
         (["sweep", "--param", "control.f_press=abc"], "'abc' is not a number"),
         (["sweep", "--substeps", "0"], "--substeps 0; allowed: an integer >= 1"),
         (["sweep", "--param", "world.mu=-1"], "Params.world.mu = -1.0; allowed: >= 0"),
+        (["sweep", "--robot", "kuka"], "invalid choice: 'kuka'"),
     ],
 )
 def test_bad_input_one_line_exit_2(argv, match, capsys):
@@ -71,6 +72,19 @@ def test_bad_input_one_line_exit_2(argv, match, capsys):
     assert rc == 2
     assert err.count("\n") == 1 and "Traceback" not in err, err
     assert match in err
+
+
+def test_gamma_grid_needs_the_seven_joint_robot(tmp_path, capsys):
+    g = tmp_path / "g.toml"
+    g.write_text("alpha_deg = 90\nx_imp = 0.3\nbeta_deg = 0\ngamma_deg = [0, 3]\n")
+    assert main(["sweep", "--grid", str(g), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err, err
+    assert "gamma_deg = [0.0, 3.0]; allowed: [0] with robot 'panda_planar'" in err
+    bad = tmp_path / "b.toml"
+    bad.write_text("alpha_deg = 90\nx_imp = 0.3\nbeta_deg = 0\ngamma_deg = 75\n")
+    assert main(["sweep", "--robot", "panda", "--grid", str(bad)]) == 2
+    assert "gamma_deg = 75.0; allowed: -60 < gamma_deg < 60 deg" in capsys.readouterr().err
 
 
 def test_bad_tuning_file_and_unwritable_dir(tmp_path, capsys):

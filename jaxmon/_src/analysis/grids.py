@@ -1,12 +1,15 @@
 """Scenario grids of a sweep: the paper's grid (Sec. IV-A), a small coarse subset, or a TOML file.
 
-A :class:`Grid` is the Cartesian product of three axes, alpha_deg x x_imp x beta_deg; a sweep
-multiplies it by the noise seeds (see :func:`jaxmon._src.analysis.sweep.sweep`). A grid file is TOML
-with exactly the three axis keys, each given as a list, a single number, or an inclusive range::
+A :class:`Grid` is the Cartesian product of three axes, alpha_deg x x_imp x beta_deg, and an
+optional fourth, gamma_deg (the surface's roll out of the approach plane, default 0: the 7-joint
+``SimConfig(robot="panda")`` only); a sweep multiplies it by the noise seeds (see
+:func:`jaxmon._src.analysis.sweep.sweep`). A grid file is TOML with the three axis keys (and
+optionally gamma_deg), each given as a list, a single number, or an inclusive range::
 
     alpha_deg = [60, 90, 120]
     x_imp = 0.3
     beta_deg = {start = -10, stop = 10, step = 2}    # -10, -8, ..., 10
+    gamma_deg = [0, 4]                                 # optional
 """
 
 from __future__ import annotations
@@ -21,6 +24,9 @@ import numpy as np
 
 #: The grid axes, in the (outer to inner) order of a grid's scenarios.
 AXES = ("alpha_deg", "x_imp", "beta_deg")
+#: The optional axis (innermost), and its default
+OPTIONAL_AXES = ("gamma_deg",)
+GAMMA_DEFAULT = (0.0,)
 #: Named grids.
 GRID_NAMES = ("paper", "small")
 _AXIS_FORMS = "a number, a non-empty list of numbers or a table {start, stop, step}"
@@ -28,7 +34,7 @@ _AXIS_FORMS = "a number, a non-empty list of numbers or a table {start, stop, st
 MAX_AXIS_VALUES = 1_000_000
 # axis -> (open lower bound, open upper bound, unit), the values jaxmon.Scenario accepts
 _BOUNDS = {"alpha_deg": (0.0, 180.0, "deg"), "x_imp": (-math.inf, math.inf, "m"),
-           "beta_deg": (-60.0, 60.0, "deg")}
+           "beta_deg": (-60.0, 60.0, "deg"), "gamma_deg": (-60.0, 60.0, "deg")}
 
 
 def inclusive_range(start: float, stop: float, step: float) -> tuple[float, ...]:
@@ -55,15 +61,23 @@ class Grid:
         x_imp: impact locations [m] (from ``SimConfig.x_origin``).
         beta_deg: true surface inclinations [deg], -60 < beta < 60.
         name: "paper", "small", or the grid file's path.
+        gamma_deg: true surface rolls out of the approach plane [deg], -60 < gamma < 60
+            (default (0,): the planar task's surface; others need ``SimConfig(robot="panda")``).
     """
 
     alpha_deg: tuple[float, ...]
     x_imp: tuple[float, ...]
     beta_deg: tuple[float, ...]
     name: str = "custom"
+    gamma_deg: tuple[float, ...] = GAMMA_DEFAULT
+
+    @property
+    def has_gamma(self) -> bool:
+        """The grid rolls the surface out of the approach plane (a gamma other than 0)."""
+        return self.gamma_deg != GAMMA_DEFAULT
 
     def __post_init__(self) -> None:
-        for axis in AXES:
+        for axis in AXES + OPTIONAL_AXES:
             values = tuple(float(v) for v in getattr(self, axis))
             object.__setattr__(self, axis, values)
             lo, hi, unit = _BOUNDS[axis]
@@ -85,17 +99,20 @@ class Grid:
         return (len(self.alpha_deg), len(self.x_imp), len(self.beta_deg))
 
     def __len__(self) -> int:
-        return math.prod(self.shape)
+        return math.prod(self.shape) * len(self.gamma_deg)
 
     def points(self) -> dict[str, np.ndarray]:
-        """Every grid point as flat float64 arrays {axis: [len(self)]}, alpha outermost, beta
-        innermost."""
-        mesh = np.meshgrid(*(np.asarray(getattr(self, a)) for a in AXES), indexing="ij")
-        return {a: m.reshape(-1) for a, m in zip(AXES, mesh, strict=True)}
+        """Every grid point as flat float64 arrays {axis: [len(self)]}, alpha outermost, then
+        x_imp, beta, gamma innermost (gamma_deg is there only when the grid has it)."""
+        axes = AXES + (OPTIONAL_AXES if self.has_gamma else ())
+        mesh = np.meshgrid(*(np.asarray(getattr(self, a)) for a in axes), indexing="ij")
+        return {a: m.reshape(-1) for a, m in zip(axes, mesh, strict=True)}
 
     def as_dict(self) -> dict[str, Any]:
-        """JSON-able description (the axes' values and the name)."""
-        return {"name": self.name, **{a: list(getattr(self, a)) for a in AXES}}
+        """JSON-able description (the axes' values and the name; gamma_deg when the grid has
+        it)."""
+        axes = AXES + (OPTIONAL_AXES if self.has_gamma else ())
+        return {"name": self.name, **{a: list(getattr(self, a)) for a in axes}}
 
 
 def paper_grid() -> Grid:
@@ -162,12 +179,14 @@ def load_grid(path: str | pathlib.Path) -> Grid:
     except OSError as exc:
         raise ValueError(f"grid file {path}: not readable ({exc.strerror or exc})") from None
     missing = [a for a in AXES if a not in d]
-    unknown = sorted(set(d) - set(AXES))
+    unknown = sorted(set(d) - set(AXES) - set(OPTIONAL_AXES))
     if missing or unknown:
         parts = ([f"missing keys {missing}"] if missing else []) + (
             [f"unknown keys {unknown}"] if unknown else [])
-        raise ValueError(f"grid file {path}: {'; '.join(parts)}; expected exactly {list(AXES)}")
-    axes = {a: _axis_values(d[a], a, f"grid file {path}") for a in AXES}
+        raise ValueError(f"grid file {path}: {'; '.join(parts)}; expected exactly {list(AXES)}"
+                         f" (and optionally {list(OPTIONAL_AXES)})")
+    axes = {a: _axis_values(d[a], a, f"grid file {path}") for a in AXES + OPTIONAL_AXES
+            if a in d}
     try:
         return Grid(**axes, name=str(path))
     except ValueError as exc:

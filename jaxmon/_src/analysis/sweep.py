@@ -63,6 +63,7 @@ from jaxmon._src.io.results import (
     write_atomic,
 )
 from jaxmon._src.model.params import Params, astype, leaves, resolve, validate
+from jaxmon._src.model.robot import load_robot
 from jaxmon._src.model.scenario import Scenario, SimConfig
 from jaxmon._src.model.uncertainty import Uncertainty, load_uncertainty
 from jaxmon._src.monitor.classifier import Mode
@@ -421,6 +422,8 @@ def _table(grid_points: dict[str, np.ndarray], seeds: int, names: Sequence[str],
         "status": rep(np.asarray(STATUS_NAMES)[s.status]),
     }
     assert tuple(cols) == RESULT_COLUMNS
+    if "gamma_deg" in grid_points:  # a grid with the surface rolled out of the plane
+        cols["gamma_deg"] = rep(grid_points["gamma_deg"][p])
     for j, c in enumerate(draw_columns):  # model-uncertainty draws: scale_<leaf> / offset_<leaf>
         cols[c] = rep(np.asarray(s.draws[:, j], np.float64))
     return Table(cols)
@@ -500,7 +503,7 @@ def sweep(
     config = run_config(config, seeds, sensor_noise)
     params = astype(resolve(params, config), config.jdtype)
     try:
-        validate(params, n=3)
+        validate(params, n=load_robot(config.robot).n)
         uncertainty = load_uncertainty(uncertainty, params)
     except ValueError as exc:
         raise SweepInputError(str(exc)) from None
@@ -512,10 +515,14 @@ def sweep(
         grid = get_grid(grid)
     except ValueError as exc:
         raise SweepInputError(str(exc)) from None
+    if grid.has_gamma and config.robot != "panda":
+        raise SweepInputError(
+            f"grid {grid.name}: gamma_deg = {list(grid.gamma_deg)}; allowed: [0] with robot "
+            f"{config.robot!r} (a surface rolled out of the approach plane needs robot 'panda')")
     named = resolve_tunings(tunings)
     for name, t in named:
         try:
-            t.validate(dt=config.dt, n=3)  # a per-joint e_m: one value per planar joint
+            t.validate(dt=config.dt, n=load_robot(config.robot).n)  # a per-joint e_m: one per joint
         except ValueError as exc:
             raise SweepInputError(f"tuning {name}: {exc}") from None
     if isinstance(seeds, bool) or not isinstance(seeds, (int, np.integer)) or seeds < 1:
