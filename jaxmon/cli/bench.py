@@ -9,7 +9,8 @@ import json
 import os
 import pathlib
 
-from jaxmon._src.analysis.bench import measure, panda_plant
+from jaxmon._src.analysis.bench import measure, panda_loop, panda_plant
+from jaxmon._src.analysis.grids import Grid
 from jaxmon.cli import UsageError
 from jaxmon.runtime import setup_runtime
 
@@ -26,7 +27,7 @@ def register(parser: argparse.ArgumentParser) -> None:
                         help="XLA CPU devices of the sweeps (default: one per core)")
     parser.add_argument("--robot", choices=("panda_planar", "panda"), default="panda_planar",
                         help="panda_planar (default): the paper sweep; panda: the 7-joint 3-D "
-                             "plant against MuJoCo C on the 7-joint scene (the plant only)")
+                             "plant and closed-loop sweep against MuJoCo C on the 7-joint scene")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -41,13 +42,22 @@ def run(args: argparse.Namespace) -> int:
         setup_runtime(x64=True, cpu_devices=args.cpu_devices or os.cpu_count() or 1,
                       cache=False)
         r = panda_plant(16 if args.quick else 256, 0.005 if args.quick else 0.05)
+        grid = (Grid((90.0,), (0.3,), (0.0, 2.0), name="quick") if args.quick
+                else (args.grid or "small"))
+        r["loop"] = lp = panda_loop(grid)
+        r["loop_ratio"] = lp["rate"] / r["mujoco"]
         print(f"7-joint flexible plant, {r['n_scenarios']} scenarios x {r['n_steps']} steps of "
-              f"{r['plant_dt']:g} s (the closed loop on it does not exist yet):\n"
+              f"{r['plant_dt']:g} s:\n"
               f"  jaxmon rfj3d (vmap, {r['devices']} CPU devices): {r['jaxmon']:.3g} "
               "scenario-steps/s "
               f"(compile {r['compile_s']:.1f} s)\n"
               f"  MuJoCo C rollout ({r['nthread']} threads): {r['mujoco']:.3g} scenario-steps/s\n"
-              f"  ratio jaxmon / MuJoCo C: {r['ratio']:.3g}")
+              f"  ratio jaxmon / MuJoCo C: {r['ratio']:.3g}\n"
+              f"7-joint closed-loop sweep ({lp['n_scenarios']} scenarios, fig7b, noise-free): "
+              f"{lp['rate']:.3g} plant scenario-steps/s, the whole loop included "
+              f"({lp['wall_s'] - lp['compile_s']:.1f} s, compile {lp['compile_s']:.1f} s; "
+              f"{lp['not_ok']} not ok)\n"
+              f"  ratio loop / MuJoCo C's plant: {r['loop_ratio']:.3g}")
         if args.out:
             pathlib.Path(args.out).write_text(json.dumps(r, indent=1, default=float) + "\n")
             print(f"wrote {args.out}")

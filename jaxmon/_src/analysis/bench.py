@@ -360,8 +360,8 @@ def panda_plant(n_scenarios: int = 256, duration: float = 0.05,
     1, 3, 5 at 0, 7 at the planar task's value), the motors holding the start pose's gravity
     torque, the plate landing within the run. jaxmon: ``jit(vmap(fori_loop(rfj3d.step)))`` of
     all of them, the batch split over the CPU devices (``jaxmon bench`` makes one per core),
-    contact and friction (mu 0.3) on; MuJoCo: its own soft contact (frictionless). Only the
-    plant: the 7-joint closed loop does not exist yet.
+    contact and friction (mu 0.3) on; MuJoCo: its own soft contact (frictionless). The plant
+    alone; :func:`panda_loop` times the closed loop on it.
 
     Returns:
         ``jaxmon`` and ``mujoco`` scenario-steps per second, their ``ratio``, and the sizes.
@@ -446,6 +446,28 @@ def panda_plant(n_scenarios: int = 256, duration: float = 0.05,
                 devices=len(devs),
                 n_steps=n_steps, plant_dt=H, nthread=nthread, compile_s=compile_s,
                 final_finite=bool(np.all(np.isfinite(np.asarray(out)))))
+
+
+def panda_loop(grid: Any = "small") -> dict[str, Any]:
+    """The 7-joint closed loop's sweep (``SimConfig(robot="panda")``, noise-free, fig7b):
+    plant scenario-steps per second of the whole loop (controller, observer, monitor and its
+    ``substeps`` plant steps per 1 ms), compile time apart, to put beside MuJoCo C's plant
+    rate of :func:`panda_plant`.
+
+    Returns:
+        ``rate`` (plant scenario-steps / s), ``wall_s``, ``compile_s``, ``n_scenarios``,
+        ``plant_steps``, ``diverged`` + ``invalid`` counts.
+    """
+    config = SimConfig(robot="panda")
+    res = sweep("fig7b", grid, 1, config=config, sensor_noise=False)
+    info = res.info
+    n = int(info["scenarios"])
+    steps = n * (config.n_steps - 1) * config.substeps
+    compute = float(info["wall_s"]) - float(info["compile_s"])
+    c = info["counts"]
+    return dict(rate=steps / compute, wall_s=float(info["wall_s"]),
+                compile_s=float(info["compile_s"]), n_scenarios=n, plant_steps=steps,
+                plant_dt=config.plant_dt, not_ok=int(c["diverged"]) + int(c["invalid"]))
 
 
 def _cpu_name() -> str:
