@@ -1,7 +1,8 @@
 """The plant step, measured: verdicts and margins at several plant steps, with and without friction.
 
     python experiments/plant_step.py [--grid small|paper|FILE.toml] [--substeps 5,10,20,40]
-        [--friction 0:0.01,0.3:0.01] [--tuning fig7a fig7b fig7c] [--out out/plant_step]
+        [--friction 0:0.01,0.3:0.01] [--tuning fig7a fig7b fig7c] [--robot panda_planar|panda]
+        [--out out/plant_step]
 
 The closed loop runs at the 1 kHz control rate; the plant inside it takes ``substeps``
 semi-implicit Euler steps per control step (``models/closed_loop.toml [timing]``; default 10:
@@ -15,7 +16,8 @@ The step the friction law needs: near stick its force is a viscous -(mu F_n / v_
 explicit velocity update resolves it when h mu F_n / (v_stick m_t) stays well below 2, with m_t
 the plate corner's effective tangential mass (the link side: the motors sit behind the joint
 springs). The script prints m_t at the desired impact pose of alpha 90 deg, x_imp 0.3 m and that
-ratio for each setting at the pushing force's share per corner (``control.f_press`` / 2).
+ratio for each setting at the pushing force's share per corner (``control.f_press`` / 2 on the
+planar plate's two corners, / 4 on the 7-joint arm's four: ``--robot panda``).
 
 Writes ``plant_step.csv`` (one row per friction setting, substeps and tuning) and prints the
 table. About 1 min on 2 cores for the small grid (one compilation per substeps and setting).
@@ -63,6 +65,24 @@ def tangential_mass(jm, config, params, alpha=90.0, x_imp=0.3) -> float:
     return min(float(1.0 / (t @ Jc @ jnp.linalg.solve(M, Jc.T @ t))) for Jc in J)
 
 
+def tangential_mass_3d(jm, config, params, alpha=90.0, x_imp=0.3) -> float:
+    """``tangential_mass`` of the 7-joint arm: the lightest of its four corners' effective
+    masses along the surface's two tangents x and y (beta = gamma = 0) [kg]."""
+    import jax.numpy as jnp
+
+    from jaxmon._src.model.robot import corner_jacobians, mass_matrix_3d
+
+    sc = jm.Scenario(alpha_deg=alpha, x_imp=x_imp, beta_deg=0.0)
+    q = jnp.asarray(jm.simulate(sc, config, params).q_d_impact)
+    robot = jm.load_robot("panda")
+    M = mass_matrix_3d(robot, q)
+    out = []
+    for Jc in corner_jacobians(robot, q):
+        for t in (jnp.array([1.0, 0.0, 0.0]), jnp.array([0.0, 1.0, 0.0])):
+            out.append(float(1.0 / (t @ Jc @ jnp.linalg.solve(M, Jc.T @ t))))
+    return min(out)
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--grid", default="small", help="small (default), paper or a grid TOML file")
@@ -71,6 +91,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--friction", default="0:0.01,0.3:0.01",
                    help="MU:V_STICK settings, comma separated (default %(default)s)")
     p.add_argument("--tuning", nargs="+", default=["fig7a", "fig7b", "fig7c"])
+    p.add_argument("--robot", choices=("panda_planar", "panda"), default="panda_planar",
+                   help="the planar loop (default) or the 7-joint loop in 3-D")
     p.add_argument("--out", default="out/plant_step")
     args = p.parse_args(argv)
     try:
@@ -93,10 +115,14 @@ def main(argv: list[str] | None = None) -> int:
 
     t0 = time.perf_counter()
     rows = []
-    base = jm.SimConfig()
+    base = jm.SimConfig(robot=args.robot)
     p0 = jm.default_params(base)
-    m_t = tangential_mass(jm, base, p0)
-    f_corner = 0.5 * float(p0.control.f_press)
+    if args.robot == "panda":
+        m_t = tangential_mass_3d(jm, base, p0)
+        f_corner = 0.25 * float(p0.control.f_press)
+    else:
+        m_t = tangential_mass(jm, base, p0)
+        f_corner = 0.5 * float(p0.control.f_press)
     print(f"plate corner's tangential mass at alpha 90, x_imp 0.3: m_t = {m_t:.3f} kg; "
           f"per-corner push {f_corner:.0f} N")
     for mu, vs in friction:

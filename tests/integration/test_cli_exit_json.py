@@ -61,7 +61,8 @@ def test_help_documents_exit_codes():
 def test_simulate_json(sims):
     path, rep = sims["b8"]
     assert rep["scenario"] == {
-        "alpha_deg": 90.0, "x_imp": 0.3, "beta_deg": 8.0, "seed": 0, "noise": False,
+        "alpha_deg": 90.0, "x_imp": 0.3, "beta_deg": 8.0, "gamma_deg": 0.0, "seed": 0,
+        "noise": False, "robot": "panda_planar",
     }  # fmt: skip
     assert rep["status"] == "ok" and rep["verdict"] == "Unexpected" and rep["tuning"] == "fig7b"
     assert rep["inst"] == "Unexpected" and rep["margin"] < 0 and rep["t_d"] == 0.25

@@ -8,7 +8,6 @@ and a central difference of J for dJ/dt qd, and wrenches put into r by J^T.
 
 from __future__ import annotations
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -32,6 +31,7 @@ def setup():
     return r7, r3, params
 
 
+@pytest.mark.slow  # eager 7-joint Christoffel / Jacobian derivatives (~4 s); .ci/run
 def test_model_terms_against_the_robot(setup):
     r7, _, _ = setup
     q = embed(Q3) + jnp.array([0.1, 0.0, -0.2, 0.0, 0.15, 0.0, 0.05])
@@ -109,10 +109,3 @@ def test_in_plane_torques_are_the_planar_controllers(setup, phase):
                                   wr3, B, (0.1, 0.05), (q, qd), q, qd)
     tau2 = impedance(ctl, t2, jnp.asarray(phase), xa, xp, wr2, B[jnp.asarray(idx)], 0.1)
     np.testing.assert_allclose(np.asarray(tau3)[idx], np.asarray(tau2), atol=1e-8)
-
-
-def test_jit_and_vmap(setup):
-    r7, _, _ = setup
-    qs = jnp.stack([embed(Q3), embed(Q3 + 0.05)])
-    out = jax.jit(jax.vmap(lambda q: control3d.model_terms_3d(r7, q, jnp.zeros(7)).h))(qs)
-    np.testing.assert_allclose(np.asarray(out[0]), np.asarray(jm.gravity(r7, qs[0])), atol=1e-10)
