@@ -5,11 +5,12 @@
 
 At gamma = 0 and mu = 0 the whole arm (``SimConfig(robot="panda")``) should be the planar loop
 plus out-of-plane joints that the in-plane forces barely excite. For each scenario of the grid
-(noise-free, beta from the grid, gamma = 0) both loops are simulated and classified with the
-tuning; per scenario the script writes the largest difference over the run of the joint 2 / 4 /
-6 velocities between the two loops (and its time), the largest out-of-plane joint speed (joints
-1 / 3 / 5 / 7), both verdicts and margins and both first detections, and prints how many
-verdicts agree. Where they do not, the margins say how close to (17)'s bound the two were.
+(noise-free, beta from the grid, gamma = 0) both loops are simulated at the same plant step
+(the planar loop's default, 1e-4 s) and classified with the tuning; per scenario the script
+writes the largest difference over the run of the joint 2 / 4 / 6 velocities between the two
+loops (and its time), the largest out-of-plane joint speed (joints 1 / 3 / 5 / 7), both
+verdicts and margins and both first detections, and prints how many verdicts agree. Where they
+do not, the margins say how close to (17)'s bound the two were.
 
 Writes ``consistency_3d.csv`` and prints a summary. About 2 min on 2 cores for the small grid
 (most of it the 7-joint loop's compilation and run).
@@ -36,8 +37,8 @@ def run(grid: str, tuning_name: str, block: int):
 
     import jaxmon as jm
 
-    cfg3 = jm.SimConfig(robot="panda", sensor_noise=False)
     cfg2 = jm.SimConfig(sensor_noise=False)
+    cfg3 = jm.SimConfig(robot="panda", sensor_noise=False, substeps=cfg2.substeps)
     p3, p2 = jm.default_params(cfg3), jm.default_params(cfg2)
     tun = jm.tuning(tuning_name)
     pts = jm.get_grid(grid).points()

@@ -47,6 +47,9 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--boundary", action="store_true",
                         help="also find, per (alpha, x_imp), the beta where mu = 0 on each side "
                              "(boundary.csv, boundary.png; about 25 s per point, mostly compile)")
+    parser.add_argument("--robot", choices=("panda_planar", "panda"), default="panda_planar",
+                        help="panda_planar (default: the paper's planar task) or panda (all "
+                             "seven joints in 3-D)")
     parser.add_argument("--duration", type=float, metavar="S",
                         help="simulated time per scenario [s] (default from closed_loop.toml)")
     parser.add_argument("--wrt", action="append", default=[], metavar="NAME",
@@ -74,7 +77,11 @@ def run(args: argparse.Namespace) -> int:
         named = resolve_tunings(args.tuning or ["fig7b"])
     except ValueError as exc:
         raise UsageError(str(exc)) from None
-    config = SimConfig(checkpoint=True, sensor_noise=False)  # noise-free scenarios
+    if grid.has_gamma and args.robot != "panda":
+        raise UsageError(f"grid {grid.name}: gamma_deg = {list(grid.gamma_deg)}; allowed: [0] with "
+                         f"--robot {args.robot} (a surface rolled out of the approach plane needs "
+                         "--robot panda)")
+    config = SimConfig(robot=args.robot, checkpoint=True, sensor_noise=False)  # noise-free
     if args.duration is not None:
         t_d = default_t_d()
         if not args.duration > t_d:

@@ -59,6 +59,9 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--per-joint-e-m", action="store_true",
                         help="find one e_m per joint (a TOML list in tuning.toml) instead of one "
                              "for every joint; the rest of the search is unchanged")
+    parser.add_argument("--robot", choices=("panda_planar", "panda"), default="panda_planar",
+                        help="panda_planar (default: the paper's planar task) or panda (all "
+                             "seven joints in 3-D)")
     parser.add_argument("--duration", type=float, metavar="S",
                         help="simulated time per scenario [s]")
     parser.add_argument("--cpu-devices", type=int, metavar="N",
@@ -105,6 +108,10 @@ def run(args: argparse.Namespace) -> int:
         _, base_t = resolve_base(args.base)
     except (ValueError, TuneError) as exc:
         raise UsageError(str(exc)) from None
+    if grid.has_gamma and args.robot != "panda":
+        raise UsageError(f"grid {grid.name}: gamma_deg = {list(grid.gamma_deg)}; allowed: [0] with "
+                         f"--robot {args.robot} (a surface rolled out of the approach plane needs "
+                         "--robot panda)")
     if args.seeds < 1:
         raise UsageError(f"--seeds {args.seeds}; allowed: an integer >= 1")
     try:
@@ -115,7 +122,7 @@ def run(args: argparse.Namespace) -> int:
     if quantile != 1.0 and not robust:
         raise UsageError(f"--quantile {args.quantile}: a fraction of the model draws, so only "
                          "with --uncertainty default|FILE.toml; allowed without: 1")
-    config = SimConfig()
+    config = SimConfig(robot=args.robot)
     if args.duration is not None:
         t_d = default_t_d()
         if not args.duration > t_d:

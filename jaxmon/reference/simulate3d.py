@@ -207,7 +207,7 @@ class Scenario3D:
 def _toml_defaults() -> dict:
     d = read_toml("closed_loop.toml")
     return {"duration": float(d["task"]["duration"]), "dt": float(d["timing"]["dt"]),
-            "substeps": int(d["timing"]["substeps"])}  # fmt: skip
+            "substeps": int(d["timing"]["substeps_3d"])}  # fmt: skip
 
 
 _T = _toml_defaults()

@@ -25,7 +25,9 @@ from jaxmon._src.plant.contact_state import contact_completion
 from jaxmon._src.plant.plan3d import IN_PLANE
 from jaxmon._src.plant.simulate import closed_loop
 
-CFG3 = jm.SimConfig(robot="panda", sensor_noise=False)
+#: the 7-joint loop at the planar loop's plant step (1e-4 s; its own default is 5e-5 s): half the
+#: run time, and the planar comparison at the same step
+CFG3 = jm.SimConfig(robot="panda", sensor_noise=False, substeps=10)
 CFG2 = jm.SimConfig(sensor_noise=False)
 
 #: (alpha, x_imp, beta, gamma): the nominal scenario, tilts up to 4 deg in both directions and

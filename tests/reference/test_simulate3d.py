@@ -39,7 +39,7 @@ CASES = [
     (70.0, 0.25, -3.0, 4.0, 0.3),
     (110.0, 0.35, 2.0, -2.0, 0.1),
 ]
-CFG = jm.SimConfig(robot="panda")
+CFG = jm.SimConfig(robot="panda", substeps=10)  # the planar step: half the run time
 
 
 def rel_err(a, b) -> float:

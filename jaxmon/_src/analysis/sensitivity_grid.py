@@ -137,7 +137,8 @@ def _scenarios(points: dict[str, np.ndarray], idx: np.ndarray, dtype) -> Scenari
         alpha_deg=points["alpha_deg"][idx].astype(dtype), x_imp=points["x_imp"][idx].astype(dtype),
         beta_deg=points["beta_deg"][idx].astype(dtype), seed=np.zeros(n, np.uint32),
         noise_q=zeros, noise_qd=zeros, noise_tau=zeros, z_offset=zeros, K_scale=ones,
-        k_contact_scale=ones, gamma_deg=zeros,
+        k_contact_scale=ones,
+        gamma_deg=(points["gamma_deg"][idx].astype(dtype) if "gamma_deg" in points else zeros),
     )
 
 
@@ -200,11 +201,14 @@ def grid_sensitivity(tunings: list[tuple[str, Tuning]], grid: Grid, temperature:
         verdict = np.where(np.isfinite(mu), np.where(mu >= 0, "Expected", "not Expected"), "")
         cols = {"alpha_deg": pts["alpha_deg"], "x_imp": pts["x_imp"], "beta_deg": pts["beta_deg"],
                 "tuning": np.full(B, name), "mu": mu, "verdict": verdict}
+        if "gamma_deg" in pts:  # a grid with the surface rolled out of the approach plane
+            cols["gamma_deg"] = pts["gamma_deg"]
         cols.update({c: grads[:, i] for i, (c, _, _) in enumerate(DERIVATIVES)})
         cols.update({c: grads[:, len(DERIVATIVES) + i] for i, (c, _, _) in enumerate(extra)})
         cols["status"] = status
         parts.append(cols)
-    order = [*CSV_COLUMNS[:-1], *(c for c, _, _ in extra), "status"]
+    order = [*CSV_COLUMNS[:3], *(["gamma_deg"] if "gamma_deg" in parts[0] else []),
+             *CSV_COLUMNS[3:-1], *(c for c, _, _ in extra), "status"]
     return Table({k: np.concatenate([p[k] for p in parts]) for k in order})
 
 

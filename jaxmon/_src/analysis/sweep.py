@@ -625,10 +625,11 @@ def sweep(
     info = {
         "scenarios": n_scen,
         "grid": grid.name,
-        "grid_shape": list(grid.shape),
+        "grid_shape": list(grid.shape) + ([len(grid.gamma_deg)] if grid.has_gamma else []),
         "tunings": list(names),
         "seeds": seeds,
         "rows": len(table),
+        "robot": config.robot,
         "plant_dt": config.plant_dt,
         "dt": config.dt,
         "duration_s": config.duration,

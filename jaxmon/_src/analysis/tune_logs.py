@@ -169,7 +169,11 @@ def simulate_logs(grid: str | os.PathLike | Grid = "small", seeds: int = 1, *,
     idx = np.arange(first_seed * n_grid, first_seed * n_grid + n)  # seed = idx // n_grid
     host = scenario_arrays(grid.points(), seeds, idx, config)
     static = (config,) if unc is None else (config, unc)  # the nominal program unchanged
-    out = batching.map_blocks(_sim_block, host, n, block, static)
+    # The 7-joint loop's program does not finish under shard_map over two XLA CPU devices (every
+    # thread waits on a futex, the CPU idle; the sweep's one-program-per-device dispatch runs
+    # it, and so does one device here): until the cause is found it runs on one device.
+    devices = jax.local_devices()[:1] if config.robot == "panda" else None
+    out = batching.map_blocks(_sim_block, host, n, block, static, devices=devices)
     return Logs(
         t=out["t"][0], r=out["r"], q=out["q"], e_vel=out["e_vel"], q_d=out["q_d"],
         t_d=out["t_d"][0], r_b=out["r_b"][0], status=out["status"].astype(np.int32),

@@ -116,7 +116,9 @@ class SimConfig:
         robot: the robot model: ``"panda_planar"`` (the paper's planar task: joints 2 / 4 / 6)
             or ``"panda"`` (all seven joints in 3-D, ``jaxmon._src.plant.simulate3d``).
         duration: simulated time [s] (fixes the log's length).
-        dt: control / monitor / sensor period [s]; substeps: plant steps per control step.
+        dt: control / monitor / sensor period [s]; substeps: plant steps per control step
+            (default: models/closed_loop.toml [timing], ``substeps`` for the planar loop,
+            ``substeps_3d`` for robot "panda").
         dtype: ``"float64"`` or ``"float32"``.
         sensor_noise: draw sensor noise at all (False skips the random draws, faster, and
             IGNORES the scenario's noise levels; ``jm.simulate`` and ``jm.sweep`` set it from
@@ -134,7 +136,7 @@ class SimConfig:
     robot: str = "panda_planar"
     duration: float = _D["task"]["duration"]
     dt: float = _D["timing"]["dt"]
-    substeps: int = _D["timing"]["substeps"]
+    substeps: int | None = None
     dtype: str = "float64"
     sensor_noise: bool = True
     checkpoint: bool = False
@@ -146,6 +148,9 @@ class SimConfig:
                 f"SimConfig.robot = {self.robot!r}; allowed: 'panda_planar' (the paper's planar "
                 "task), 'panda' (all seven joints in 3-D)"
             )
+        if self.substeps is None:  # the robot's own default plant step
+            key = "substeps_3d" if self.robot == "panda" else "substeps"
+            object.__setattr__(self, "substeps", int(_D["timing"][key]))
         if self.substeps < 1 or self.dt <= 0:
             raise ValueError("SimConfig: need dt > 0 and substeps >= 1")
         if not self.duration > 0:
