@@ -449,16 +449,21 @@ def panda_plant(n_scenarios: int = 256, duration: float = 0.05,
 
 
 def panda_loop(grid: Any = "small") -> dict[str, Any]:
-    """The 7-joint closed loop's sweep (``SimConfig(robot="panda")``, noise-free, fig7b):
-    plant scenario-steps per second of the whole loop (controller, observer, monitor and its
-    ``substeps`` plant steps per 1 ms), compile time apart, to put beside MuJoCo C's plant
-    rate of :func:`panda_plant`.
+    """The 7-joint closed loop's sweep (``SimConfig(robot="panda")`` at MuJoCo's plant step,
+    noise-free, fig7b): plant scenario-steps per second of the whole loop (controller,
+    observer, monitor and its ``substeps`` plant steps per 1 ms), compile time apart, to put
+    beside MuJoCo C's plant rate of :func:`panda_plant`.
 
     Returns:
         ``rate`` (plant scenario-steps / s), ``wall_s``, ``compile_s``, ``n_scenarios``,
         ``plant_steps``, ``diverged`` + ``invalid`` counts.
     """
+    # deferred (MuJoCo): the crosscheck module imports it; the sweep workers import this one
+    from jaxmon._src.analysis.crosscheck import H  # noqa: PLC0415
+
+    # at MuJoCo's plant step H (1e-4 s; the loop's own default is half of it)
     config = SimConfig(robot="panda")
+    config = config.replace(substeps=max(1, round(config.dt / H)))
     res = sweep("fig7b", grid, 1, config=config, sensor_noise=False)
     info = res.info
     n = int(info["scenarios"])
