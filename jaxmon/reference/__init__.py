@@ -9,7 +9,8 @@ loop (``online``: :class:`OnlineMonitor`, observer included); ``plant`` (planar 
 dynamics, Hunt-Crossley contact, the flexible-joint plant), ``plant3d`` (the whole arm's
 flexible-joint plant in 3-D with the four-corner plate and friction), ``trajectory`` (reference
 spreading, the impact map), ``simulate`` (the closed loop, :func:`simulate` and
-:func:`classify`) and ``simulate3d`` (the 7-joint closed loop in 3-D, :func:`simulate3d`).
+:func:`classify`) and ``simulate3d`` (the 7-joint closed loop in 3-D,
+``jaxmon.reference.simulate3d.simulate3d``).
 
 ``import jaxmon.reference`` runs ``jaxmon/__init__.py`` first, which imports nothing of JAX (its
 exports are lazy), so the reference loads without JAX (``tests/integration/test_imports.py`` checks
@@ -57,7 +58,6 @@ from jaxmon.reference.simulate import (
     classify,
     simulate,
 )
-from jaxmon.reference.simulate3d import simulate3d
 from jaxmon.reference.trajectory import Plan, impact_map
 from jaxmon.reference.tuning import TuningParams, as_tuning, load_tuning
 
@@ -105,5 +105,4 @@ __all__ = [
     "planar_pose",
     "run_monitor",
     "simulate",
-    "simulate3d",
 ]
