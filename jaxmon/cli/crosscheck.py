@@ -86,12 +86,12 @@ def run(args: argparse.Namespace) -> int:
     except OSError as exc:
         raise UsageError(f"--out {args.out!r}: {exc.strerror}") from None
     full = args.robot == "panda"
-    runner = None if args.no_mjx or full else Mjx()
+    runner = None if args.no_mjx else Mjx()
     t0 = time.perf_counter()
     rows: list[Row] = []
     for sc in scenarios:
         if full:
-            rows += check_panda(*sc).rows
+            rows += check_panda(*sc, mjx_runner=runner).rows
             continue
         a, x, b = sc
         res = check_scenario(a, x, b, use_mjx=runner is not None, mjx_runner=runner)

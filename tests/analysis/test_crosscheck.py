@@ -114,3 +114,14 @@ def test_panda_quantities_inside_tolerance(scenario):
     assert len(jumps) == (7 if scenario[2:] == (0.0, 0.0) else 0)
     # the landing loads the plate: the largest corner force is in the notes
     assert float(slide[0].note.split("largest corner force ")[1].split(" N")[0]) > 50.0
+
+
+@pytest.mark.slow  # MJX compiles the 7-joint flexible scene (~20 s) and runs 300 steps; .ci/run
+def test_panda_free_motion_matches_mjx():
+    """MJX (float64) on the 7-joint flexible scene against jaxmon's rfj3d and MuJoCo C: the free
+    motion under the same torques agrees to round-off (measured 7.5e-15 rad over 30 ms)."""
+    res = cc.check_panda(90.0, 0.3, 0.0, 0.0, mjx_runner=cc.Mjx())
+    rows = [r for r in res.rows if r.quantity.endswith(" mjx")]
+    assert len(rows) == 7
+    for r in rows:
+        assert r.passed and r.abs_err < 1e-10, (r.quantity, r.abs_err)

@@ -671,6 +671,7 @@ FREE_AMP_3D = (3.0, 4.0, 2.0, 3.0, 1.0, 1.0, 0.5)
 SLIDE_T = 0.05
 TOL.update({
     "free3d": (1e-6, "rad", "same ODE and integrator on the 7-joint rotor scene: round-off"),
+    "free3d_mjx": (1e-6, "rad", "same ODE and integrator, MJX float64, 7-joint rotor scene"),
     "qd_map3d": (2e-3, "rad/s", "instantaneous eq. (4), four corners (rank 3) vs MuJoCo's soft "
                  "contact"),
     "qd_fric3d": (1e-8, "rad/s", "same contact and friction laws and integrator on MuJoCo's "
@@ -733,9 +734,11 @@ def _rfj3d_run(robot, p, s0, tau):
     return [np.asarray(x) for x in _rfj3d_scan(robot, p, s0, tau)]
 
 
-def check_panda(alpha: float, x_imp: float, beta: float, gamma: float) -> ScenarioResult:
-    """The 7-joint checks of one scenario: free motion of the flexible plant, the velocity jump
-    against eq. (4) with four corners (flat landings), a landing and slide with friction."""
+def check_panda(alpha: float, x_imp: float, beta: float, gamma: float,
+                mjx_runner: Mjx | None = None) -> ScenarioResult:
+    """The 7-joint checks of one scenario: free motion of the flexible plant (also against MJX
+    when ``mjx_runner`` is given), the velocity jump against eq. (4) with four corners (flat
+    landings), a landing and slide with friction."""
     lab = scenario_label(alpha, x_imp, beta) + f" gamma={gamma:+g}"
     robot3, config, pl, p3, _ = _setup(alpha, x_imp, beta)
     robot = load_robot("panda")
@@ -766,6 +769,12 @@ def check_panda(alpha: float, x_imp: float, beta: float, gamma: float) -> Scenar
     df = mujoco.MjData(mf)
     fi.set(df, *(np.asarray(x) for x in s0))
     mujoco.mj_forward(mf, df)
+    if mjx_runner is not None:  # MJX from the same MuJoCo state, the same torques
+        n_x = min(MJX_FREE_STEPS, n_free)
+        u = np.zeros((n_x, mf.nu))
+        u[:, fi.actuators] = tau[:n_x]
+        qpos, qvel, _, _ = mjx_runner.run(mf, df, n_x, u)
+        qx, _ = _mjx_q(fi, qpos, qvel)
     qm = np.zeros((n_free, 7))
     for k in range(n_free):
         df.ctrl[fi.actuators] = tau[k]
@@ -775,6 +784,12 @@ def check_panda(alpha: float, x_imp: float, beta: float, gamma: float) -> Scenar
         r = Row(lab, f"free q_{nm}(t={FREE_T:g}s)", "rad", "jaxmon", jaxmon=qj[-1, i],
                 mujoco=qm[-1, i])
         rows.append(_finish(r, "free3d", np.abs(qm[:, i] - qj[:, i]).max(), over="the trajectory"))
+        if mjx_runner is not None:
+            k = n_x - 1
+            r = Row(lab, f"free q_{nm}(t={n_x * H:g}s) mjx", "rad", "jaxmon", jaxmon=qj[k, i],
+                    mujoco=qm[k, i], mjx=qx[k, i])
+            err = max(np.abs(qx[:, i] - qj[:n_x, i]).max(), np.abs(qm[:n_x, i] - qj[:n_x, i]).max())
+            rows.append(_finish(r, "free3d_mjx", err, over="the trajectory (MJX and MuJoCo C)"))
 
     # the approach: 3 mm (plus the tilt's share) before the planned impact pose, the planned
     # approach velocity; the planar task's at gamma = 0, joints 1, 3, 5, 7 at rest
