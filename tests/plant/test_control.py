@@ -256,3 +256,28 @@ def test_limit_torque_gradient():
     g_c, g_m = jax.grad(f, argnums=(0, 1))(jnp.array([0.5, 3.0]), jnp.array([87.0, 0.8]))
     np.testing.assert_array_equal(np.asarray(g_c), [1.0, 0.0])
     np.testing.assert_array_equal(np.asarray(g_m), [0.0, 1.0])
+
+
+def test_switch_mode_sequence():
+    """ANTE -> INTERIM at the first impact, POST once flat after t_interim_min (or after
+    t_interim), re-anchoring during POST's first t_anchor."""
+    import jax.numpy as jnp
+
+    import jaxmon as jm
+    from jaxmon._src.plant.control import Phase, switch_mode
+
+    ctl = jm.default_params().control
+    inf = jnp.asarray(jnp.inf)
+    m = switch_mode(ctl, jnp.asarray(Phase.ANTE), inf, inf, jnp.asarray(0.2), False, True)
+    assert int(m.phase) == Phase.ANTE and not bool(m.post) and not bool(m.anchoring)
+    m = switch_mode(ctl, m.phase, m.t_first, m.t_post, jnp.asarray(0.25), True, True)
+    assert int(m.phase) == Phase.INTERIM and float(m.t_first) == 0.25  # flat, but too early
+    t_min = 0.25 + float(ctl.t_interim_min)
+    m = switch_mode(ctl, m.phase, m.t_first, m.t_post, jnp.asarray(t_min + 1e-3), False, True)
+    assert int(m.phase) == Phase.POST and bool(m.anchoring) and float(m.t_post) == t_min + 1e-3
+    t_end = float(m.t_post) + float(ctl.t_anchor) + 1e-3
+    m2 = switch_mode(ctl, m.phase, m.t_first, m.t_post, jnp.asarray(t_end), True, True)
+    assert int(m2.phase) == Phase.POST and not bool(m2.anchoring)  # re-anchoring over
+    m3 = switch_mode(ctl, jnp.asarray(Phase.INTERIM), jnp.asarray(0.25), inf,
+                     jnp.asarray(0.25 + float(ctl.t_interim)), False, False)
+    assert int(m3.phase) == Phase.POST  # never flat: POST after t_interim

@@ -27,3 +27,32 @@ def test_monitor_input_reads_the_log_fields():
     np.testing.assert_array_equal(np.asarray(mi.qd_d), 4.0)
     np.testing.assert_array_equal(np.asarray(mi.q_d), 5.0)
     assert float(mi.t_d) == 0.002
+
+
+def test_sensor_noise_and_run_status():
+    import jaxmon as jm
+
+    sc = jm.Scenario(seed=3, noise_q=1e-3, noise_qd=0.0, noise_tau=0.5)
+    nz, stds = simlog.sensor_noise(sc, 200, 7, jnp.float64, True)
+    assert nz.shape == (200, 4, 7)
+    np.testing.assert_allclose(np.asarray(stds), [1e-3, 0.0, 1e-3, 0.5])
+    np.testing.assert_array_equal(np.asarray(nz[:, 1]), 0.0)  # qd: no noise asked
+    assert 0.7e-3 < float(jnp.std(nz[:, 0])) < 1.3e-3
+    off, _ = simlog.sensor_noise(sc, 200, 7, jnp.float64, False)
+    assert not np.any(np.asarray(off))
+    params = jm.default_params()
+    q = jnp.zeros((5, 3))
+    fields = ("alpha_deg", "x_imp", "beta_deg")
+
+    def status(s, refs=True, surface=True, qd_max=1.0, q=q):
+        return int(simlog.run_status(s, params, jnp.float64, fields, jnp.asarray(refs),
+                                     jnp.asarray(surface), q, q, jnp.asarray(qd_max)))
+
+    assert status(jm.Scenario()) == simlog.STATUS_OK
+    assert status(jm.Scenario(alpha_deg=0.0)) == simlog.STATUS_INVALID
+    assert status(jm.Scenario(beta_deg=61.0)) == simlog.STATUS_INVALID
+    assert status(jm.Scenario(noise_q=-1.0)) == simlog.STATUS_INVALID
+    assert status(jm.Scenario(), refs=False) == simlog.STATUS_INVALID
+    assert status(jm.Scenario(), surface=False) == simlog.STATUS_INVALID
+    assert status(jm.Scenario(), qd_max=60.0) == simlog.STATUS_DIVERGED
+    assert status(jm.Scenario(), q=q.at[2, 1].set(jnp.nan)) == simlog.STATUS_DIVERGED

@@ -102,6 +102,7 @@ which makes the motors' reflected inertia appear (1 + k_T) times smaller to the 
 from __future__ import annotations
 
 import enum
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -214,6 +215,47 @@ def lies_flat(f_n: jax.Array, m: jax.Array, half_length, rho, f_min) -> jax.Arra
     return (f_n > f_min) & (jnp.abs(m) < rho * half_length * f_n)
 
 
+class ModeSwitch(NamedTuple):
+    """The controller mode after one step of :func:`switch_mode`.
+
+    Attributes:
+        phase: () int32 ``Phase``; post: () bool, phase != ANTE.
+        t_first: () the first detected impact's time (inf before).
+        t_post: () the time POST was entered (inf before).
+        anchoring: () bool, the post-impact reference is re-anchored on the measured pose at
+            this step (entering POST and during its first ``t_anchor``).
+    """
+
+    phase: jax.Array
+    post: jax.Array
+    t_first: jax.Array
+    t_post: jax.Array
+    anchoring: jax.Array
+
+
+def switch_mode(ctl: Control, phase: jax.Array, t_first: jax.Array, t_post: jax.Array,
+                tk: jax.Array, impact: jax.Array, flat: jax.Array) -> ModeSwitch:
+    """Reference spreading's mode switch at time ``tk`` (both closed loops).
+
+    ANTE -> INTERIM at the first detected ``impact``; INTERIM -> POST once the plate lies
+    ``flat`` (the contact-state estimate, at the earliest ``t_interim_min`` after the first
+    detection) or ``t_interim`` after it. Entering POST and during its first ``t_anchor`` the
+    post-impact reference is re-anchored (``anchoring``): the position error left by the
+    interim (the plate turning about its first corner) and by the landing's transient is then
+    not caught up by the tangential impedance (the module docstring).
+    """
+    first = (phase == Phase.ANTE) & impact
+    t_first = jnp.where(first, tk, t_first)
+    phase = jnp.where(first, Phase.INTERIM, phase)
+    since = tk - t_first
+    done = (flat & (since >= ctl.t_interim_min - 1e-9)) | (since >= ctl.t_interim - 1e-9)
+    to_post = (phase == Phase.INTERIM) & done
+    phase = jnp.where(to_post, Phase.POST, phase).astype(jnp.int32)
+    t_post = jnp.where(to_post, tk, t_post)
+    anchoring = to_post | ((phase == Phase.POST) & (tk - t_post < ctl.t_anchor - 1e-9))
+    return ModeSwitch(phase, phase != Phase.ANTE, t_first, t_post, anchoring)
+
+
 def torque_control(
     ctl: Control, tau_cmd: jax.Array, tau_J: jax.Array, dtau_J: jax.Array
 ) -> jax.Array:
@@ -254,6 +296,6 @@ def limit_torque(
 
 
 __all__ = [
-    "Phase", "contact_wrench", "dead_zone", "impedance", "lies_flat", "limit_torque",
-    "torque_control",
+    "ModeSwitch", "Phase", "contact_wrench", "dead_zone", "impedance", "lies_flat",
+    "limit_torque", "switch_mode", "torque_control",
 ]

@@ -8,6 +8,7 @@ from __future__ import annotations
 from typing import Any, NamedTuple
 
 import jax
+import jax.numpy as jnp
 
 from jaxmon._src.monitor.monitor import MonitorInput
 
@@ -77,4 +78,58 @@ class Log(NamedTuple):
         )
 
 
-__all__ = ["DIVERGED_QD", "Log", "STATUS_DIVERGED", "STATUS_INVALID", "STATUS_NAMES", "STATUS_OK"]
+def sensor_noise(scenario: Any, n_steps: int, n: int, dtype: Any,
+                 draw: bool) -> tuple[jax.Array, jax.Array]:
+    """The sensor noise of a run: ([n_steps, 4, n] Gaussian draws for q, qd, theta, tau_J from
+    the scenario's seed, scaled by its noise_q, noise_qd, noise_q, noise_tau; zeros when not
+    ``draw``), and the four standard deviations [4]."""
+    stds = jnp.stack(
+        [jnp.asarray(x, dtype) for x in (scenario.noise_q, scenario.noise_qd, scenario.noise_q,
+                                         scenario.noise_tau)]
+    )
+    if draw:
+        key = jax.random.PRNGKey(jnp.asarray(scenario.seed, jnp.uint32))
+        return jax.random.normal(key, (n_steps, 4, n), dtype) * stds[None, :, None], stds
+    return jnp.zeros((n_steps, 4, n), dtype), stds
+
+
+def run_status(scenario: Any, params: Any, dtype: Any, float_fields: tuple, references_ok,
+               surface_ok, q: jax.Array, r: jax.Array, qd_max: jax.Array) -> jax.Array:
+    """The run's status code (``STATUS_NAMES``): invalid for infeasible input (a non-finite
+    scenario field or parameter, alpha outside (0, 180), beta outside (-60, 60), a negative
+    noise level, a non-positive stiffness scale, references not finite or outside the joint
+    limits: ``references_ok`` False, a surface the loop cannot simulate: ``surface_ok`` False),
+    else diverged for a non-finite or runaway run (a joint faster than ``DIVERGED_QD``), else ok.
+    """
+    alpha = jnp.asarray(scenario.alpha_deg, dtype)
+    beta = jnp.asarray(scenario.beta_deg, dtype)
+    fields = [jnp.asarray(getattr(scenario, f), dtype) for f in float_fields]
+    noise_ok = (
+        (jnp.asarray(scenario.noise_q, dtype) >= 0)
+        & (jnp.asarray(scenario.noise_qd, dtype) >= 0)
+        & (jnp.asarray(scenario.noise_tau, dtype) >= 0)
+    )
+    scales_ok = (jnp.asarray(scenario.K_scale, dtype) > 0) & (
+        jnp.asarray(scenario.k_contact_scale, dtype) > 0)
+    params_finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x))
+                                       for x in jax.tree_util.tree_leaves(params)]))
+    invalid = (
+        ~params_finite
+        | ~jnp.all(jnp.isfinite(jnp.stack(fields)))
+        | ~(jnp.abs(beta) < 60.0)
+        | ~surface_ok
+        | ~noise_ok
+        | ~scales_ok
+        | ~((alpha > 0) & (alpha < 180))
+        | ~references_ok
+    )
+    diverged = ~jnp.all(jnp.isfinite(q)) | ~jnp.all(jnp.isfinite(r)) | (
+        jnp.max(qd_max) > DIVERGED_QD)
+    status = jnp.where(invalid, STATUS_INVALID, jnp.where(diverged, STATUS_DIVERGED, STATUS_OK))
+    return status.astype(jnp.int32)
+
+
+__all__ = [
+    "DIVERGED_QD", "Log", "STATUS_DIVERGED", "STATUS_INVALID", "STATUS_NAMES", "STATUS_OK",
+    "run_status", "sensor_noise",
+]

@@ -33,11 +33,11 @@ from jaxmon._src.monitor.observer import observer_init, observer_step
 from jaxmon._src.plant import rfj
 from jaxmon._src.plant.contact import surface_normal_xz
 from jaxmon._src.plant.control import (
-    Phase,
     contact_wrench,
     impedance,
     lies_flat,
     limit_torque,
+    switch_mode,
     torque_control,
 )
 from jaxmon._src.plant.simlog import (
@@ -47,6 +47,8 @@ from jaxmon._src.plant.simlog import (
     STATUS_NAMES,
     STATUS_OK,
     Log,
+    run_status,
+    sensor_noise,
 )
 from jaxmon._src.plant.simulate3d import closed_loop_3d
 from jaxmon._src.plant.trajectory import plan, planar_chain, planar_ik, references
@@ -153,15 +155,7 @@ def closed_loop(scenario: Scenario, config: SimConfig, params: Params | None = N
     q0 = planar_ik(chain, pl.P0)
     state0 = initial_state(robot, pparams, q0)
 
-    key = jax.random.PRNGKey(jnp.asarray(scenario.seed, jnp.uint32))
-    stds = jnp.stack(
-        [jnp.asarray(x, dtype) for x in (scenario.noise_q, scenario.noise_qd, scenario.noise_q,
-                                         scenario.noise_tau)]
-    )
-    if config.sensor_noise:
-        noise = jax.random.normal(key, (N, 4, n), dtype) * stds[None, :, None]
-    else:
-        noise = jnp.zeros((N, 4, n), dtype)
+    noise, _ = sensor_noise(scenario, N, n, dtype, config.sensor_noise)
 
     ctl, mon = params.control, params.monitor
     K_O = mon.K_O
@@ -195,22 +189,12 @@ def closed_loop(scenario: Scenario, config: SimConfig, params: Params | None = N
         # 3. phase: ante -> interim at the first detected impact -> post once the plate lies
         #    flat (estimated from the observer's wrench, J^T F = r) or t_interim after it
         f_n, m_ext = contact_wrench(terms, r)
-        first = (c.phase == Phase.ANTE) & dout.impact
-        t_first = jnp.where(first, tk, c.t_first)
-        phase = jnp.where(first, Phase.INTERIM, c.phase)
-        since = tk - t_first
         flat = lies_flat(f_n, m_ext, half_length, ctl.rho_flat, ctl.f_flat)
-        done = (flat & (since >= ctl.t_interim_min - 1e-9)) | (since >= ctl.t_interim - 1e-9)
-        to_post = (phase == Phase.INTERIM) & done
-        phase = jnp.where(to_post, Phase.POST, phase).astype(jnp.int32)
-        post = phase != Phase.ANTE
-        # re-anchoring (see jaxmon._src.plant.control): entering POST and during its first t_anchor,
-        # the post-impact reference's (x, z) is moved onto the measured pose, so the position
-        # error left by the interim (the plate turning about its first corner) and by the
-        # landing's transient is not caught up by the tangential impedance
-        t_post = jnp.where(to_post, tk, c.t_post)
-        anchoring = to_post | ((phase == Phase.POST) & (tk - t_post < ctl.t_anchor - 1e-9))
-        x_shift = jnp.where(anchoring, terms.x[:2] - px[:2], c.x_shift)
+        mode = switch_mode(ctl, c.phase, c.t_first, c.t_post, tk, dout.impact, flat)
+        phase, post = mode.phase, mode.post
+        # re-anchoring (control.switch_mode): the post-impact reference's (x, z) moved onto the
+        # measured pose
+        x_shift = jnp.where(mode.anchoring, terms.x[:2] - px[:2], c.x_shift)
         px = px.at[:2].add(x_shift)
         # 4. control
         tau_cmd = impedance(
@@ -228,7 +212,7 @@ def closed_loop(scenario: Scenario, config: SimConfig, params: Params | None = N
         s_next, F_now = rfj.integrate(cc_true, pparams, s, tau_act, h, config.substeps)
         out = (q_m, qd_m, th_m, tau_J, dtau_J, r, F_now, tau_cmd, limited, dout.impact, post,
                phase, jnp.max(jnp.abs(s.qd)))
-        return _Carry(s_next, obs, det, phase, t_first, x_shift, t_post, tau_cmd), out
+        return _Carry(s_next, obs, det, phase, mode.t_first, x_shift, mode.t_post, tau_cmd), out
 
     def step(c: _Carry, xs):
         # the physics' fusion barriers (jaxmon._src.perf) take the scan's time t_k: runtime,
@@ -248,43 +232,20 @@ def closed_loop(scenario: Scenario, config: SimConfig, params: Params | None = N
     _, outs = jax.lax.scan(step, carry0, xs)
     q, qd, theta, tau_J, dtau_J, r, F, tau_cmd, saturated, detected, post, phase, qd_max = outs
 
-    alpha = jnp.asarray(scenario.alpha_deg, dtype)
     in_limits = jnp.all((refs.q_d >= robot.lower) & (refs.q_d <= robot.upper)) & jnp.all(
         (q0 >= robot.lower) & (q0 <= robot.upper)
     )
-    fields = [jnp.asarray(getattr(scenario, f), dtype) for f in _FLOAT_FIELDS]
-    beta = jnp.asarray(scenario.beta_deg, dtype)
-    noise_ok = (
-        (jnp.asarray(scenario.noise_q, dtype) >= 0)
-        & (jnp.asarray(scenario.noise_qd, dtype) >= 0)
-        & (jnp.asarray(scenario.noise_tau, dtype) >= 0)
-    )
-    scales_ok = (jnp.asarray(scenario.K_scale, dtype) > 0) & (
-        jnp.asarray(scenario.k_contact_scale, dtype) > 0)
-    params_finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x))
-                                       for x in jax.tree_util.tree_leaves(params)]))
-    invalid = (
-        ~params_finite
-        | ~jnp.all(jnp.isfinite(jnp.stack(fields)))
-        | ~(jnp.abs(beta) < 60.0)
-        | (jnp.asarray(scenario.gamma_deg, dtype) != 0)  # the planar loop's surface: gamma 0
-        | ~noise_ok
-        | ~scales_ok
-        | ~((alpha > 0) & (alpha < 180))
-        | ~jnp.all(jnp.isfinite(refs.q_d))
-        | ~jnp.all(jnp.isfinite(refs.qd_d))
-        | ~jnp.all(jnp.isfinite(pl.qd_plus))
-        | ~in_limits
-    )
-    diverged = ~jnp.all(jnp.isfinite(q)) | ~jnp.all(jnp.isfinite(r)) | (
-        jnp.max(qd_max) > DIVERGED_QD)
-    status = jnp.where(invalid, STATUS_INVALID, jnp.where(diverged, STATUS_DIVERGED, STATUS_OK))
+    references_ok = (jnp.all(jnp.isfinite(refs.q_d)) & jnp.all(jnp.isfinite(refs.qd_d))
+                     & jnp.all(jnp.isfinite(pl.qd_plus)) & in_limits)
+    surface_ok = jnp.asarray(scenario.gamma_deg, dtype) == 0  # the planar loop's surface
+    status = run_status(scenario, params, dtype, _FLOAT_FIELDS, references_ok, surface_ok, q, r,
+                        qd_max)
     return Log(
         t=t, q=q, qd=qd, theta=theta, tau_J=tau_J, dtau_J=dtau_J, r=r, q_d=refs.q_d, qd_d=refs.qd_d,
         contact_force=F, tau_cmd=tau_cmd, saturated=saturated, detected=detected, post=post,
         phase=phase,
         t_d=jnp.asarray(params.task.t_d, dtype),
-        q_d_impact=pl.q_imp, r_b=r_b, status=status.astype(jnp.int32), plan=pl,
+        q_d_impact=pl.q_imp, r_b=r_b, status=status, plan=pl,
     )
 
 

@@ -35,7 +35,7 @@ from jaxmon._src.model.scenario import DEG, Scenario, SimConfig
 from jaxmon._src.monitor.detector import detector_init, detector_step
 from jaxmon._src.monitor.observer import observer_init, observer_step
 from jaxmon._src.plant import rfj3d
-from jaxmon._src.plant.control import Phase, limit_torque, torque_control
+from jaxmon._src.plant.control import limit_torque, switch_mode, torque_control
 from jaxmon._src.plant.control3d import (
     contact_wrench_3d,
     impedance_3d,
@@ -45,11 +45,9 @@ from jaxmon._src.plant.control3d import (
 from jaxmon._src.plant.plan3d import IN_PLANE, embed, plan_panda, reference_rotation, references_3d
 from jaxmon._src.plant.rfj import PlantState
 from jaxmon._src.plant.simlog import (
-    DIVERGED_QD,
-    STATUS_DIVERGED,
-    STATUS_INVALID,
-    STATUS_OK,
     Log,
+    run_status,
+    sensor_noise,
 )
 from jaxmon._src.plant.trajectory import planar_chain, planar_ik
 
@@ -159,13 +157,7 @@ def closed_loop_3d(scenario: Scenario, config: SimConfig, params: Params | None 
     pparams = plant_params_3d(robot0, scenario, config, point, params)
     state0 = rfj3d.rest_state(true_robot, pparams, q0)
 
-    key = jax.random.PRNGKey(jnp.asarray(scenario.seed, jnp.uint32))
-    stds = jnp.stack([jnp.asarray(x, dtype) for x in (
-        scenario.noise_q, scenario.noise_qd, scenario.noise_q, scenario.noise_tau)])
-    if config.sensor_noise:
-        noise = jax.random.normal(key, (N, 4, n), dtype) * stds[None, :, None]
-    else:
-        noise = jnp.zeros((N, 4, n), dtype)
+    noise, _ = sensor_noise(scenario, N, n, dtype, config.sensor_noise)
 
     ctl, mon = params.control, params.monitor
     r_b = jnp.broadcast_to(mon.r_b, (n,))
@@ -188,18 +180,10 @@ def closed_loop_3d(scenario: Scenario, config: SimConfig, params: Params | None 
                                model_terms=(terms.M, terms.CTqd_minus_g))
         det, dout = detector_step(c.det, tk, r, r_b)
         f_n, m_ext = contact_wrench_3d(terms, r)
-        first = (c.phase == Phase.ANTE) & dout.impact
-        t_first = jnp.where(first, tk, c.t_first)
-        phase = jnp.where(first, Phase.INTERIM, c.phase)
-        since = tk - t_first
         flat = lies_flat_3d(f_n, m_ext, terms.R, half, ctl.rho_flat, ctl.f_flat)
-        done = (flat & (since >= ctl.t_interim_min - 1e-9)) | (since >= ctl.t_interim - 1e-9)
-        to_post = (phase == Phase.INTERIM) & done
-        phase = jnp.where(to_post, Phase.POST, phase).astype(jnp.int32)
-        post = phase != Phase.ANTE
-        t_post = jnp.where(to_post, tk, c.t_post)
-        anchoring = to_post | ((phase == Phase.POST) & (tk - t_post < ctl.t_anchor - 1e-9))
-        x_shift = jnp.where(anchoring, terms.p - px[:3], c.x_shift)
+        mode = switch_mode(ctl, c.phase, c.t_first, c.t_post, tk, dout.impact, flat)
+        phase, post = mode.phase, mode.post
+        x_shift = jnp.where(mode.anchoring, terms.p - px[:3], c.x_shift)
         px = px.at[:3].add(x_shift)
         posture = (jnp.where(post, qdp, qa), jnp.where(post, qddp, qda))
         tau_cmd = impedance_3d(
@@ -213,7 +197,7 @@ def closed_loop_3d(scenario: Scenario, config: SimConfig, params: Params | None 
         s_next, F_now = _integrate(true_robot, pparams, s, tau_act, h, config.substeps)
         out = (q_m, qd_m, th_m, tau_J, dtau_J, r, F_now, tau_cmd, limited, dout.impact, post,
                phase, jnp.max(jnp.abs(s.qd)))
-        return _Carry(s_next, obs, det, phase, t_first, x_shift, t_post, tau_cmd), out
+        return _Carry(s_next, obs, det, phase, mode.t_first, x_shift, mode.t_post, tau_cmd), out
 
     def step(c: _Carry, xs):
         with perf.fusion_barriers(xs[0]):
@@ -231,37 +215,19 @@ def closed_loop_3d(scenario: Scenario, config: SimConfig, params: Params | None 
     _, outs = jax.lax.scan(step, carry0, xs)
     q, qd, theta, tau_J, dtau_J, r, F, tau_cmd, saturated, detected, post, phase, qd_max = outs
 
-    alpha = jnp.asarray(scenario.alpha_deg, dtype)
     in_limits = jnp.all((refs.q_d >= robot.lower) & (refs.q_d <= robot.upper)) & jnp.all(
         (q0 >= robot.lower) & (q0 <= robot.upper))
-    fields = jnp.stack([jnp.asarray(getattr(scenario, f), dtype) for f in FLOAT_FIELDS])
-    noise_ok = jnp.all(stds >= 0)
-    scales_ok = (jnp.asarray(scenario.K_scale, dtype) > 0) & (
-        jnp.asarray(scenario.k_contact_scale, dtype) > 0)
-    params_finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x))
-                                       for x in jax.tree_util.tree_leaves(params)]))
-    invalid = (
-        ~params_finite
-        | ~jnp.all(jnp.isfinite(fields))
-        | ~(jnp.abs(jnp.asarray(scenario.beta_deg, dtype)) < 60.0)
-        | ~(jnp.abs(jnp.asarray(scenario.gamma_deg, dtype)) < 60.0)
-        | ~noise_ok
-        | ~scales_ok
-        | ~((alpha > 0) & (alpha < 180))
-        | ~jnp.all(jnp.isfinite(refs.q_d))
-        | ~jnp.all(jnp.isfinite(refs.qd_d))
-        | ~jnp.all(jnp.isfinite(pl.qd_plus))
-        | ~in_limits
-    )
-    diverged = ~jnp.all(jnp.isfinite(q)) | ~jnp.all(jnp.isfinite(r)) | (
-        jnp.max(qd_max) > DIVERGED_QD)
-    status = jnp.where(invalid, STATUS_INVALID, jnp.where(diverged, STATUS_DIVERGED, STATUS_OK))
+    references_ok = (jnp.all(jnp.isfinite(refs.q_d)) & jnp.all(jnp.isfinite(refs.qd_d))
+                     & jnp.all(jnp.isfinite(pl.qd_plus)) & in_limits)
+    surface_ok = jnp.abs(jnp.asarray(scenario.gamma_deg, dtype)) < 60.0
+    status = run_status(scenario, params, dtype, FLOAT_FIELDS, references_ok, surface_ok, q, r,
+                        qd_max)
     return Log(
         t=t, q=q, qd=qd, theta=theta, tau_J=tau_J, dtau_J=dtau_J, r=r, q_d=refs.q_d,
         qd_d=refs.qd_d, contact_force=F, tau_cmd=tau_cmd, saturated=saturated,
         detected=detected, post=post, phase=phase,
         t_d=jnp.asarray(params.task.t_d, dtype), q_d_impact=pl.q_imp, r_b=r_b,
-        status=status.astype(jnp.int32), plan=pl,
+        status=status, plan=pl,
     )
 
 
