@@ -415,3 +415,34 @@ print("ok", mon.report()["verdict"])
 """
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False)
     assert out.returncode == 0 and out.stdout.startswith("ok "), out.stderr
+
+
+# slow: the 7-joint closed loop's compilation (~20 s) and a 0.45 s run; .ci/run
+@pytest.mark.slow
+def test_seven_joint_simulated_log_reclassifies_to_the_same_verdict(tmp_path):
+    """A 7-joint run of the JAX loop written as a robot log and read back by ``jaxmon monitor
+    --robot panda`` (the NumPy online monitor, all seven joints) gets the JAX classifier's
+    verdict and impact times."""
+    from jaxmon._src.io.logs import write_robot_log
+
+    cfg = jm.SimConfig(robot="panda", duration=0.45, substeps=10, sensor_noise=False)
+    sc = jm.Scenario(alpha_deg=90.0, x_imp=0.3, beta_deg=1.0, gamma_deg=1.0)
+    log = jm.simulate(sc, cfg)
+    assert int(log.status) == 0 and log.q.shape[1] == 7
+    tun = jm.tuning("fig7c")
+    out = jm.classify(tun, log)
+    path = tmp_path / "run7.csv"
+    write_robot_log(path, jax_to_numpy(log), cfg, sc)
+    rc, stdout, err = _run(["monitor", str(path), "--robot", "panda", "--tuning", "fig7c",
+                            "--json"])
+    assert rc == 0, err
+    rep = json.loads(stdout)
+    assert rep["verdict"] == jm.Mode(int(out.verdict)).name
+    det = np.asarray(log.t)[np.asarray(out.detected)]
+    np.testing.assert_allclose(rep["impact_times"], det, atol=1e-9)
+
+
+def jax_to_numpy(tree):
+    import jax
+
+    return jax.tree_util.tree_map(np.asarray, tree)
