@@ -46,6 +46,7 @@ __all__ = [
     "contact_torques",
     "hunt_crossley",
     "integrate",
+    "joint_limits",
     "planar_chain",
     "planar_dynamics",
     "planar_fk",
@@ -88,7 +89,8 @@ class PlanarChain:
     g: float
 
 
-def _joint_limits(names: tuple) -> tuple[tuple, tuple]:
+def joint_limits(names: tuple) -> tuple[tuple, tuple]:
+    """(lower, upper) position limits [rad] of the named URDF joints (inf where none)."""
     root = ET.parse(panda_urdf()).getroot()
     lim = {}
     for j in root.iter("joint"):
@@ -134,7 +136,7 @@ def planar_chain(robot: RobotModel) -> PlanarChain:
     fx, fz = xz(np.mean(corners_w, axis=0) - plate)
     c0, s0 = math.cos(phi0), math.sin(phi0)
     face = (c0 * fx + s0 * fz, -s0 * fx + c0 * fz)  # Rot(-phi0) (fx, fz)
-    lower, upper = _joint_limits(robot.joint_names)
+    lower, upper = joint_limits(robot.joint_names)
     ch = PlanarChain(
         n=n,
         o0=xz(o[0]),

@@ -103,6 +103,7 @@ __all__ = [
     "Scenario",
     "SimConfig",
     "classify",
+    "read_leaf",
     "simulate",
 ]
 
@@ -338,7 +339,9 @@ def _toml_limits(robot: Any) -> tuple[tuple, tuple]:
             tuple(float(joints[j]["dtau_max"]) for j in robot.joint_names))
 
 
-def _leaf(tree: Any, path: str) -> Any:
+def read_leaf(tree: Any, path: str) -> Any:
+    """The leaf at dotted ``path`` of a params tree (mappings or attributes: a ``jm.Params``
+    or its dict form); ValueError naming a missing path."""
     obj = tree
     for part in path.split("."):
         if isinstance(obj, Mapping):
@@ -394,18 +397,18 @@ def as_params(params: Any, config: Any = None) -> ModelParams:
         return ModelParams(cfg, body, body, 0.0)
     kw = {}
     for f, path in _PARAM_FIELDS.items():
-        v = np.asarray(_leaf(params, path), float)
+        v = np.asarray(read_leaf(params, path), float)
         kw[f] = tuple(float(x) for x in v.ravel()) if f in ("K_x", "D_x") else float(v)
     cfg = cfg.replace(**kw)
 
     def body(prefix: str) -> Body:
-        v = {f: np.asarray(_leaf(params, f"{prefix}.{f}"), float) for f in _BODY_FIELDS}
+        v = {f: np.asarray(read_leaf(params, f"{prefix}.{f}"), float) for f in _BODY_FIELDS}
         return Body(*(tuple(v[f].ravel().tolist()) for f in ("B", "K", "D")),
                     float(v["plate_mass"]), float(v["plate_inertia"]),
                     *(tuple(v[f].ravel().tolist()) for f in ("tau_max", "dtau_max")))  # fmt: skip
 
     return ModelParams(cfg, body("believed"), body("world.robot"),
-                       float(np.asarray(_leaf(params, "world.surface_dz"), float)))
+                       float(np.asarray(read_leaf(params, "world.surface_dz"), float)))
 
 
 def _robot_of(name: str, body: Body):

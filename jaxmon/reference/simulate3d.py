@@ -103,7 +103,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import xml.etree.ElementTree as ET
 from collections.abc import Mapping
 from typing import Any
 
@@ -111,7 +110,7 @@ import numpy as np
 
 from jaxmon.models import read_toml
 from jaxmon.reference.observer import MomentumObserver
-from jaxmon.reference.plant import planar_chain, planar_ik, solve, task_jacobian
+from jaxmon.reference.plant import joint_limits, planar_chain, planar_ik, solve, task_jacobian
 from jaxmon.reference.plant3d import PlantParams3D, contact, step, surface_normal
 from jaxmon.reference.robot import (
     Q7_PLANAR,
@@ -124,7 +123,6 @@ from jaxmon.reference.robot import (
     gravity,
     load_robot,
     mass_matrix,
-    panda_urdf,
 )
 from jaxmon.reference.simulate import (
     DIVERGED_QD,
@@ -133,6 +131,7 @@ from jaxmon.reference.simulate import (
     STATUS_OK,
     Log,
     Phase,
+    read_leaf,
 )
 from jaxmon.reference.trajectory import Plan, ante_reference, plan, quintic, quintic_eval
 
@@ -151,7 +150,6 @@ __all__ = [
     "contact_wrench",
     "impact_map_rank_deficient",
     "impedance",
-    "joint_limits",
     "lies_flat",
     "model_terms",
     "plan3d",
@@ -325,20 +323,6 @@ _JOINT = ("B", "K", "D", "tau_max", "dtau_max")
 _ARM = tuple(f"panda_joint{i}" for i in range(1, 8))
 
 
-def _read(tree: Any, path: str) -> Any:
-    obj = tree
-    for part in path.split("."):
-        if isinstance(obj, Mapping):
-            if part not in obj:
-                raise ValueError(f"params: missing {path!r}")
-            obj = obj[part]
-        elif hasattr(obj, part):
-            obj = getattr(obj, part)
-        else:
-            raise ValueError(f"params: missing {path!r}")
-    return obj
-
-
 def _num(v: Any) -> Any:
     a = np.asarray(v, float)
     return float(a) if a.ndim == 0 else a.copy()
@@ -363,13 +347,13 @@ def as_params3d(params: Any = None) -> Params3D:
             world=arm,
         )  # fmt: skip
     return Params3D(
-        task={k: _num(_read(params, f"task.{k}")) for k in _TASK},
-        control={k: _num(_read(params, f"control.{k}")) for k in _CONTROL},
-        contact={**{k: _num(_read(params, f"world.{k}")) for k in _CONTACT},
-                 "surface_dz": _num(_read(params, "world.surface_dz"))},
-        monitor={k: _num(_read(params, f"monitor.{k}")) for k in ("K_O", "r_b")},
-        believed={k: _num(_read(params, f"believed.{k}")) for k in ("B", "K", "D")},
-        world={k: _num(_read(params, f"world.robot.{k}")) for k in _JOINT},
+        task={k: _num(read_leaf(params, f"task.{k}")) for k in _TASK},
+        control={k: _num(read_leaf(params, f"control.{k}")) for k in _CONTROL},
+        contact={**{k: _num(read_leaf(params, f"world.{k}")) for k in _CONTACT},
+                 "surface_dz": _num(read_leaf(params, "world.surface_dz"))},
+        monitor={k: _num(read_leaf(params, f"monitor.{k}")) for k in ("K_O", "r_b")},
+        believed={k: _num(read_leaf(params, f"believed.{k}")) for k in ("B", "K", "D")},
+        world={k: _num(read_leaf(params, f"world.robot.{k}")) for k in _JOINT},
     )  # fmt: skip
 
 
@@ -388,19 +372,6 @@ def _with_joints(robot: RobotModel, B, K, D) -> RobotModel:
     if np.array_equal(B, robot.B) and np.array_equal(K, robot.K) and np.array_equal(D, robot.D):
         return robot
     return dataclasses.replace(robot, B=B, K=K, D=D, _c={})  # __post_init__ rebuilds helpers
-
-
-def joint_limits(robot: RobotModel) -> tuple[np.ndarray, np.ndarray]:
-    """(lower, upper) [n] position limits [rad] of ``robot``'s joints from the URDF."""
-    root = ET.parse(panda_urdf()).getroot()
-    lim = {}
-    for j in root.iter("joint"):
-        el = j.find("limit")
-        if el is not None:
-            lim[j.get("name")] = (float(el.get("lower", "-inf")), float(el.get("upper", "inf")))
-    lo = np.array([lim.get(nm, (-math.inf, math.inf))[0] for nm in robot.joint_names])
-    hi = np.array([lim.get(nm, (-math.inf, math.inf))[1] for nm in robot.joint_names])
-    return lo, hi
 
 
 # ------------------------------------------------------------------------------------------
@@ -872,7 +843,7 @@ def simulate3d(scenario: Any = None, config: Any = None, params: Any = None, *,
     pl = plan3d(robot, sc, prm)
     refs = references3d(robot, pl, t, prm)
     q0 = _embed(planar_ik(planar_chain(_planar_arm(b)), pl.planar.P0))
-    lo, hi = joint_limits(robot)
+    lo, hi = (np.asarray(x) for x in joint_limits(robot.joint_names))
     feasible = (all(np.isfinite(x).all() for x in (refs.q_d, refs.qd_d, pl.qd_plus))
                 and bool(((refs.q_d >= lo) & (refs.q_d <= hi)).all())
                 and bool(((q0 >= lo) & (q0 <= hi)).all()))  # fmt: skip

@@ -42,10 +42,8 @@ def test_sensor_noise_and_run_status():
     assert not np.any(np.asarray(off))
     params = jm.default_params()
     q = jnp.zeros((5, 3))
-    fields = ("alpha_deg", "x_imp", "beta_deg")
-
     def status(s, refs=True, surface=True, qd_max=1.0, q=q):
-        return int(simlog.run_status(s, params, jnp.float64, fields, jnp.asarray(refs),
+        return int(simlog.run_status(s, params, jnp.float64, jnp.asarray(refs),
                                      jnp.asarray(surface), q, q, jnp.asarray(qd_max)))
 
     assert status(jm.Scenario()) == simlog.STATUS_OK

@@ -29,12 +29,12 @@ import numpy as np
 from jaxmon._src.analysis import batching
 from jaxmon._src.analysis.margin import default_config, margin, max_window_of
 from jaxmon._src.model.params import astype, resolve
-from jaxmon._src.model.scenario import Scenario, SimConfig
+from jaxmon._src.model.scenario import FLOAT_FIELDS, Scenario, SimConfig
 from jaxmon._src.monitor.tuning import TUNING_FIELDS, Tuning
 from jaxmon.runtime import sensitivity_memory
 
 #: Float fields of a scenario (differentiated), in order.
-SCENARIO_FLOAT_FIELDS = tuple(f.name for f in dataclasses.fields(Scenario) if f.name != "seed")
+SCENARIO_FLOAT_FIELDS = FLOAT_FIELDS
 #: Float fields of a tuning (differentiated), in order.
 TUNING_FLOAT_FIELDS = tuple(f for f in TUNING_FIELDS if f not in ("m_max", "m_c"))
 

@@ -100,6 +100,10 @@ class Scenario:
         return Scenario(seed=jnp.asarray(self.seed, jnp.uint32), **kw)
 
 
+#: the Scenario's float fields (every field but the integer seed), in declaration order
+FLOAT_FIELDS = tuple(f.name for f in dataclasses.fields(Scenario) if f.name != "seed")
+
+
 def _defaults() -> dict:
     return models.read_toml("closed_loop.toml")
 

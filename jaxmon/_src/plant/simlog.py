@@ -10,6 +10,7 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
+from jaxmon._src.model.scenario import FLOAT_FIELDS
 from jaxmon._src.monitor.monitor import MonitorInput
 
 #: status codes of a simulated scenario
@@ -93,8 +94,8 @@ def sensor_noise(scenario: Any, n_steps: int, n: int, dtype: Any,
     return jnp.zeros((n_steps, 4, n), dtype), stds
 
 
-def run_status(scenario: Any, params: Any, dtype: Any, float_fields: tuple, references_ok,
-               surface_ok, q: jax.Array, r: jax.Array, qd_max: jax.Array) -> jax.Array:
+def run_status(scenario: Any, params: Any, dtype: Any, references_ok, surface_ok, q: jax.Array,
+               r: jax.Array, qd_max: jax.Array) -> jax.Array:
     """The run's status code (``STATUS_NAMES``): invalid for infeasible input (a non-finite
     scenario field or parameter, alpha outside (0, 180), beta outside (-60, 60), a negative
     noise level, a non-positive stiffness scale, references not finite or outside the joint
@@ -103,7 +104,7 @@ def run_status(scenario: Any, params: Any, dtype: Any, float_fields: tuple, refe
     """
     alpha = jnp.asarray(scenario.alpha_deg, dtype)
     beta = jnp.asarray(scenario.beta_deg, dtype)
-    fields = [jnp.asarray(getattr(scenario, f), dtype) for f in float_fields]
+    fields = [jnp.asarray(getattr(scenario, f), dtype) for f in FLOAT_FIELDS]
     noise_ok = (
         (jnp.asarray(scenario.noise_q, dtype) >= 0)
         & (jnp.asarray(scenario.noise_qd, dtype) >= 0)

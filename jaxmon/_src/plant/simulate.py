@@ -54,11 +54,6 @@ from jaxmon._src.plant.simulate3d import closed_loop_3d
 from jaxmon._src.plant.trajectory import plan, planar_chain, planar_ik, references
 from jaxmon._src.pytree import is_traced
 
-_FLOAT_FIELDS = (
-    "alpha_deg", "x_imp", "beta_deg", "noise_q", "noise_qd", "noise_tau", "z_offset", "K_scale",
-    "k_contact_scale", "gamma_deg",
-)
-
 
 class _Carry(NamedTuple):
     plant: rfj.PlantState
@@ -238,8 +233,7 @@ def closed_loop(scenario: Scenario, config: SimConfig, params: Params | None = N
     references_ok = (jnp.all(jnp.isfinite(refs.q_d)) & jnp.all(jnp.isfinite(refs.qd_d))
                      & jnp.all(jnp.isfinite(pl.qd_plus)) & in_limits)
     surface_ok = jnp.asarray(scenario.gamma_deg, dtype) == 0  # the planar loop's surface
-    status = run_status(scenario, params, dtype, _FLOAT_FIELDS, references_ok, surface_ok, q, r,
-                        qd_max)
+    status = run_status(scenario, params, dtype, references_ok, surface_ok, q, r, qd_max)
     return Log(
         t=t, q=q, qd=qd, theta=theta, tau_J=tau_J, dtau_J=dtau_J, r=r, q_d=refs.q_d, qd_d=refs.qd_d,
         contact_force=F, tau_cmd=tau_cmd, saturated=saturated, detected=detected, post=post,

@@ -51,7 +51,6 @@ from jaxmon._src.plant.simlog import (
 )
 from jaxmon._src.plant.trajectory import planar_chain, planar_ik
 
-#: the Scenario's float fields (all must be finite)
 FLOAT_FIELDS = (
     "alpha_deg", "x_imp", "beta_deg", "gamma_deg", "noise_q", "noise_qd", "noise_tau", "z_offset",
     "K_scale", "k_contact_scale",
@@ -220,8 +219,7 @@ def closed_loop_3d(scenario: Scenario, config: SimConfig, params: Params | None 
     references_ok = (jnp.all(jnp.isfinite(refs.q_d)) & jnp.all(jnp.isfinite(refs.qd_d))
                      & jnp.all(jnp.isfinite(pl.qd_plus)) & in_limits)
     surface_ok = jnp.abs(jnp.asarray(scenario.gamma_deg, dtype)) < 60.0
-    status = run_status(scenario, params, dtype, FLOAT_FIELDS, references_ok, surface_ok, q, r,
-                        qd_max)
+    status = run_status(scenario, params, dtype, references_ok, surface_ok, q, r, qd_max)
     return Log(
         t=t, q=q, qd=qd, theta=theta, tau_J=tau_J, dtau_J=dtau_J, r=r, q_d=refs.q_d,
         qd_d=refs.qd_d, contact_force=F, tau_cmd=tau_cmd, saturated=saturated,
@@ -231,4 +229,4 @@ def closed_loop_3d(scenario: Scenario, config: SimConfig, params: Params | None 
     )
 
 
-__all__ = ["FLOAT_FIELDS", "believed_robots", "closed_loop_3d", "plant_params_3d", "robots"]
+__all__ = ["believed_robots", "closed_loop_3d", "plant_params_3d", "robots"]
