@@ -67,6 +67,7 @@ from jaxmon._src.model import so3
 from jaxmon._src.model.params import Control
 from jaxmon._src.model.robot import Robot, ee_jacobian, ee_pose, inverse_dynamics_3d, mass_matrix_3d
 from jaxmon._src.plant.control import Phase, dead_zone
+from jaxmon._src.plant.plan3d import null_project, pinv_solve
 from jaxmon._src.plant.rfj import spd_solve
 
 
@@ -126,10 +127,6 @@ def lies_flat_3d(f_n: jax.Array, m: jax.Array, R: jax.Array, half_size: tuple, r
     t1, t2, _ = plate_axes(R)
     L2, W2 = half_size
     return (f_n > f_min) & (jnp.abs(t2 @ m) < rho * L2 * f_n) & (jnp.abs(t1 @ m) < rho * W2 * f_n)
-
-
-def _pinv(J: jax.Array, v: jax.Array) -> jax.Array:
-    return J.T @ spd_solve(J @ J.T, v)
 
 
 def impedance_3d(
@@ -200,11 +197,11 @@ def impedance_3d(
                             jnp.concatenate([f_ante, m_ante])))
     a_ref = jnp.where(phase == Phase.ANTE, aa, ap)
     J = terms.J
-    qdd_ref = _pinv(J, a_ref - terms.Jdot_qd)
+    qdd_ref = pinv_solve(J, a_ref - terms.Jdot_qd)
     ff = terms.M @ qdd_ref + B_theta * qdd_ref  # M_r = M + diag(B_theta)
     q_n, qd_n = posture
     tau_n = ctl.K_null * (q_n - q) + ctl.D_null * (qd_n - qd)
-    tau_null = tau_n - J.T @ spd_solve(J @ J.T, J @ tau_n)  # (I - J^+ J) tau_n
+    tau_null = null_project(J, tau_n)  # (I - J^+ J) tau_n
     return J.T @ F + ff + terms.h + tau_null
 
 
