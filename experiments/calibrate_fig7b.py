@@ -50,6 +50,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import json
 import math
 import pathlib
@@ -69,17 +70,17 @@ RANGES = (
     ("control.K_x[2]", "log", 50.0, 400.0),
     ("control.D_x[2]", "log", 5.0, 40.0),
     ("control.f_press", "log", 10.0, 120.0),
-    ("control.D_int", "log", 30.0, 400.0),
-    ("control.k_m_post", "lin", 0.0, 8.0),
+    ("control.D_int", "log", 5.0, 400.0),
+    ("control.k_m_post", "lin", 0.0, 16.0),
     ("control.rho_post", "lin", 0.0, 0.9),
     ("control.D_phi_post", "log", 0.5, 60.0),
     ("control.t_interim_min", "log", 0.005, 0.04),
-    ("control.rho_flat", "lin", 0.2, 0.8),
+    ("control.rho_flat", "lin", 0.05, 0.8),
     ("world.c_hc", "log", 9.0, 80.0),
     ("world.k_c", "log", 1e5, 1e7),
-    ("monitor.r_b", "log", 1500.0, 8000.0),
+    ("monitor.r_b", "log", 1500.0, 16000.0),
     ("task.post_slide", "lin", 0.2, 1.0),
-    ("task.speed", "lin", 0.2, 0.4),
+    ("task.speed", "lin", 0.2, 0.5),
     ("D_joint", "log", 0.3, 3.0),
     ("control.k_T", "log", 1.0, 25.0),
     ("control.D_t_post", "log", 60.0, 1000.0),
@@ -494,6 +495,10 @@ def main(argv: list[str] | None = None) -> int:
                         "(alpha 60..72 step 2 x x_imp 0.32..0.40 step 0.02 x beta -2..2)")
     p.add_argument("--candidates", default=None,
                    help="JSON list of {leaf: value} objects instead of random candidates")
+    p.add_argument("--arm-limits", dest="arm_limits", action=argparse.BooleanOptionalAction,
+                   default=None,
+                   help="apply the arm's torque and torque-rate limits in every run "
+                        "(default: jm.SimConfig's default)")
     args = p.parse_args(argv)
     ranges = RANGES + (RANGES_ROBUST if args.robust else ())
     if args.samples < 1 or args.top < 1:
@@ -507,6 +512,8 @@ def main(argv: list[str] | None = None) -> int:
 
     assert int(jm.Mode.Expected) == EXPECTED
     config = jm.SimConfig(sensor_noise=False)
+    if args.arm_limits is not None:
+        config = dataclasses.replace(config, arm_limits=args.arm_limits)
     params = jm.default_params(config)
     if args.candidates is not None:
         try:

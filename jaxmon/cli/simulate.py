@@ -77,9 +77,10 @@ def register(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--arm-limits",
-        action="store_true",
+        action=argparse.BooleanOptionalAction,
+        default=None,
         help="apply the arm's torque (87 / 12 Nm) and torque-rate (1000 Nm/s) limits to the "
-        "command (jm.SimConfig(arm_limits=True))",
+        "command, or not (default: jm.SimConfig's arm_limits)",
     )
     parser.add_argument(
         "--substeps",
@@ -134,7 +135,9 @@ def run(args: argparse.Namespace) -> int:
     from jaxmon._src.plant.simulate import STATUS_NAMES, STATUS_OK
 
     _check_args(args)
-    config = jm.SimConfig(robot=args.robot, arm_limits=args.arm_limits)
+    config = jm.SimConfig(robot=args.robot)
+    if args.arm_limits is not None:
+        config = config.replace(arm_limits=args.arm_limits)
     tuning = _tuning(jm, args.tuning, 7 if args.robot == "panda" else 3)
     if args.substeps is not None:
         config = config.replace(substeps=args.substeps)
@@ -213,7 +216,7 @@ def run(args: argparse.Namespace) -> int:
         f"  detected impacts (eq. 9): {len(det)} at [{', '.join(f'{x:.3f}' for x in det)}] s "
         f"(t_d = {float(log.t_d):.3f} s); first contact {first}; tuning {args.tuning}"
     )
-    lim = "limited" if config.arm_limits else "not limited: --arm-limits"
+    lim = "limited" if config.arm_limits else "not limited: --no-arm-limits"
     say(f"  command beyond the arm's torque / torque-rate limits: {rep['saturated_ms']:.0f} ms "
         f"({lim})")
     if args.out is not None:

@@ -68,9 +68,10 @@ def register(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--robot", choices=ROBOTS, default="panda_planar",
                         help="panda_planar (default: the paper's planar task) or panda (all "
                              "seven joints in 3-D)")
-    parser.add_argument("--arm-limits", action="store_true",
+    parser.add_argument("--arm-limits", action=argparse.BooleanOptionalAction, default=None,
                         help="apply the arm's torque (87 / 12 Nm) and torque-rate (1000 Nm/s) "
-                             "limits to the command (jm.SimConfig(arm_limits=True)); "
+                             "limits to the command, or not (default: jm.SimConfig's "
+                             "arm_limits); "
                              "results.csv's saturated_ms counts the steps beyond them either way")
     parser.add_argument("--duration", type=float, metavar="S",
                         help="simulated time per scenario [s] "
@@ -157,7 +158,9 @@ def run(args: argparse.Namespace) -> int:
     dist = distributed_args(args)
     if args.substeps is not None and not args.substeps >= 1:
         raise UsageError(f"--substeps {args.substeps}; allowed: an integer >= 1")
-    config = SimConfig(robot=args.robot, dtype=args.dtype, arm_limits=args.arm_limits)
+    config = SimConfig(robot=args.robot, dtype=args.dtype)
+    if args.arm_limits is not None:
+        config = config.replace(arm_limits=args.arm_limits)
     if args.substeps is not None:
         config = config.replace(substeps=args.substeps)
     out = args.out or (

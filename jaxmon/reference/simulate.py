@@ -246,7 +246,7 @@ class SimConfig:
     #: False: no sensor noise at all, whatever the scenario's noise levels (as jaxmon's)
     sensor_noise: bool = True
     #: True: the arm's torque and torque-rate limits act on the command (as jaxmon's)
-    arm_limits: bool = False
+    arm_limits: bool = True
     #: accepted for jaxmon.SimConfig's sake and ignored: the reference computes in float64
     dtype: str = "float64"
 

@@ -219,14 +219,15 @@ class SimConfig3D:
         duration: simulated time [s]; dt: control / monitor / sensor period [s]; substeps: plant
             steps per control step.
         sensor_noise: False: no sensor noise whatever the scenario's levels.
-        arm_limits: apply the arm's torque and torque-rate limits to the command.
+        arm_limits: apply the arm's torque and torque-rate limits to the command (default: on,
+            as jaxmon's).
     """
 
     duration: float = _T["duration"]
     dt: float = _T["dt"]
     substeps: int = _T["substeps"]
     sensor_noise: bool = True
-    arm_limits: bool = False
+    arm_limits: bool = True
 
     def __post_init__(self) -> None:
         if int(self.substeps) != self.substeps or self.substeps < 1 or not self.dt > 0:

@@ -131,10 +131,10 @@ class SimConfig:
             gradients through the whole scan then need memory for the step inputs only.
         arm_limits: apply the arm's own limits to the commanded joint torque (libfranka's
             1000 Nm/s rate limit, the 87 / 12 Nm joint torque limits: ``world.robot.dtau_max``,
-            ``tau_max``). Off by default: the calibrated controller (docs/calibration.md) was
-            fitted without them, and its mode switches command torque steps faster than the
-            rate limit. Either way the log's ``saturated`` marks the steps whose command is
-            beyond a limit (limited when on).
+            ``tau_max``), as a real Panda does. On by default: the calibrated controller
+            (docs/calibration.md) was fitted with them. False gives the unlimited command (an
+            ideal motor), e.g. to measure what the limits change. Either way the log's
+            ``saturated`` marks the steps whose command is beyond a limit (limited when on).
     """
 
     robot: str = "panda_planar"
@@ -144,7 +144,7 @@ class SimConfig:
     dtype: str = "float64"
     sensor_noise: bool = True
     checkpoint: bool = False
-    arm_limits: bool = False
+    arm_limits: bool = True
 
     def __post_init__(self) -> None:
         if self.robot not in ROBOTS:
