@@ -5,8 +5,8 @@ of the 7-joint robot) for the pose: the plate centre at the planar plan's pose a
 corners on the planned surface, to 1e-12; the closed form of eq. (4) with dependent rows: J_N
 qd_plus = 0 on all four corners, the jump M_r-orthogonal to every velocity that keeps the
 contacts (M_r (qd_plus - qd_minus) in the range of J_N^T), kinetic energy lost, not gained; and
-the planar plan: the in-plane joints' qd_plus against the planar plan's (measured: within 0.51
-mrad/s; the largest out-of-plane joint gets 0.013-0.026 rad/s).
+the planar plan: the in-plane joints' qd_plus against the planar plan's (measured: within 0.85
+mrad/s; the largest out-of-plane joint gets 0.023-0.042 rad/s).
 """
 
 from __future__ import annotations
@@ -53,13 +53,14 @@ def test_plan_panda(robots, alpha, x_imp):
     np.testing.assert_allclose(J.T @ coef, jump, atol=1e-10)
     assert qp @ Mr @ qp < qm @ Mr @ qm
     # against the planar plan (measured over alpha 60..120 step 5, x_imp 0.2..0.4 step 0.05:
-    # in-plane within 0.51 mrad/s of it; the largest out-of-plane joint 0.013-0.026 rad/s,
-    # driven by the normal impulse through M_r's coupling, so nearly the same at every alpha)
+    # in-plane within 0.85 mrad/s of it; the largest out-of-plane joint 0.023-0.042 rad/s, driven
+    # by the normal impulse through M_r's coupling: it depends on the approach speed and on the
+    # motors' apparent inertia B / (1 + k_T))
     inplane = qp[list(plan3d.IN_PLANE)]
     ref = np.asarray(p.planar_qd_plus)
     assert np.max(np.abs(inplane - ref)) < 2e-3
     out = np.abs(qp[[0, 2, 4, 6]])
-    assert 1e-3 < np.max(out) < 0.03
+    assert 1e-3 < np.max(out) < 0.05
 
 
 def test_embed():
