@@ -59,14 +59,15 @@ One step k of the loop (units: m, rad, s, N, Nm):
    D_p = diag(D_x0, D_x0, D_x1), K_R = K_x2, D_R = D_x2, e_R(R_ref) = log(R_ref R^T),
    P = I - n_p n_p^T:
 
-      ANTE:     f = K_p (p_a - p) + D_p (v_a - v),  m = K_R e_R(R_a) + D_R (omega_a - omega);
+      ANTE:     f = K_p (p_a - p) + D_p (v_a - v),
+                m = K_R e_R(R_a) + D_R P dw + D_yaw n_p n_p . dw,  dw = omega_a - omega;
       INTERIM:  f = g P (K_p (p_p - p) + D_p (v_p - v)) + n_p n_p . (K_p (p_a - p)
                     + D_int (v_a - v)),
                 m = sum_{e = t1, t2} e (k_m e . m - D_phi_free e . omega) + m_yaw;
       POST:     f = P (K_p (p_p + s - p) + D_t_post (v_p - v)) + n_p (-f_press - D_x1 n_p . v),
                 m = sum_{(e, h) = (t1, W/2), (t2, L/2)} e (k_m_post dz(e . m, rho_post h
                     max(f_n, 0)) - D_phi_post e . omega) + m_yaw;
-      m_yaw = n_p n_p . (K_R e_R(R_p) + D_R (omega_p - omega)),  dz(x, w) = x - clip(x, -w, w),
+      m_yaw = n_p n_p . (K_R e_R(R_p) + D_yaw (omega_p - omega)),  dz(x, w) = x - clip(x, -w, w),
 
       tau_cmd = J^T (f; m) + (M + B_theta) J^+ (a_ref - dJ/dt qd) + h
                 + (I - J^+ J) (K_null (q_n - q) + D_null (qd_n - qd)),
@@ -299,7 +300,7 @@ class Params3D:
         task: dict of x_origin, z_imp [m], speed [m/s], t_d, t_f [s], approach [m],
             post_slide [1].
         control: dict of the controller's constants (``models/closed_loop.toml`` [control]:
-            K_x, D_x [3] each, f_press, k_T, k_S, the mode constants, K_null, D_null).
+            K_x, D_x [3] each, f_press, k_T, k_S, the mode constants, K_null, D_null, D_yaw).
         contact: dict of k_c [N/m^1.5] (per planar corner), c_hc [s/m], delta0 [m], mu [1],
             v_stick [m/s], surface_dz [m].
         monitor: dict of K_O [1/s], r_b [Nm/s].
@@ -318,7 +319,7 @@ class Params3D:
 _TASK = ("x_origin", "z_imp", "speed", "t_d", "t_f", "approach", "post_slide")
 _CONTROL = ("K_x", "D_x", "f_press", "k_T", "t_interim", "t_interim_min", "D_int", "rho_flat",
             "f_flat", "k_m", "k_m_post", "rho_post", "D_phi_post", "D_phi_free", "D_t_post",
-            "t_anchor", "interim_tangential", "k_S", "K_null", "D_null")  # fmt: skip
+            "t_anchor", "interim_tangential", "k_S", "K_null", "D_null", "D_yaw")  # fmt: skip
 _CONTACT = ("k_c", "c_hc", "delta0", "mu", "v_stick")
 _JOINT = ("B", "K", "D", "tau_max", "dtau_max")
 _ARM = tuple(f"panda_joint{i}" for i in range(1, 8))
@@ -560,14 +561,18 @@ def impedance(ctl: dict, terms: ModelTerms, phase: int, ante: tuple, post: tuple
     xp, vp, ap = post
     p, v, w = terms.p, terms.v, terms.w
     t1, t2, n_p = plate_axes(terms.R)
+    D_yaw = ctl["D_yaw"]
     # the yaw about the plate's normal: the post reference's rotational impedance (both contact
-    # modes); m_yaw = n_p n_p . (K_R e_R(R_p) + D_R (omega_p - omega))
+    # modes), damped by D_yaw; m_yaw = n_p n_p . (K_R e_R(R_p) + D_yaw (omega_p - omega))
     if phase == Phase.ANTE:
         f = Kp * (xa[:3] - p) + Dp * (va[:3] - v)
-        m = K_R * so3_log(R_ante @ terms.R.T) + D_R * (va[3:] - w)
+        dw = va[3:] - w
+        dw_n = float(n_p @ dw)
+        # D_R on the part of the rate error in the plate's plane, D_yaw on its normal part
+        m = K_R * so3_log(R_ante @ terms.R.T) + D_R * (dw - n_p * dw_n) + D_yaw * dw_n * n_p
         a_ref = aa
     else:
-        m = n_p * float(n_p @ (K_R * so3_log(R_post @ terms.R.T) + D_R * (vp[3:] - w)))
+        m = n_p * float(n_p @ (K_R * so3_log(R_post @ terms.R.T) + D_yaw * (vp[3:] - w)))
         if phase == Phase.INTERIM:
             e_t = Kp * (xp[:3] - p) + Dp * (vp[:3] - v)
             e_n = Kp * (xa[:3] - p) + ctl["D_int"] * (va[:3] - v)

@@ -101,8 +101,10 @@ def test_changed_value_no_recompile_and_vmap():
     assert not np.allclose(np.asarray(a), np.asarray(outs[0]))
     batch = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *ps)
     vm = jax.jit(jax.vmap(lambda p: closed_loop(sc, cfg, p).contact_force[-1]))(batch)
+    # 1e-6: the loop amplifies round-off (vmap and jit order some sums differently) while the
+    # post mode drives the rate limit back and forth (measured 7e-8 relative)
     np.testing.assert_allclose(np.asarray(vm), np.stack([np.asarray(o) for o in outs]),
-                               rtol=1e-9, atol=1e-9)
+                               rtol=1e-6, atol=1e-6)
 
 
 def test_world_model_error_equals_scenario_field():

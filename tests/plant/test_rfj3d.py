@@ -36,7 +36,10 @@ from jaxmon._src.plant.rfj import PlantState
 
 H = 1e-4
 _W = jm.default_params().world
-K_C, C_HC, DELTA0 = float(_W.k_c), float(_W.c_hc), float(_W.delta0)
+# the contact law's constants, fixed here (not the calibrated defaults, which move with each
+# calibration): a padded plate's stiffness, and a damping that lets the plate land on several
+# corners in the slide test
+K_C, C_HC, DELTA0 = 4.113e6, 13.33, float(_W.delta0)
 Q0 = np.array([0.1, -0.5, 0.2, -2.2, 0.1, 1.8, 0.8])
 
 

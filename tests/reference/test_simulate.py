@@ -127,8 +127,8 @@ def test_logs_agree_with_jax(jax_batch, ref_logs, i):
 @pytest.mark.slow  # a closed loop compiled with the arm's limits (~15 s); .ci/run
 def test_arm_limits_agree_with_jax():
     """With ``arm_limits`` the limited command (libfranka's rate limit, the joint torque limits)
-    drives the loop in both implementations: the same logs to RTOL, the same saturated steps,
-    and the limits do bind (the mode switches command faster than 1000 Nm/s)."""
+    drives the loop in both implementations: the same logs to RTOL_RATE_LIMITED, the same
+    saturated steps, and the limits do bind (the mode switches command faster than 1000 Nm/s)."""
     cfg = jm.SimConfig(arm_limits=True)
     cases = [(90.0, 0.3, 2.0), (60.0, 0.2, -5.0)]
     for a, x, b in cases:
@@ -137,7 +137,7 @@ def test_arm_limits_agree_with_jax():
         R = ref.simulate({"alpha_deg": a, "x_imp": x, "beta_deg": b}, cfg)
         assert R.status == int(J.status) == STATUS_OK
         errs = {f: rel_err(getattr(R, f), getattr(J, f)) for f in FIELDS}
-        bad = {f: e for f, e in errs.items() if not e <= RTOL}
+        bad = {f: e for f, e in errs.items() if not e <= RTOL_RATE_LIMITED}
         assert not bad, ((a, x, b), bad)
         np.testing.assert_array_equal(R.saturated, J.saturated)
         np.testing.assert_array_equal(R.detected, J.detected)

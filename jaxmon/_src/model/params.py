@@ -105,8 +105,9 @@ class Control:
     Attributes: ``K_x`` [3], ``D_x`` [3], ``f_press``, ``k_T``, ``t_interim``, ``t_interim_min``,
     ``D_int``, ``rho_flat``, ``f_flat``, ``k_m``, ``k_m_post``, ``rho_post``, ``D_phi_post``,
     ``D_phi_free``, ``D_t_post``, ``t_anchor``, ``interim_tangential``, ``k_S``, and the 7-joint
-    loop's null-space posture gains ``K_null`` [Nm/rad], ``D_null`` [Nms/rad]: see
-    models/closed_loop.toml [control].
+    loop's null-space posture gains ``K_null`` [Nm/rad], ``D_null`` [Nms/rad] and its damping
+    of the yaw about the plate's normal ``D_yaw`` [Nms/rad]: see models/closed_loop.toml
+    [control].
     """
 
     K_x: Any
@@ -129,6 +130,7 @@ class Control:
     k_S: Any
     K_null: Any
     D_null: Any
+    D_yaw: Any
 
 
 @pytree_dataclass
@@ -408,7 +410,7 @@ _NONNEG = (
     "believed.D", "world.robot.D", "world.c_hc", "world.mu", "control.D_x", "control.f_press",
     "control.k_T", "control.t_interim_min", "control.D_int", "control.rho_flat", "control.f_flat",
     "control.D_phi_free", "task.approach", "noise.q", "noise.qd", "noise.tau_J",
-    "control.K_null", "control.D_null",
+    "control.K_null", "control.D_null", "control.D_yaw",
 )  # fmt: skip
 
 

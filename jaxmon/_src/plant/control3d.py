@@ -10,11 +10,15 @@ vectors, e_R(R_ref) = log(R_ref R^T) (world frame); the plate's moment about its
 
 - ANTE: the 6-D impedance on the ante-impact reference (p_a, R_a, v_a, omega_a),
 
-      f = K_p (p_a - p) + D_p (v_a - v),   m = K_R e_R(R_a) + D_R (omega_a - omega),
+      f = K_p (p_a - p) + D_p (v_a - v),
+      m = K_R e_R(R_a) + D_R (omega_a - omega) + (D_yaw - D_R) n_p n_p . (omega_a - omega),
 
-  K_p = diag(K_x[0], K_x[0], K_x[1]) and D_p alike (the planar x gain along y), K_R = K_x[2] and
-  D_R = D_x[2] about every axis (isotropic: the calibrated in-plane gains are equal in x and z,
-  and libfranka's cartesian_impedance_control example is isotropic too).
+  K_p = diag(K_x[0], K_x[0], K_x[1]) and D_p alike (the planar x gain along y), K_R = K_x[2]
+  about every axis and D_R = D_x[2] about the plate's two in-plane axes (isotropic: the
+  calibrated in-plane gains are equal in x and z, and libfranka's cartesian_impedance_control
+  example is isotropic too); about the plate's normal the damping is ``D_yaw``, since joint 7's
+  light link alone carries the yaw and a 1 kHz velocity feedback is stable on it only below
+  I / dt (models/closed_loop.toml).
 - INTERIM: along the plate's normal the ante-impact reference with the velocity gain D_int;
   in the plate's plane (P = I - n_p n_p^T) g = ``interim_tangential`` times the post-impact
   impedance; about the plate's two in-plane axes (t1, t2: the tilts that turn it onto the
@@ -24,7 +28,7 @@ vectors, e_R(R_ref) = log(R_ref R^T) (world frame); the plate's moment about its
 
       f = g P (K_p (p_p - p) + D_p (v_p - v)) + n_p n_p . (K_p (p_a - p) + D_int (v_a - v)),
       m = sum_{e = t1, t2} e (k_m e . m_ext - D_phi_free e . omega) + n_p n_p . m_R,p,
-      m_R,p = K_R e_R(R_p) + D_R (omega_p - omega).
+      m_R,p = K_R e_R(R_p) + D_yaw (omega_p - omega).
 
 - POST: in the plate's plane the post-impact reference (re-anchored, as in the plane) with the
   velocity gain D_t_post, the force f_press into the surface along the plate's normal with the
@@ -173,9 +177,12 @@ def impedance_3d(
     e_Rp = so3.log(R_post @ terms.R.T)
     # ANTE: the full 6-D impedance
     f_ante = Kp * (xa[:3] - p) + Dp * (va[:3] - v)
-    m_ante = K_R * e_Ra + D_R * (va[3:] - w)
+    # D_R about the plate's two in-plane axes, D_yaw about its normal (the light yaw: its own
+    # sampled-damping bound, models/closed_loop.toml)
+    w_a = va[3:] - w
+    m_ante = K_R * e_Ra + D_R * w_a + (ctl.D_yaw - D_R) * n_p * (n_p @ w_a)
     # the yaw about the plate's normal follows the post-impact reference in both contact modes
-    m_yaw = n_p * (n_p @ (K_R * e_Rp + D_R * (vp[3:] - w)))
+    m_yaw = n_p * (n_p @ (K_R * e_Rp + ctl.D_yaw * (vp[3:] - w)))
     # INTERIM
     e_t = Kp * (xp[:3] - p) + Dp * (vp[:3] - v)
     e_int = Kp * (xa[:3] - p) + ctl.D_int * (va[:3] - v)
