@@ -103,6 +103,9 @@ def _jax_row(batch, i):
     return jax.tree_util.tree_map(lambda v: v[i], batch)
 
 
+# slow: the NumPy reference runs every case's closed loop in Python (~15 s with the JAX
+# batch); .ci/run
+@pytest.mark.slow
 @pytest.mark.parametrize("i", range(len(CASES)))
 def test_logs_agree_with_jax(jax_batch, ref_logs, i):
     J = _jax_row(jax_batch[0], i)
@@ -173,6 +176,9 @@ def test_friction_agrees_with_jax():
         assert lag[0] > 2 * lag[1], ((a, x, b), lag)
 
 
+# slow: the NumPy reference runs every case's closed loop in Python (~15 s with the JAX
+# batch); .ci/run
+@pytest.mark.slow
 @pytest.mark.parametrize("name", TUNINGS)
 def test_verdicts_agree_with_jax(jax_batch, ref_logs, name):
     out = jax_batch[1][name]
@@ -188,6 +194,9 @@ def test_verdicts_agree_with_jax(jax_batch, ref_logs, name):
     assert int(ref.classify(jm.tuning(name), J0).verdict) == int(out.verdict[0])
 
 
+# slow: the NumPy reference runs every case's closed loop in Python (~15 s with the JAX
+# batch); .ci/run
+@pytest.mark.slow
 def test_reference_speed(ref_logs):
     times = ref_logs[1]
     print(f"reference closed loop: {np.mean(times):.2f} s per scenario (max {max(times):.2f} s)")
