@@ -50,7 +50,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import dataclasses
 import json
 import math
 import pathlib
@@ -513,7 +512,7 @@ def main(argv: list[str] | None = None) -> int:
     assert int(jm.Mode.Expected) == EXPECTED
     config = jm.SimConfig(sensor_noise=False)
     if args.arm_limits is not None:
-        config = dataclasses.replace(config, arm_limits=args.arm_limits)
+        config = config.replace(arm_limits=args.arm_limits)
     params = jm.default_params(config)
     if args.candidates is not None:
         try:
